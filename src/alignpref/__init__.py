@@ -1,0 +1,1 @@
+"""alignpref: active preference-based reward learning that targets the alignment you care about."""

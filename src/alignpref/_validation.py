@@ -1,0 +1,139 @@
+"""Input checks shared by the public functions.
+
+Each helper either returns a clean numpy array / scalar or raises
+:class:`~alignpref.errors.InvalidInputError` naming the argument.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref.errors import InvalidInputError
+
+RandomState = int | np.random.Generator | np.random.SeedSequence | None
+
+
+def _describe_shape(shape: tuple[int, ...]) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def as_float_array(
+    value: Any,
+    name: str,
+    *,
+    ndim: int | tuple[int, ...] | None = None,
+    finite: bool = True,
+    min_size: int = 0,
+) -> NDArray[np.float64]:
+    """Return ``value`` as a float64 array, checking rank and finiteness."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(name, f"expected an array of numbers, got {type(value).__name__}") from exc
+    if ndim is not None:
+        allowed = (ndim,) if isinstance(ndim, int) else ndim
+        if array.ndim not in allowed:
+            want = " or ".join(f"{d}-D" for d in allowed)
+            raise InvalidInputError(name, f"expected a {want} array, got shape {_describe_shape(array.shape)}")
+    if array.size < min_size:
+        raise InvalidInputError(name, f"expected at least {min_size} entries, got shape {_describe_shape(array.shape)}")
+    if finite and array.size and not np.isfinite(array).all():
+        bad = np.argwhere(~np.isfinite(array))[0]
+        where = tuple(int(i) for i in bad)
+        raise InvalidInputError(name, f"contains a non-finite value {array[where]!r} at index {where}")
+    return array
+
+
+def as_index_array(value: Any, name: str, *, n_items: int | None = None, ndim: int = 2) -> NDArray[np.intp]:
+    """Return ``value`` as an integer index array with entries in ``[0, n_items)``."""
+    array = np.asarray(value)
+    if array.dtype == object or not (array.size == 0 or np.issubdtype(array.dtype, np.integer)):
+        if array.size and np.issubdtype(array.dtype, np.floating) and np.all(np.isfinite(array)) and np.all(array == np.round(array)):
+            array = array.astype(np.intp)
+        else:
+            raise InvalidInputError(name, f"expected integer item indices, got dtype {array.dtype}")
+    array = array.astype(np.intp, copy=False)
+    if array.ndim != ndim:
+        raise InvalidInputError(name, f"expected a {ndim}-D integer array, got shape {_describe_shape(array.shape)}")
+    if array.size and array.min() < 0:
+        raise InvalidInputError(name, f"index {int(array.min())} is negative")
+    if n_items is not None and array.size and array.max() >= n_items:
+        raise InvalidInputError(name, f"index {int(array.max())} is out of range for {n_items} items")
+    return array
+
+
+def as_queries(value: Any, name: str, *, n_items: int | None = None, allow_empty: bool = False) -> NDArray[np.intp]:
+    """Return a ``(n_queries, k)`` index array of queries with ``k >= 2`` distinct items each."""
+    queries = as_index_array(value, name, n_items=n_items, ndim=2)
+    if queries.shape[0] == 0 and not allow_empty:
+        raise InvalidInputError(name, "the set of queries is empty")
+    if queries.shape[1] < 2:
+        raise InvalidInputError(name, f"a query needs k >= 2 items, got k = {queries.shape[1]}")
+    if queries.shape[0]:
+        ordered = np.sort(queries, axis=1)
+        repeated = np.flatnonzero((ordered[:, 1:] == ordered[:, :-1]).any(axis=1))
+        if repeated.size:
+            row = int(repeated[0])
+            raise InvalidInputError(name, f"query {row} repeats an item: {queries[row].tolist()}")
+    return queries
+
+
+def positive_scalar(value: Any, name: str) -> float:
+    """Return ``value`` as a float, requiring it finite and > 0."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(name, f"expected a positive number, got {value!r}")
+    number = float(value)
+    if not np.isfinite(number) or number <= 0:
+        raise InvalidInputError(name, f"must be a finite number > 0, got {value!r}")
+    return number
+
+
+def positive_int(value: Any, name: str, *, minimum: int = 1) -> int:
+    """Return ``value`` as an int, requiring it ``>= minimum``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InvalidInputError(name, f"expected an integer >= {minimum}, got {value!r}")
+    if int(value) < minimum:
+        raise InvalidInputError(name, f"must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def fraction(value: Any, name: str, *, low: float = 0.0, high: float = 1.0, open_interval: bool = True) -> float:
+    """Return ``value`` as a float strictly inside ``(low, high)`` (or the closed interval)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InvalidInputError(name, f"expected a number in ({low}, {high}), got {value!r}")
+    number = float(value)
+    inside = low < number < high if open_interval else low <= number <= high
+    if not inside:
+        bounds = f"({low}, {high})" if open_interval else f"[{low}, {high}]"
+        raise InvalidInputError(name, f"must lie in {bounds}, got {value!r}")
+    return number
+
+
+def sample_weights(weights: Any, n_samples: int, name: str = "weights") -> NDArray[np.float64]:
+    """Return normalized sample weights of shape ``(n_samples,)``; ``None`` means equal weights."""
+    if weights is None:
+        return np.full(n_samples, 1.0 / n_samples)
+    array = as_float_array(weights, name, ndim=1)
+    if array.shape[0] != n_samples:
+        raise InvalidInputError(name, f"expected {n_samples} weights (one per sample), got {array.shape[0]}")
+    if (array < 0).any():
+        raise InvalidInputError(name, f"weights must be >= 0, got {array.min()!r}")
+    total = array.sum()
+    if not np.isclose(total, 1.0, rtol=1e-6, atol=1e-9):
+        raise InvalidInputError(name, f"weights must sum to 1, got sum {total!r}")
+    return array / total
+
+
+def as_generator(random_state: RandomState, name: str = "random_state") -> np.random.Generator:
+    """Turn a seed, a SeedSequence or a Generator into a Generator (sharing a given Generator)."""
+    if isinstance(random_state, np.random.Generator):
+        return random_state
+    if random_state is None or isinstance(random_state, np.random.SeedSequence):
+        return np.random.default_rng(random_state)
+    if isinstance(random_state, numbers.Integral) and not isinstance(random_state, bool) and int(random_state) >= 0:
+        return np.random.default_rng(int(random_state))
+    raise InvalidInputError(name, f"expected None, a non-negative int or a numpy Generator, got {random_state!r}")

@@ -1,0 +1,32 @@
+"""Typed errors raised by alignpref.
+
+Every error raised on bad user input is an :class:`InvalidInputError` (a
+``ValueError``) whose message names the offending argument and value, so a
+caller never sees a traceback from deep inside numpy instead.
+"""
+
+from __future__ import annotations
+
+
+class AlignprefError(Exception):
+    """Base class of every error alignpref raises on purpose."""
+
+
+class InvalidInputError(AlignprefError, ValueError):
+    """An argument has the wrong shape, type, range or value.
+
+    Attributes:
+        argument: name of the offending argument, as the caller spelled it.
+    """
+
+    def __init__(self, argument: str, message: str) -> None:
+        self.argument = argument
+        super().__init__(f"{argument}: {message}")
+
+
+class StateError(AlignprefError, RuntimeError):
+    """An object was used in a state that does not allow the call.
+
+    Examples: ``tell`` for a query that was never asked, restoring a learner
+    from a state saved by a differently configured one.
+    """
