@@ -1,0 +1,24 @@
+"""Where alignpref keeps downloaded models, data and computed features.
+
+The cache root is ``$ALIGNPREF_CACHE_DIR`` when set, else
+``$XDG_CACHE_HOME/alignpref``, else ``~/.cache/alignpref``. Everything in it
+can be deleted; it is rebuilt on demand.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def cache_dir(*parts: str) -> Path:
+    """Return (and create) ``<cache root>/<parts...>``."""
+    root = os.environ.get("ALIGNPREF_CACHE_DIR")
+    if root:
+        base = Path(root)
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME")
+        base = Path(xdg) / "alignpref" if xdg else Path.home() / ".cache" / "alignpref"
+    path = base.joinpath(*parts)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
