@@ -1,0 +1,119 @@
+"""The paper's generalized acquisition pi^f (Eq. final_objective).
+
+For a candidate query ``Q`` with answers ``a`` and posterior samples ``w_i``
+with weights ``v_i``:
+
+    score(Q) = sum_a  (x_a^T F x_a) / (sum_i x_a[i]),   x_a[i] = v_i P(a | Q, w_i),
+
+where ``F[i, j] = f(R_{w_i}, R_{w_j})`` is computed once per step (it does not
+depend on the query). ``score(Q)`` is the expected alignment of the posterior
+after the answer (the greedy objective, Eq. greedy_objective). For all
+candidates this is one matrix product ``(N k, M) @ (M, M)`` and a row-wise dot.
+
+Pairwise queries need only half of it: with ``x_1 = v - x_0``,
+``x_1^T F x_1 = v^T F v - x_0.(F v + F^T v) + x_0^T F x_0``. To keep that
+identity free of cancellation, the product is taken for the *less likely*
+answer of each query and the likely answer's term follows from the identity
+(its denominator is then at least 1/2).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref._validation import as_float_array
+from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
+from alignpref.errors import InvalidInputError
+from alignpref.metrics.base import AlignmentMetric
+from alignpref.response import query_log_probabilities
+
+FloatArray = NDArray[np.float64]
+
+
+def expected_alignment(P: Any, F: Any, weights: Any = None) -> FloatArray:
+    """The generalized acquisition score of every query.
+
+    Args:
+        P: ``(N, k, M)`` answer probabilities, ``P[n, a, i] = P(a | Q_n, w_i)``.
+        F: ``(M, M)`` alignment matrix, ``F[i, j] = f(R_{w_i}, R_{w_j})``.
+        weights: optional ``(M,)`` sample weights summing to 1 (default equal).
+
+    Returns:
+        ``(N,)`` expected posterior alignment after the answer to each query.
+    """
+    probabilities = check_probabilities(P)
+    n_samples = probabilities.shape[2]
+    matrix = as_float_array(F, "F", ndim=2)
+    if matrix.shape != (n_samples, n_samples):
+        raise InvalidInputError("F", f"expected shape ({n_samples}, {n_samples}) for M = {n_samples} samples, got {matrix.shape}")
+    w = check_weights(weights, n_samples)
+    return _general_scores(probabilities, matrix, w)
+
+
+def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatArray:
+    """Any k: ``sum_a x_a F x_a / sum x_a`` with one ``(N k, M) @ (M, M)`` product."""
+    n_queries, k, n_samples = P.shape
+    x = (P * weights).reshape(n_queries * k, n_samples)
+    numerator = np.einsum("ij,ij->i", x @ F, x)
+    return _ratio(numerator, x.sum(axis=1)).reshape(n_queries, k).sum(axis=1)
+
+
+def _pairwise_scores(P: FloatArray, F: FloatArray, weights: FloatArray, row_sums: FloatArray, total: float) -> FloatArray:
+    """k = 2 with one ``(N, M) @ (M, M)`` product.
+
+    Args:
+        P: ``(N, 2, M)`` answer probabilities.
+        row_sums: ``F v + F^T v`` of shape ``(M,)``.
+        total: ``v^T F v``.
+    """
+    mean_answer = P @ weights  # (N, 2)
+    unlikely = np.argmin(mean_answer, axis=1)
+    rows = np.arange(P.shape[0])
+    x_unlikely = P[rows, unlikely] * weights  # (N, M)
+    numerator_unlikely = np.einsum("ij,ij->i", x_unlikely @ F, x_unlikely)
+    numerator_likely = total - x_unlikely @ row_sums + numerator_unlikely
+    return _ratio(numerator_unlikely, mean_answer[rows, unlikely]) + _ratio(numerator_likely, mean_answer[rows, 1 - unlikely])
+
+
+def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
+    """``numerator / denominator`` with 0 for answers of probability 0 (their term vanishes)."""
+    return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
+
+
+class ExpectedAlignment(AcquisitionFunction):
+    """pi^f: the query that maximizes the expected alignment ``f`` of the next posterior.
+
+    Args:
+        metric: the alignment metric ``f``, usually measured on the target domain.
+    """
+
+    def __init__(self, metric: AlignmentMetric) -> None:
+        if not isinstance(metric, AlignmentMetric):
+            raise InvalidInputError("metric", f"expected an AlignmentMetric, got {type(metric).__name__}")
+        self.metric = metric
+        self.name = f"expected_{metric.name}"
+
+    def alignment_matrix(self, context: QueryContext) -> FloatArray:
+        """``F (M, M)`` among the current samples."""
+        samples = context.belief.samples
+        matrix = np.asarray(self.metric.matrix(samples, samples), dtype=np.float64)
+        if matrix.shape != (samples.shape[0],) * 2 or not np.isfinite(matrix).all():
+            raise InvalidInputError("metric", f"{self.metric.name} returned a non-finite or mis-shaped matrix {matrix.shape}")
+        return matrix
+
+    def __call__(self, context: QueryContext) -> FloatArray:
+        F = self.alignment_matrix(context)
+        weights = context.belief.weights
+        queries = context.queries
+        pairwise = queries.shape[1] == 2
+        if pairwise:
+            row_sums = F @ weights + F.T @ weights
+            total = float(weights @ F @ weights)
+        scores = np.empty(queries.shape[0])
+        for rows in self._chunks(*queries.shape, weights.shape[0]):
+            P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
+            scores[rows] = _pairwise_scores(P, F, weights, row_sums, total) if pairwise else _general_scores(P, F, weights)
+        return scores

@@ -1,0 +1,55 @@
+"""Mutual information between the answer and the reward parameters (pi^MI, Biyik et al. 2019).
+
+``I(q; w | Q) = H(mean_i P[:, i]) - mean_i H(P[:, i])`` in nats, with the
+sample means weighted by the posterior weights.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import xlogy
+
+from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
+from alignpref.response import query_log_probabilities
+
+FloatArray = NDArray[np.float64]
+
+
+def mutual_information(P: Any, weights: Any = None) -> FloatArray:
+    """Mutual information of each query's answer with the parameters.
+
+    Args:
+        P: ``(N, k, M)`` answer probabilities, ``P[n, a, i] = P(a | Q_n, w_i)``.
+        weights: optional ``(M,)`` sample weights summing to 1 (default equal).
+
+    Returns:
+        ``(N,)`` mutual information in nats, in ``[0, log k]``.
+    """
+    probabilities = check_probabilities(P)
+    w = check_weights(weights, probabilities.shape[2])
+    return _mutual_information(probabilities, xlogy(probabilities, probabilities), w)
+
+
+def _mutual_information(P: FloatArray, p_log_p: FloatArray, weights: FloatArray) -> FloatArray:
+    mean_answer = P @ weights  # (N, k)
+    marginal_entropy = -xlogy(mean_answer, mean_answer).sum(axis=1)
+    conditional_entropy = -(p_log_p @ weights).sum(axis=1)
+    return np.maximum(marginal_entropy - conditional_entropy, 0.0)
+
+
+class MutualInformation(AcquisitionFunction):
+    """pi^MI: the query whose answer is most informative about the parameters."""
+
+    name = "mutual_information"
+
+    def __call__(self, context: QueryContext) -> FloatArray:
+        queries, weights = context.queries, context.belief.weights
+        scores = np.empty(queries.shape[0])
+        for rows in self._chunks(*queries.shape, weights.shape[0]):
+            log_p = query_log_probabilities(context.item_major_rewards, queries[rows], context.beta)
+            P = np.exp(log_p)
+            scores[rows] = _mutual_information(P, P * log_p, weights)
+        return scores

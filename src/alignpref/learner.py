@@ -1,0 +1,286 @@
+"""The ask/tell loop: choose a query, hear the answer, update the posterior.
+
+The source-domain pool (the items the person compares) and the target domain
+(where the reward will be deployed, :class:`~alignpref.metrics.TargetDomain`)
+are separate inputs: the paper's pi^f policies score source queries by the
+alignment they buy on the target.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref._validation import RandomState, as_float_array, as_index_array, as_queries, positive_scalar
+from alignpref.acquisition import AcquisitionFunction, QueryContext, make_acquisition
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.metrics.base import AlignmentMetric
+from alignpref.metrics.target import TargetDomain, build_metric, canonical_metric_name
+from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
+from alignpref.priors import Prior
+from alignpref.queries import all_queries
+from alignpref.rewards import RewardFamily
+
+FloatArray = NDArray[np.float64]
+IndexArray = NDArray[np.intp]
+
+_STATE_FORMAT = 1
+
+
+class Learner:
+    """Active preference-based reward learner with an ask/tell interface.
+
+    Constructor arguments are settings only; the posterior and the data are
+    created by :meth:`reset` (called by the first :meth:`ask` or :meth:`tell`).
+
+    Args:
+        reward: reward family ``R_w``.
+        items: source-domain pool (first axis = item) in the reward family's format.
+        prior: prior over the parameters.
+        beta: rationality coefficient of the response model.
+        acquisition: a policy name (see :data:`alignpref.acquisition.POLICY_NAMES`)
+            or an :class:`~alignpref.acquisition.AcquisitionFunction`.
+        target: target domain, needed by the pi^f policies and by :meth:`evaluate`.
+        candidates: ``(N, k)`` candidate queries over ``items``; default all pairs.
+        n_samples: posterior particles ``M``.
+        ess_threshold: resample below this fraction of ``M`` effective samples.
+        n_moves: Metropolis steps per rejuvenation.
+        random_state: seed or generator; a seed makes the whole run reproducible.
+
+    Attributes:
+        posterior_: the :class:`~alignpref.posterior.SMCPosterior`.
+        queries_: ``(K, k)`` queries answered so far (item indices).
+        answers_: ``(K,)`` chosen item of each.
+        candidates_: ``(N, k)`` candidate queries.
+        acquisition_: the acquisition function in use.
+    """
+
+    def __init__(
+        self,
+        reward: RewardFamily,
+        items: Any,
+        *,
+        prior: Prior,
+        beta: float,
+        acquisition: str | AcquisitionFunction = "mutual_information",
+        target: TargetDomain | None = None,
+        candidates: Any = None,
+        n_samples: int = 1000,
+        ess_threshold: float = 0.5,
+        n_moves: int = 10,
+        random_state: RandomState = None,
+    ) -> None:
+        self.reward = reward
+        self.items = items
+        self.prior = prior
+        self.beta = beta
+        self.acquisition = acquisition
+        self.target = target
+        self.candidates = candidates
+        self.n_samples = n_samples
+        self.ess_threshold = ess_threshold
+        self.n_moves = n_moves
+        self.random_state = random_state
+
+    # ------------------------------------------------------------- lifecycle
+    def reset(self) -> Learner:
+        """Validate the settings, draw the posterior from the prior and forget every answer."""
+        if not isinstance(self.reward, RewardFamily):
+            raise InvalidInputError("reward", f"expected a RewardFamily, got {type(self.reward).__name__}")
+        if not isinstance(self.prior, Prior):
+            raise InvalidInputError("prior", f"expected a Prior, got {type(self.prior).__name__}")
+        self.beta_ = positive_scalar(self.beta, "beta")
+        self.items_ = self.reward.check_items(self.items, "items")
+        expected_dimension = self.reward.parameter_dimension(self.items_)
+        if expected_dimension is not None and expected_dimension != self.prior.dimension:
+            raise InvalidInputError(
+                "prior", f"has dimension {self.prior.dimension}, but the reward on these items needs {expected_dimension}"
+            )
+        n_items = len(self.items_)
+        self.candidates_ = (
+            all_queries(n_items, 2) if self.candidates is None else as_queries(self.candidates, "candidates", n_items=n_items)
+        )
+        self.acquisition_ = (
+            self.acquisition
+            if isinstance(self.acquisition, AcquisitionFunction)
+            else make_acquisition(str(self.acquisition), reward=self.reward, target=self.target, beta=self.beta_)
+        )
+        posterior_seed, learner_seed = _spawn_seeds(self.random_state)
+        self.rng_ = np.random.default_rng(learner_seed)
+        self.posterior_ = SMCPosterior(
+            self.prior,
+            self.n_samples,
+            ess_threshold=self.ess_threshold,
+            n_moves=self.n_moves,
+            random_state=np.random.default_rng(posterior_seed),
+        ).initialize()
+        self.queries_ = np.empty((0, self.candidates_.shape[1]), dtype=np.intp)
+        self.answers_ = np.empty(0, dtype=np.intp)
+        self._pending: IndexArray | None = None
+        self._metrics: dict[str, AlignmentMetric] = {}
+        return self
+
+    def _ensure_started(self) -> None:
+        if not hasattr(self, "posterior_"):
+            self.reset()
+
+    # -------------------------------------------------------------- ask/tell
+    def acquisition_scores(self) -> FloatArray:
+        """Scores ``(N,)`` of every candidate under the current belief (larger is better)."""
+        self._ensure_started()
+        belief = self.posterior_.belief()
+        context = QueryContext(
+            queries=self.candidates_,
+            item_rewards=self.reward(belief.samples, self.items_),
+            belief=belief,
+            beta=self.beta_,
+            rng=self.rng_,
+        )
+        scores = np.asarray(self.acquisition_(context), dtype=np.float64)
+        if scores.shape != (self.candidates_.shape[0],) or np.isnan(scores).any():
+            raise StateError(f"acquisition {self.acquisition_.name!r} returned invalid scores of shape {scores.shape}")
+        return scores
+
+    def ask(self) -> IndexArray:
+        """The next query: ``(k,)`` item indices. Asking again before :meth:`tell` returns the same query."""
+        self._ensure_started()
+        if self._pending is None:
+            scores = self.acquisition_scores()
+            best = np.flatnonzero(scores == scores.max())
+            choice = best[0] if best.shape[0] == 1 else self.rng_.choice(best)
+            self._pending = self.candidates_[choice].copy()
+        return self._pending.copy()
+
+    def tell(self, query: Any, answer: Any) -> Learner:
+        """Record that ``answer`` (an item index) was chosen in ``query`` and update the posterior.
+
+        Any valid query may be told, not only the one :meth:`ask` returned.
+        """
+        self._ensure_started()
+        checked = as_queries(np.asarray(query)[None, :] if np.ndim(query) == 1 else query, "query", n_items=len(self.items_))
+        if checked.shape[0] != 1:
+            raise InvalidInputError("query", f"expected one query of k items, got shape {np.shape(query)}")
+        if checked.shape[1] != self.queries_.shape[1]:
+            raise InvalidInputError("query", f"expected {self.queries_.shape[1]} items like the candidates, got {checked.shape[1]}")
+        if isinstance(answer, bool) or not isinstance(answer, (int, np.integer)):
+            raise InvalidInputError("answer", f"expected the chosen item's index (an int), got {answer!r}")
+        if int(answer) not in checked[0]:
+            raise InvalidInputError("answer", f"item {int(answer)} is not in the query {checked[0].tolist()}")
+        self.queries_ = np.concatenate([self.queries_, checked])
+        self.answers_ = np.append(self.answers_, int(answer)).astype(np.intp)
+        self._pending = None
+        self.posterior_.update(self._likelihood())
+        return self
+
+    def tell_many(self, queries: Any, answers: Iterable[Any]) -> Learner:
+        """:meth:`tell` each ``(queries[i], answers[i])`` in order (one posterior update each)."""
+        for query, answer in zip(np.asarray(queries), list(answers), strict=True):
+            self.tell(query, answer if not isinstance(answer, np.integer) else int(answer))
+        return self
+
+    def _likelihood(self) -> PreferenceLikelihood:
+        positions = np.argmax(self.queries_ == self.answers_[:, None], axis=1)
+        return PreferenceLikelihood(self.reward, self.items_, self.queries_, positions, self.beta_)
+
+    # ------------------------------------------------------------ inspection
+    def belief(self) -> Belief:
+        """The current posterior samples and weights."""
+        self._ensure_started()
+        return self.posterior_.belief()
+
+    def metric(self, name: str | AlignmentMetric) -> AlignmentMetric:
+        """The alignment metric ``name`` on the target domain (built once)."""
+        self._ensure_started()
+        if isinstance(name, AlignmentMetric):
+            return name
+        canonical = canonical_metric_name(name)
+        if canonical not in self._metrics:
+            self._metrics[canonical] = build_metric(canonical, self.reward, self.target, self.beta_)
+        return self._metrics[canonical]
+
+    def evaluate(self, true_params: Any, metrics: Iterable[str | AlignmentMetric] = ("loglikelihood", "rho")) -> dict[str, float]:
+        """Posterior expectation of each metric against the true parameters: ``E_w f(R_w, R_true)``."""
+        belief = self.belief()
+        truth = as_float_array(true_params, "true_params", ndim=1)
+        if truth.shape[0] != self.prior.dimension:
+            raise InvalidInputError("true_params", f"expected {self.prior.dimension} parameters, got {truth.shape[0]}")
+        results = {}
+        for metric in map(self.metric, metrics):
+            results[metric.name] = metric.expected(belief.samples, belief.weights, truth)
+        return results
+
+    # ----------------------------------------------------------- persistence
+    def state_dict(self) -> dict[str, Any]:
+        """Data, posterior and random state: enough for an identically configured learner to continue."""
+        self._ensure_started()
+        return {
+            "format": _STATE_FORMAT,
+            "fingerprint": self._fingerprint(),
+            "queries": self.queries_.copy(),
+            "answers": self.answers_.copy(),
+            "pending": None if self._pending is None else self._pending.copy(),
+            "rng_state": self.rng_.bit_generator.state,
+            "posterior": self.posterior_.state_dict(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> Learner:
+        """Continue from a :meth:`state_dict` taken from a learner with the same settings and data."""
+        self.reset()
+        if state.get("format") != _STATE_FORMAT:
+            raise StateError(f"unsupported learner state format {state.get('format')!r}")
+        if state["fingerprint"] != self._fingerprint():
+            raise StateError("the saved state belongs to a learner with other items, candidates or settings")
+        self.queries_ = as_index_array(state["queries"], "state['queries']", n_items=len(self.items_), ndim=2)
+        self.answers_ = as_index_array(state["answers"], "state['answers']", n_items=len(self.items_), ndim=1)
+        pending = state.get("pending")
+        self._pending = None if pending is None else as_index_array(pending, "state['pending']", ndim=1)
+        self.rng_.bit_generator.state = state["rng_state"]
+        self.posterior_.load_state_dict(dict(state["posterior"]), self._likelihood() if len(self.answers_) else None)
+        return self
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`state_dict` to ``path`` (``.npz``; no pickle)."""
+        state = self.state_dict()
+        posterior = state.pop("posterior")
+        arrays = {f"posterior.{key}": value for key, value in posterior.items() if isinstance(value, np.ndarray)}
+        meta = {key: value for key, value in state.items() if not isinstance(value, np.ndarray)}
+        meta["pending"] = None if state["pending"] is None else state["pending"].tolist()
+        meta["posterior"] = {key: value for key, value in posterior.items() if not isinstance(value, np.ndarray)}
+        target = Path(path)
+        with target.open("wb") as handle:
+            np.savez(handle, queries=state["queries"], answers=state["answers"], meta=np.array(json.dumps(meta)), **arrays)
+        return target
+
+    def restore(self, path: str | Path) -> Learner:
+        """Load a state written by :meth:`save`."""
+        with np.load(Path(path), allow_pickle=False) as archive:
+            meta = json.loads(str(archive["meta"]))
+            posterior = dict(meta.pop("posterior"))
+            posterior.update({key.split(".", 1)[1]: archive[key] for key in archive.files if key.startswith("posterior.")})
+            state = dict(meta, queries=archive["queries"], answers=archive["answers"], posterior=posterior)
+        return self.load_state_dict(state)
+
+    def _fingerprint(self) -> str:
+        digest = hashlib.sha256()
+        items = np.asarray(self.items_)
+        digest.update(np.ascontiguousarray(items).tobytes() if items.dtype != object else repr(items.tolist()).encode())
+        digest.update(np.ascontiguousarray(self.candidates_).tobytes())
+        digest.update(repr((self.beta_, self.n_samples, self.prior.dimension, self.acquisition_.name)).encode())
+        return digest.hexdigest()
+
+
+def _spawn_seeds(random_state: RandomState) -> list[np.random.SeedSequence] | list[np.random.Generator]:
+    """Independent streams for the posterior and for the learner's own draws."""
+    if isinstance(random_state, np.random.Generator):
+        return random_state.spawn(2)
+    if isinstance(random_state, np.random.SeedSequence):
+        return random_state.spawn(2)
+    if random_state is None or (isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool) and random_state >= 0):
+        return np.random.SeedSequence(None if random_state is None else int(random_state)).spawn(2)
+    raise InvalidInputError("random_state", f"expected None, a non-negative int or a numpy Generator, got {random_state!r}")

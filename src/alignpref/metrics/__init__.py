@@ -1,0 +1,42 @@
+"""Alignment metrics ``f(R_w, R_w')`` (larger means more aligned) and the target domain they use.
+
+- :mod:`~alignpref.metrics.loglikelihood`: ``f^LL`` over a target query set.
+- :mod:`~alignpref.metrics.rho`: ``f^rho``, the rho-projection distance over target trajectories.
+- :mod:`~alignpref.metrics.epic`: ``f^EPIC = -EPIC`` over target transitions.
+- :mod:`~alignpref.metrics.cosine`: cosine similarity of parameter vectors.
+"""
+
+from alignpref.metrics.base import AlignmentMetric
+from alignpref.metrics.cosine import CosineAlignment, cosine_matrix
+from alignpref.metrics.epic import (
+    EPICAlignment,
+    LinearTransitionReward,
+    NextStateReward,
+    Transitions,
+    canonically_shaped_rewards,
+    epic_distance_matrix,
+)
+from alignpref.metrics.loglikelihood import LogLikelihoodAlignment, loglikelihood_matrix
+from alignpref.metrics.rho import RhoAlignment, rho_matrix, rho_projection
+from alignpref.metrics.target import METRIC_NAMES, TargetDomain, build_metric, canonical_metric_name
+
+__all__ = [
+    "METRIC_NAMES",
+    "AlignmentMetric",
+    "CosineAlignment",
+    "EPICAlignment",
+    "LinearTransitionReward",
+    "LogLikelihoodAlignment",
+    "NextStateReward",
+    "RhoAlignment",
+    "TargetDomain",
+    "Transitions",
+    "build_metric",
+    "canonical_metric_name",
+    "canonically_shaped_rewards",
+    "cosine_matrix",
+    "epic_distance_matrix",
+    "loglikelihood_matrix",
+    "rho_matrix",
+    "rho_projection",
+]

@@ -1,0 +1,43 @@
+"""The alignment-metric contract: ``f(R_w, R_w')``, larger means more aligned."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref._validation import as_float_array
+from alignpref.rewards import RewardFamily
+
+FloatArray = NDArray[np.float64]
+
+
+class AlignmentMetric(ABC):
+    """An alignment metric between rewards of one family, evaluated on target-domain data.
+
+    Subclasses implement :meth:`matrix`; :meth:`evaluate` (posterior samples
+    against the true parameters) and :meth:`expected` follow from it.
+    """
+
+    name: str = "metric"
+    reward: RewardFamily | None = None
+
+    @abstractmethod
+    def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
+        """``F[i, j] = f(R_{a_i}, R_{b_j})`` of shape ``(Ma, Mb)`` for ``params_a (Ma, p)``, ``params_b (Mb, p)``."""
+
+    def evaluate(self, params: Any, true_params: Any) -> FloatArray:
+        """``f(R_{w_i}, R_true)`` for each sample: ``(M,)``, ``params (M, p)``, ``true_params (p,)``."""
+        samples = self._params(params, "params")
+        truth = self._params(true_params, "true_params")
+        return self.matrix(samples, truth[:1])[:, 0]
+
+    def expected(self, params: Any, weights: Any, true_params: Any) -> float:
+        """Posterior expectation ``sum_i weights_i f(R_{w_i}, R_true)``."""
+        return float(np.asarray(weights, dtype=np.float64) @ self.evaluate(params, true_params))
+
+    def _params(self, params: Any, name: str) -> FloatArray:
+        array = as_float_array(params, name, ndim=(1, 2), min_size=1)
+        return array[None, :] if array.ndim == 1 else array

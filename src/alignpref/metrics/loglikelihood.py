@@ -1,0 +1,92 @@
+"""The log-likelihood alignment ``f^LL`` (the paper's pi^LL metric).
+
+``g(w, w') = sum_{Q in Qset} log P(q = argmax_{xi in Q} R_{w'}(xi) | Q, R_w)`` and
+``f^LL(w, w') = g(w, w') + g(w', w)``, with ``Qset`` a query set from the
+*target* (deployment) domain. For whole batches, ``g`` is one matrix product:
+the log-probabilities ``(Ma, |Qset| k)`` of every answer under ``a`` times the
+one-hot ``(|Qset| k, Mb)`` of the answers ``b`` prefers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import log_softmax
+
+from alignpref._validation import as_float_array, as_queries, positive_scalar
+from alignpref.errors import InvalidInputError
+from alignpref.metrics.base import AlignmentMetric
+from alignpref.rewards import RewardFamily
+
+FloatArray = NDArray[np.float64]
+
+#: Entries of the per-chunk (samples x query answers) blocks: bounds memory for large query sets.
+_BLOCK_ENTRIES = 4_000_000
+
+
+def loglikelihood_matrix(rewards_a: Any, rewards_b: Any, queries: Any, beta: float) -> FloatArray:
+    """``f^LL`` between two batches of rewards on the target items.
+
+    Args:
+        rewards_a: ``(Ma, n_items)`` rewards of the target items under batch a.
+        rewards_b: ``(Mb, n_items)`` rewards of the same items under batch b.
+        queries: ``(n_queries, k)`` target query set, indices into the items.
+        beta: rationality coefficient of the response model.
+
+    Returns:
+        ``(Ma, Mb)``: ``F[i, j] = g(a_i, b_j) + g(b_j, a_i)`` (<= 0; ties in the
+        preferred answer go to the first item of the query).
+    """
+    a = as_float_array(rewards_a, "rewards_a", ndim=2, min_size=1)
+    b = as_float_array(rewards_b, "rewards_b", ndim=2, min_size=1)
+    if a.shape[1] != b.shape[1]:
+        raise InvalidInputError("rewards_b", f"expected {a.shape[1]} items like rewards_a, got {b.shape[1]}")
+    checked = as_queries(queries, "queries", n_items=a.shape[1])
+    beta = positive_scalar(beta, "beta")
+    return _loglikelihood_matrix(a, b, checked, beta)
+
+
+def _loglikelihood_matrix(a: FloatArray, b: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
+    n_queries, k = queries.shape
+    chunk = max(1, _BLOCK_ENTRIES // (max(a.shape[0], b.shape[0]) * k))
+    total = np.zeros((a.shape[0], b.shape[0]))
+    for start in range(0, n_queries, chunk):
+        block = queries[start : start + chunk]
+        total += _g(a, b, block, beta) + _g(b, a, block, beta).T
+    return total
+
+
+def _g(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
+    """``g[i, j] = sum_Q log P(argmax_Q R_chooser_j | Q, R_scorer_i)``, shape ``(M_scorer, M_chooser)``."""
+    log_p = log_softmax(beta * scorer[:, queries], axis=2).reshape(scorer.shape[0], -1)
+    preferred = np.argmax(chooser[:, queries], axis=2)  # (M_chooser, n_queries)
+    one_hot = np.zeros((chooser.shape[0], *queries.shape))
+    np.put_along_axis(one_hot, preferred[:, :, None], 1.0, axis=2)
+    one_hot = one_hot.reshape(chooser.shape[0], -1)
+    return log_p @ one_hot.T
+
+
+class LogLikelihoodAlignment(AlignmentMetric):
+    """``f^LL`` on a target query set.
+
+    Args:
+        reward: the reward family.
+        items: target-domain items (first axis = item).
+        queries: ``(n_queries, k)`` target query set over ``items``.
+        beta: rationality coefficient (the human model's).
+    """
+
+    name = "loglikelihood"
+
+    def __init__(self, reward: RewardFamily, items: Any, queries: Any, beta: float) -> None:
+        self.reward = reward
+        self.items = reward.check_items(items, "items")
+        self.queries = as_queries(queries, "queries", n_items=len(self.items))
+        self.beta = positive_scalar(beta, "beta")
+
+    def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
+        rewards_a = self.reward(params_a, self.items)
+        rewards_b = rewards_a if params_b is params_a else self.reward(params_b, self.items)
+        return _loglikelihood_matrix(rewards_a, rewards_b, self.queries, self.beta)

@@ -1,0 +1,353 @@
+"""The posterior ``p(w | D) ∝ p(w) prod_k P(q_k | Q_k, R_w)``, as weighted samples.
+
+:class:`PreferenceLikelihood` is the product of the Boltzmann answer
+probabilities of a data set. :class:`SMCPosterior` tracks the posterior with
+sequential Monte Carlo (adaptive tempered SMC with resample-move):
+
+1. After an answer, every particle is reweighted by the new answer's
+   likelihood. If that would drop the effective sample size (ESS) below
+   ``ess_threshold * M``, the answer is brought in gradually: the largest
+   tempering step whose conditional ESS stays at the threshold is applied
+   (found by bisection), then the particles are resampled (systematic
+   resampling) and rejuvenated, until the whole answer is absorbed.
+2. Rejuvenation runs ``n_moves`` vectorized random-walk Metropolis steps on all
+   particles at once, targeting the current tempered posterior. Proposals come
+   from the prior (:meth:`~alignpref.priors.Prior.propose`), so they stay on its
+   support (the unit sphere, the box); their scale follows the particle
+   cloud's spread and is adapted towards ``target_acceptance``.
+
+Why SMC: the posterior is updated after each answer without restarting, the
+work is vectorized over particles, the importance weights give an honest ESS,
+and tempering keeps it robust to sharp answers (large beta). A restarted
+single-chain Metropolis-Hastings (the paper's code, via APReL) loses most of
+its acceptance after a few dozen answers; see ``benchmarks/``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import log_softmax
+
+from alignpref._validation import (
+    RandomState,
+    as_float_array,
+    as_generator,
+    as_index_array,
+    fraction,
+    positive_int,
+)
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.priors import Prior
+from alignpref.rewards import RewardFamily
+
+FloatArray = NDArray[np.float64]
+LogLikelihood = Callable[[FloatArray], FloatArray]
+
+
+@dataclass(frozen=True)
+class Belief:
+    """A weighted sample approximation of the posterior.
+
+    Attributes:
+        samples: ``(M, p)`` parameter samples.
+        weights: ``(M,)`` normalized importance weights (sum to 1).
+        log_density: ``(M,)`` unnormalized log posterior density of each sample
+            (log prior + log likelihood of all answers).
+    """
+
+    samples: FloatArray
+    weights: FloatArray
+    log_density: FloatArray
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.samples.shape[0])
+
+    def mean(self) -> FloatArray:
+        """Posterior mean ``(p,)``."""
+        return self.weights @ self.samples
+
+    def covariance(self) -> FloatArray:
+        """Posterior covariance ``(p, p)``."""
+        centred = self.samples - self.mean()
+        return (centred * self.weights[:, None]).T @ centred
+
+
+class PreferenceLikelihood:
+    """``log prod_k P(q_k | Q_k, R_w)`` for a data set of answered queries.
+
+    Args:
+        reward: the reward family.
+        items: the items the queries index (first axis = item).
+        queries: ``(K, k)`` item indices of the answered queries.
+        answers: ``(K,)`` position (0..k-1) of the chosen item inside each query.
+        beta: rationality coefficient.
+    """
+
+    def __init__(self, reward: RewardFamily, items: Any, queries: Any, answers: Any, beta: float) -> None:
+        self.reward = reward
+        self.items = items
+        self.queries = as_index_array(queries, "queries", n_items=len(items), ndim=2)
+        self.answers = as_index_array(answers, "answers", n_items=max(self.queries.shape[1], 1), ndim=1)
+        if self.answers.shape[0] != self.queries.shape[0]:
+            raise InvalidInputError("answers", f"expected {self.queries.shape[0]} answers, got {self.answers.shape[0]}")
+        self.beta = beta
+        # Only the items that occur in the data are ever evaluated.
+        self._used, inverse = np.unique(self.queries, return_inverse=True)
+        self._local_queries = inverse.reshape(self.queries.shape)
+        self._used_items = items[self._used] if len(self._used) else items[:0]
+
+    def __call__(self, params: FloatArray) -> FloatArray:
+        """Log-likelihood ``(M,)`` of the data under each row of ``params (M, p)``."""
+        if self.queries.shape[0] == 0:
+            return np.zeros(params.shape[0])
+        rewards = self.reward(params, self._used_items)  # (M, n_used)
+        log_p = log_softmax(self.beta * rewards[:, self._local_queries], axis=2)  # (M, K, k)
+        chosen = np.take_along_axis(log_p, self.answers[None, :, None], axis=2)[:, :, 0]
+        return chosen.sum(axis=1)
+
+
+class SMCPosterior:
+    """Sequential Monte Carlo posterior over reward parameters.
+
+    Constructor arguments are settings only; :meth:`initialize` draws the
+    particles and sets the fitted attributes (trailing underscore).
+
+    Args:
+        prior: the prior ``p(w)``.
+        n_samples: number of particles ``M``.
+        ess_threshold: resample when the ESS falls below this fraction of ``M``.
+        n_moves: Metropolis steps per rejuvenation.
+        target_acceptance: acceptance rate the random-walk scale is adapted to.
+        max_stages: limit on tempering stages for one update (guards against a
+            likelihood so sharp that tempering cannot make progress).
+        random_state: seed or generator; the same seed gives the same samples.
+
+    Attributes:
+        samples_: ``(M, p)`` particles.
+        log_weights_: ``(M,)`` normalized log importance weights.
+        log_prior_: ``(M,)`` log prior density of each particle.
+        log_likelihood_: ``(M,)`` log-likelihood of all data for each particle.
+        effective_sample_size_: ``1 / sum(weights^2)``.
+        acceptance_rate_: mean Metropolis acceptance of the last rejuvenation (``nan`` before any).
+        n_resamples_: number of resample-move rounds so far.
+    """
+
+    def __init__(
+        self,
+        prior: Prior,
+        n_samples: int = 1000,
+        *,
+        ess_threshold: float = 0.5,
+        n_moves: int = 10,
+        target_acceptance: float = 0.3,
+        max_stages: int = 200,
+        random_state: RandomState = None,
+    ) -> None:
+        if not isinstance(prior, Prior):
+            raise InvalidInputError("prior", f"expected an alignpref Prior, got {type(prior).__name__}")
+        self.prior = prior
+        self.n_samples = positive_int(n_samples, "n_samples", minimum=2)
+        self.ess_threshold = fraction(ess_threshold, "ess_threshold", open_interval=False, low=0.0, high=1.0)
+        self.n_moves = positive_int(n_moves, "n_moves", minimum=0)
+        self.target_acceptance = fraction(target_acceptance, "target_acceptance")
+        self.max_stages = positive_int(max_stages, "max_stages")
+        self.random_state = random_state
+
+    # ------------------------------------------------------------------ state
+    def initialize(self) -> SMCPosterior:
+        """Draw ``M`` particles from the prior (all data forgotten)."""
+        self.rng_ = as_generator(self.random_state)
+        samples = as_float_array(self.prior.sample(self.n_samples, self.rng_), "prior samples", ndim=2)
+        self.samples_ = samples
+        self.log_prior_ = self.prior.log_density(samples)
+        if not np.isfinite(self.log_prior_).all():
+            raise InvalidInputError("prior", "its sampler returned points outside its own support")
+        self.log_likelihood_ = np.zeros(self.n_samples)
+        self.log_weights_ = np.full(self.n_samples, -np.log(self.n_samples))
+        self.step_factor_ = 2.38 / np.sqrt(self.prior.dimension)
+        self.acceptance_rate_ = float("nan")
+        self.n_resamples_ = 0
+        self._log_likelihood: LogLikelihood | None = None
+        return self
+
+    def _check_initialized(self) -> None:
+        if not hasattr(self, "samples_"):
+            raise StateError("the posterior has no particles yet: call initialize() first")
+
+    @property
+    def weights_(self) -> FloatArray:
+        """Normalized importance weights ``(M,)``."""
+        self._check_initialized()
+        return np.exp(self.log_weights_)
+
+    @property
+    def effective_sample_size_(self) -> float:
+        self._check_initialized()
+        return _ess(self.log_weights_)
+
+    def belief(self) -> Belief:
+        """The current weighted samples."""
+        self._check_initialized()
+        return Belief(self.samples_, self.weights_, self.log_prior_ + self.log_likelihood_)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly where this posterior stands (arrays and plain values)."""
+        self._check_initialized()
+        return {
+            "samples": self.samples_.copy(),
+            "log_weights": self.log_weights_.copy(),
+            "log_prior": self.log_prior_.copy(),
+            "log_likelihood": self.log_likelihood_.copy(),
+            "step_factor": float(self.step_factor_),
+            "acceptance_rate": float(self.acceptance_rate_),
+            "n_resamples": int(self.n_resamples_),
+            "rng_state": self.rng_.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict[str, Any], log_likelihood: LogLikelihood | None) -> SMCPosterior:
+        """Restore a :meth:`state_dict`; ``log_likelihood`` is the data's likelihood it was conditioned on."""
+        samples = as_float_array(state["samples"], "state['samples']", ndim=2)
+        if samples.shape != (self.n_samples, self.prior.dimension):
+            raise StateError(
+                f"saved particles have shape {samples.shape}, this posterior expects {(self.n_samples, self.prior.dimension)}"
+            )
+        self.rng_ = as_generator(self.random_state)
+        self.rng_.bit_generator.state = state["rng_state"]
+        self.samples_ = samples
+        self.log_weights_ = as_float_array(state["log_weights"], "state['log_weights']", ndim=1, finite=False)
+        self.log_prior_ = as_float_array(state["log_prior"], "state['log_prior']", ndim=1)
+        self.log_likelihood_ = as_float_array(state["log_likelihood"], "state['log_likelihood']", ndim=1)
+        self.step_factor_ = float(state["step_factor"])
+        self.acceptance_rate_ = float(state["acceptance_rate"])
+        self.n_resamples_ = int(state["n_resamples"])
+        self._log_likelihood = log_likelihood
+        return self
+
+    # ----------------------------------------------------------------- update
+    def update(self, log_likelihood: LogLikelihood) -> SMCPosterior:
+        """Condition on new data.
+
+        Args:
+            log_likelihood: ``f(params (n, p)) -> (n,)``, the log-likelihood of
+                *all* data so far (the previous data plus the new answers).
+        """
+        self._check_initialized()
+        previous = self._log_likelihood
+        new_ll = np.asarray(log_likelihood(self.samples_), dtype=np.float64)
+        old_ll = self.log_likelihood_
+        temperature = 0.0
+        for _ in range(self.max_stages):
+            increment = new_ll - old_ll
+            step = self._tempering_step(increment, 1.0 - temperature)
+            self.log_weights_ = _normalize_log(self.log_weights_ + step * increment)
+            temperature = 1.0 if step >= 1.0 - temperature else temperature + step
+            if _ess(self.log_weights_) < self.ess_threshold * self.n_samples:
+                ancestors = self._resample()
+                old_ll, new_ll = old_ll[ancestors], new_ll[ancestors]
+                old_ll, new_ll = self._move(previous, log_likelihood, temperature, old_ll, new_ll)
+            if temperature >= 1.0:
+                break
+        else:
+            raise StateError(
+                f"the new data could not be absorbed in {self.max_stages} tempering stages; "
+                "the likelihood is too sharp for this number of particles"
+            )
+        self.log_likelihood_ = new_ll
+        self._log_likelihood = log_likelihood
+        return self
+
+    def _tempering_step(self, increment: FloatArray, remaining: float) -> float:
+        """Largest step in ``(0, remaining]`` whose conditional ESS stays >= threshold * M."""
+        threshold = self.ess_threshold * self.n_samples
+        if _conditional_ess(self.log_weights_, remaining * increment) >= threshold:
+            return remaining
+        low, high = 0.0, remaining
+        for _ in range(60):
+            middle = 0.5 * (low + high)
+            if _conditional_ess(self.log_weights_, middle * increment) >= threshold:
+                low = middle
+            else:
+                high = middle
+        return max(low, remaining * 1e-12)
+
+    def _resample(self) -> NDArray[np.intp]:
+        """Systematic resampling; afterwards all weights are equal. Returns the ancestor indices ``(M,)``."""
+        cumulative = np.cumsum(np.exp(self.log_weights_))
+        positions = (self.rng_.random() + np.arange(self.n_samples)) / self.n_samples
+        ancestors = np.minimum(np.searchsorted(cumulative, positions * cumulative[-1]), self.n_samples - 1)
+        self.samples_ = self.samples_[ancestors]
+        self.log_prior_ = self.log_prior_[ancestors]
+        self.log_weights_ = np.full(self.n_samples, -np.log(self.n_samples))
+        self.n_resamples_ += 1
+        return ancestors
+
+    def _move(
+        self,
+        previous: LogLikelihood | None,
+        current: LogLikelihood,
+        temperature: float,
+        old_ll: FloatArray,
+        new_ll: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Random-walk Metropolis on all particles, targeting prior * exp((1-t) old + t new)."""
+        tempered = temperature < 1.0
+
+        def target(old: FloatArray, new: FloatArray) -> FloatArray:
+            return (1.0 - temperature) * old + temperature * new if tempered else new
+
+        scale = self.prior.proposal_scale(self.samples_)
+        accepted_total = 0
+        for _ in range(self.n_moves):
+            proposal = self.prior.propose(self.samples_, self.step_factor_ * scale, self.rng_)
+            proposal_prior = self.prior.log_density(proposal)
+            inside = np.isfinite(proposal_prior)
+            proposal_old = np.full(self.n_samples, -np.inf)
+            proposal_new = np.full(self.n_samples, -np.inf)
+            if inside.any():
+                proposal_new[inside] = current(proposal[inside])
+                if tempered:
+                    proposal_old[inside] = previous(proposal[inside]) if previous is not None else 0.0
+            log_ratio = (proposal_prior + target(proposal_old, proposal_new)) - (self.log_prior_ + target(old_ll, new_ll))
+            accept = np.log(self.rng_.random(self.n_samples)) < log_ratio
+            self.samples_ = np.where(accept[:, None], proposal, self.samples_)
+            self.log_prior_ = np.where(accept, proposal_prior, self.log_prior_)
+            new_ll = np.where(accept, proposal_new, new_ll)
+            if tempered:
+                old_ll = np.where(accept, proposal_old, old_ll)
+            rate = float(accept.mean())
+            accepted_total += int(accept.sum())
+            # Robbins-Monro style adaptation of the scale from the population's acceptance.
+            self.step_factor_ = float(np.clip(self.step_factor_ * np.exp(rate - self.target_acceptance), 1e-6, 1e3))
+        if self.n_moves:
+            self.acceptance_rate_ = accepted_total / (self.n_moves * self.n_samples)
+        return old_ll, new_ll
+
+
+def logsumexp(values: FloatArray) -> float:
+    """``log(sum(exp(values)))`` of a 1-D array, stable (plain numpy: called often on small arrays)."""
+    top = values.max()
+    if not np.isfinite(top):
+        return float(top)
+    return float(top + np.log(np.exp(values - top).sum()))
+
+
+def _normalize_log(log_weights: FloatArray) -> FloatArray:
+    return log_weights - logsumexp(log_weights)
+
+
+def _ess(log_weights: FloatArray) -> float:
+    normalized = _normalize_log(log_weights)
+    return float(np.exp(-logsumexp(2.0 * normalized)))
+
+
+def _conditional_ess(log_weights: FloatArray, log_increment: FloatArray) -> float:
+    """Conditional ESS of Zhou, Johansen & Aston (2016): ``M (sum W w)^2 / sum W w^2``."""
+    normalized = _normalize_log(log_weights)
+    n = log_weights.shape[0]
+    return float(n * np.exp(2.0 * logsumexp(normalized + log_increment) - logsumexp(normalized + 2.0 * log_increment)))

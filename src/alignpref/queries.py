@@ -1,0 +1,117 @@
+"""Candidate queries: which sets of ``k`` items the learner may ask about.
+
+A query is a row of ``k`` distinct item indices into a pool; a candidate set
+is an ``(N, k)`` integer array of them, items in increasing order within a row.
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from math import comb
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref._validation import RandomState, as_generator, as_index_array, positive_int
+from alignpref.errors import InvalidInputError
+
+IndexArray = NDArray[np.intp]
+
+
+def all_queries(n_items: int, k: int = 2) -> IndexArray:
+    """Every k-subset of ``range(n_items)``: ``(comb(n_items, k), k)``, rows in lexicographic order."""
+    n_items = positive_int(n_items, "n_items")
+    k = positive_int(k, "k", minimum=2)
+    if k > n_items:
+        raise InvalidInputError("k", f"a query of {k} items needs at least {k} items in the pool, got {n_items}")
+    if k == 2:
+        first, second = np.triu_indices(n_items, k=1)
+        return np.stack([first, second], axis=1).astype(np.intp)
+    return np.array(list(combinations(range(n_items), k)), dtype=np.intp).reshape(-1, k)
+
+
+def grouped_queries(groups: Any, k: int = 2) -> IndexArray:
+    """Every k-subset of items that share a group (for example comments of the same post).
+
+    Args:
+        groups: ``(n_items,)`` group label of each item; groups with fewer than
+            ``k`` items contribute no query.
+        k: items per query.
+
+    Returns:
+        ``(N, k)`` item indices, grouped by label, lexicographic within a group.
+    """
+    labels = np.asarray(groups)
+    if labels.ndim != 1 or labels.shape[0] == 0:
+        raise InvalidInputError("groups", f"expected a non-empty 1-D array of group labels, got shape {labels.shape}")
+    k = positive_int(k, "k", minimum=2)
+    _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
+    order = np.argsort(inverse, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    blocks = []
+    for size in np.unique(counts[counts >= k]):
+        # All groups of one size at once: their members as rows, then the same subsets of columns.
+        members = np.stack([order[starts[g] : starts[g] + size] for g in np.flatnonzero(counts == size)])
+        subsets = all_queries(int(size), k)
+        blocks.append(members[:, subsets].reshape(-1, k))
+    if not blocks:
+        raise InvalidInputError("groups", f"no group has {k} or more items, so there is no candidate query")
+    queries = np.concatenate(blocks)
+    return queries[np.lexsort((queries[:, 1], inverse[queries[:, 0]]))]
+
+
+def subsample_queries(queries: Any, max_queries: int, random_state: RandomState = None) -> IndexArray:
+    """At most ``max_queries`` rows of ``queries``, drawn without replacement (order kept)."""
+    checked = as_index_array(queries, "queries", ndim=2)
+    max_queries = positive_int(max_queries, "max_queries")
+    rng = as_generator(random_state)
+    if checked.shape[0] <= max_queries:
+        return checked
+    keep = np.sort(rng.choice(checked.shape[0], size=max_queries, replace=False))
+    return checked[keep]
+
+
+def candidate_queries(
+    n_items: int,
+    k: int = 2,
+    *,
+    groups: Any = None,
+    max_queries: int | None = None,
+    random_state: RandomState = None,
+) -> IndexArray:
+    """The candidate set: all k-subsets (optionally only within groups), subsampled if too many.
+
+    Args:
+        n_items: pool size.
+        k: items per query.
+        groups: optional ``(n_items,)`` labels; only items with equal labels are asked together.
+        max_queries: keep a seeded random subset of at most this many candidates.
+        random_state: seed or generator for the subsample.
+
+    Returns:
+        ``(N, k)`` item indices.
+    """
+    if groups is None:
+        if max_queries is not None and comb(positive_int(n_items, "n_items"), positive_int(k, "k", minimum=2)) > 50 * max_queries:
+            return _random_distinct_subsets(n_items, k, max_queries, as_generator(random_state))
+        queries = all_queries(n_items, k)
+    else:
+        if np.shape(groups) != (n_items,):
+            raise InvalidInputError("groups", f"expected one label per item, shape ({n_items},), got {np.shape(groups)}")
+        queries = grouped_queries(groups, k)
+    return queries if max_queries is None else subsample_queries(queries, max_queries, random_state)
+
+
+def _random_distinct_subsets(n_items: int, k: int, count: int, rng: np.random.Generator) -> IndexArray:
+    """``count`` distinct random k-subsets, for pools whose full candidate set would be huge.
+
+    Only called when the full set has more than 50 * count subsets, so rows
+    with repeated items or repeated rows are rare and simply drawn again.
+    """
+    found = np.empty((0, k), dtype=np.intp)
+    while found.shape[0] < count:
+        draws = np.sort(rng.integers(0, n_items, size=(2 * count, k)), axis=1)
+        draws = draws[(np.diff(draws, axis=1) > 0).all(axis=1)]
+        found = np.unique(np.concatenate([found, draws]), axis=0)
+    return found[np.sort(rng.choice(found.shape[0], size=count, replace=False))]

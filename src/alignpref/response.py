@@ -1,0 +1,195 @@
+"""The human response model: Boltzmann-rational choice among the items of a query.
+
+``P(q = xi | Q, R) = exp(beta R(xi)) / sum_{xi' in Q} exp(beta R(xi'))`` (the
+paper's human response model). Everything is computed as a log-softmax, so
+rewards of any magnitude give neither overflow nor NaN.
+
+Shapes: ``M`` reward samples (parameter vectors), ``n_items`` items
+(trajectories), ``N`` queries of ``k`` items each.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import log_softmax
+
+from alignpref._validation import (
+    RandomState,
+    as_float_array,
+    as_generator,
+    as_queries,
+    fraction,
+    positive_scalar,
+)
+from alignpref.errors import InvalidInputError
+
+FloatArray = NDArray[np.float64]
+IndexArray = NDArray[np.intp]
+
+
+def _reward_matrix(rewards: Any, name: str = "rewards") -> FloatArray:
+    array = as_float_array(rewards, name, ndim=(1, 2))
+    return array[None, :] if array.ndim == 1 else array
+
+
+def query_log_probabilities(item_major_rewards: FloatArray, queries: IndexArray, beta: float) -> FloatArray:
+    """Log choice probabilities without input checks (the hot path).
+
+    Args:
+        item_major_rewards: ``(n_items, M)`` rewards, item-major (the transpose
+            of the public ``(M, n_items)`` layout) so the gather is contiguous.
+        queries: ``(N, k)`` item indices.
+        beta: rationality coefficient, > 0.
+
+    Returns:
+        ``(N, k, M)`` array, ``[n, a, i] = log P(answer a | query n, sample i)``.
+    """
+    if queries.shape[1] == 2:
+        # Pairwise: log P(first) = min(m, 0) - log1p(exp(-|m|)) with m = beta (r_0 - r_1); stable for any m.
+        margin = beta * (item_major_rewards[queries[:, 0]] - item_major_rewards[queries[:, 1]])  # (N, M)
+        softplus = np.log1p(np.exp(-np.abs(margin)))
+        out = np.empty((queries.shape[0], 2, margin.shape[1]))
+        np.subtract(np.minimum(margin, 0.0), softplus, out=out[:, 0])
+        np.subtract(np.minimum(-margin, 0.0), softplus, out=out[:, 1])
+        return out
+    return log_softmax(beta * item_major_rewards[queries], axis=1)
+
+
+def choice_log_probabilities(rewards: Any, queries: Any, beta: float) -> FloatArray:
+    """Log-probabilities of every answer of every query under every reward sample.
+
+    Args:
+        rewards: ``(M, n_items)`` rewards (a 1-D ``(n_items,)`` array is one sample).
+        queries: ``(N, k)`` integer item indices, ``k >= 2`` distinct items per query.
+        beta: rationality coefficient, > 0.
+
+    Returns:
+        ``(N, k, M)`` array of log-probabilities; each ``[n, :, i]`` log-sums to 0.
+    """
+    matrix = _reward_matrix(rewards)
+    beta = positive_scalar(beta, "beta")
+    checked = as_queries(queries, "queries", n_items=matrix.shape[1])
+    return query_log_probabilities(np.ascontiguousarray(matrix.T), checked, beta)
+
+
+def choice_probabilities(rewards: Any, queries: Any, beta: float) -> FloatArray:
+    """Probabilities of every answer of every query under every reward sample.
+
+    Args:
+        rewards: ``(M, n_items)`` rewards (a 1-D ``(n_items,)`` array is one sample).
+        queries: ``(N, k)`` integer item indices, ``k >= 2`` distinct items per query.
+        beta: rationality coefficient, > 0.
+
+    Returns:
+        ``P`` of shape ``(N, k, M)``: ``P[n, a, i] = P(answer queries[n, a] | query n, sample i)``.
+    """
+    return np.exp(choice_log_probabilities(rewards, queries, beta))
+
+
+def agreement(true_rewards: Any, queries: Any, beta: float) -> float:
+    """Expected fraction of Boltzmann answers that pick the item the true reward ranks first.
+
+    Args:
+        true_rewards: ``(n_items,)`` rewards under the true reward.
+        queries: ``(N, k)`` item indices.
+        beta: rationality coefficient, > 0.
+    """
+    rewards = as_float_array(true_rewards, "true_rewards", ndim=1)
+    checked = as_queries(queries, "queries", n_items=rewards.shape[0])
+    return _agreement(rewards, checked, positive_scalar(beta, "beta"))
+
+
+def _agreement(rewards: FloatArray, queries: IndexArray, beta: float) -> float:
+    log_p = log_softmax(beta * rewards[queries], axis=1)  # (N, k)
+    best = np.argmax(rewards[queries], axis=1)
+    return float(np.exp(log_p[np.arange(len(queries)), best]).mean())
+
+
+def calibrate_beta(
+    true_rewards: Any,
+    queries: Any,
+    target: float = 0.95,
+    *,
+    tolerance: float = 1e-4,
+    max_iterations: int = 200,
+) -> float:
+    """Find the beta at which a fraction ``target`` of answers agree with the true reward.
+
+    The expected agreement (mean over queries of the probability of the answer
+    the true reward prefers) increases monotonically with beta, from ``1/k``
+    at beta -> 0 to 1 as beta -> infinity (for queries without ties), so it is
+    solved by bisection on ``log(beta)``.
+
+    Args:
+        true_rewards: ``(n_items,)`` rewards of the items under the true reward.
+        queries: ``(N, k)`` item indices of the queries to calibrate on.
+        target: wanted agreement, strictly between the chance level and the
+            largest agreement reachable (ties cap it below 1).
+        tolerance: absolute tolerance on the agreement.
+        max_iterations: bisection steps before giving up.
+
+    Returns:
+        beta > 0 with ``|agreement(beta) - target| <= tolerance``.
+    """
+    rewards = as_float_array(true_rewards, "true_rewards", ndim=1)
+    checked = as_queries(queries, "queries", n_items=rewards.shape[0])
+    target = fraction(target, "target")
+    chance = float(np.mean(1.0 / checked.shape[1]))
+    values = rewards[checked]
+    n_best = (values == values.max(axis=1, keepdims=True)).sum(axis=1)
+    ceiling = float(np.mean(1.0 / n_best))
+    if not chance < target < ceiling:
+        raise InvalidInputError(
+            "target",
+            f"agreement {target!r} is not reachable: it must lie strictly between chance {chance:.4f} "
+            f"and the ceiling {ceiling:.4f} set by tied rewards",
+        )
+    low, high = -30.0, 30.0  # bracket in log(beta)
+    if _agreement(rewards, checked, np.exp(high)) < target:
+        raise InvalidInputError("target", f"agreement {target!r} needs beta > exp(30); rewards are nearly tied")
+    for _ in range(max_iterations):
+        middle = 0.5 * (low + high)
+        value = _agreement(rewards, checked, np.exp(middle))
+        if abs(value - target) <= tolerance:
+            return float(np.exp(middle))
+        if value < target:
+            low = middle
+        else:
+            high = middle
+    return float(np.exp(0.5 * (low + high)))
+
+
+class SimulatedHuman:
+    """A Boltzmann-rational person who answers with a fixed true reward.
+
+    Each answer consumes exactly one uniform draw of the generator, so two
+    humans built from the same seed answer with common random numbers: the
+    comparison of two query policies on one seed is paired.
+
+    Args:
+        true_rewards: ``(n_items,)`` rewards of the pool's items under the true reward.
+        beta: rationality coefficient, > 0.
+        random_state: seed or ``numpy.random.Generator`` driving the answers.
+    """
+
+    def __init__(self, true_rewards: Any, beta: float, random_state: RandomState = None) -> None:
+        self.true_rewards = as_float_array(true_rewards, "true_rewards", ndim=1)
+        self.beta = positive_scalar(beta, "beta")
+        self.random_state = random_state
+        self._rng = as_generator(random_state)
+
+    def answer(self, query: Any) -> int:
+        """Return the chosen item (an index into the pool) for one ``(k,)`` query."""
+        return int(self.answer_all(np.asarray(query)[None, :], name="query")[0])
+
+    def answer_all(self, queries: Any, *, name: str = "queries") -> IndexArray:
+        """Chosen items ``(N,)`` for ``(N, k)`` queries: the same as :meth:`answer` on each in turn."""
+        checked = as_queries(queries, name, n_items=self.true_rewards.shape[0])
+        cumulative = np.cumsum(np.exp(log_softmax(self.beta * self.true_rewards[checked], axis=1)), axis=1)
+        # One uniform draw per answer, so humans sharing a seed share their random stream.
+        draws = self._rng.random(checked.shape[0])[:, None] * cumulative[:, -1:]
+        positions = np.minimum((cumulative <= draws).sum(axis=1), checked.shape[1] - 1)
+        return checked[np.arange(checked.shape[0]), positions]

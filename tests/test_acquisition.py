@@ -1,0 +1,265 @@
+"""Acquisition functions against slow reference computations and exact identities."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import random_probabilities, random_weights
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import alignpref as ap
+from alignpref.acquisition import (
+    ExpectedAlignment,
+    MaxRegret,
+    MutualInformation,
+    QueryContext,
+    RandomAcquisition,
+    VolumeRemoval,
+    expected_alignment,
+    max_regret,
+    mutual_information,
+    volume_removal,
+)
+from alignpref.errors import InvalidInputError
+from alignpref.metrics import LogLikelihoodAlignment, RhoAlignment
+from alignpref.posterior import Belief
+
+
+def greedy_objective_slow(P: np.ndarray, F: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The paper's Eq. greedy_objective: reweight the samples by each answer, average f over pairs."""
+    scores = np.zeros(P.shape[0])
+    for n in range(P.shape[0]):
+        for a in range(P.shape[1]):
+            answer_probability = float(np.sum(weights * P[n, a]))
+            if answer_probability == 0:
+                continue
+            posterior = weights * P[n, a] / answer_probability
+            pair_average = sum(posterior[i] * posterior[j] * F[i, j] for i in range(len(weights)) for j in range(len(weights)))
+            scores[n] += answer_probability * pair_average
+    return scores
+
+
+@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_expected_alignment_equals_the_greedy_objective(rng, k, weighted):
+    n_samples = 12
+    P = random_probabilities(rng, 15, k, n_samples)
+    F = rng.standard_normal((n_samples, n_samples))
+    weights = random_weights(rng, n_samples) if weighted else None
+    reference = greedy_objective_slow(P, F, np.full(n_samples, 1 / n_samples) if weights is None else weights)
+    np.testing.assert_allclose(expected_alignment(P, F, weights), reference, rtol=1e-12, atol=1e-12)
+
+
+def _context(rng, n_items=12, n_samples=40, k=2, weighted=True, beta=1.5):
+    samples = ap.UnitSpherePrior(3).sample(n_samples, rng)
+    items = rng.standard_normal((n_items, 3)) * 2
+    weights = random_weights(rng, n_samples) if weighted else np.full(n_samples, 1 / n_samples)
+    belief = Belief(samples, weights, rng.standard_normal(n_samples))
+    context = QueryContext(ap.all_queries(n_items, k), samples @ items.T, belief, beta, np.random.default_rng(0))
+    return context, items
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_the_pairwise_fast_path_equals_the_general_formula(rng, weighted):
+    context, items = _context(rng, weighted=weighted)
+    metric = RhoAlignment(ap.LinearReward(), items)
+    acquisition = ExpectedAlignment(metric)
+    F = acquisition.alignment_matrix(context)
+    P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    np.testing.assert_allclose(acquisition(context), expected_alignment(P, F, context.belief.weights), rtol=1e-10, atol=1e-12)
+
+
+def test_pairwise_fast_path_is_accurate_for_nearly_certain_answers(rng):
+    context, items = _context(rng, beta=60.0)
+    acquisition = ExpectedAlignment(LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(12)[:20], 60.0))
+    F = acquisition.alignment_matrix(context)
+    P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    reference = greedy_objective_slow(P, F, context.belief.weights)
+    np.testing.assert_allclose(acquisition(context), reference, rtol=1e-9)
+
+
+def test_chunking_does_not_change_scores(rng):
+    context, items = _context(rng)
+    whole = ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))
+    chunked = ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))
+    chunked.max_chunk_entries = 100  # one query per chunk
+    np.testing.assert_allclose(chunked(context), whole(context), rtol=1e-13)
+    mi_whole, mi_chunked = MutualInformation(), MutualInformation()
+    mi_chunked.max_chunk_entries = 100
+    np.testing.assert_allclose(mi_chunked(context), mi_whole(context), rtol=1e-13)
+
+
+def test_generalized_objective_with_log_posterior_is_mutual_information(rng):
+    """Remark 1: f(R_w, .) = log P(w | D_k) turns pi^f into pi^MI (same ranking, constant offset)."""
+    n_hypotheses, k = 9, 2
+    P = random_probabilities(rng, 30, k, n_hypotheses)
+    prior = random_weights(rng, n_hypotheses)  # exact posterior after D_{k-1} on a finite set
+    scores = np.zeros(P.shape[0])
+    for n in range(P.shape[0]):
+        for a in range(k):
+            joint = prior * P[n, a]
+            log_posterior_after = np.log(joint / joint.sum())  # log P(w | D_k), which depends on the answer
+            F = np.repeat(log_posterior_after[:, None], n_hypotheses, axis=1)  # f(R_{w_i}, R_{w_j}) = log P(w_i | D_k)
+            x = prior * P[n, a]  # Eq. final_objective, term of answer a
+            scores[n] += (x @ F @ x) / x.sum()
+    mi = mutual_information(P, prior)
+    prior_entropy = -np.sum(prior * np.log(prior))
+    np.testing.assert_allclose(scores, mi - prior_entropy, atol=1e-12)
+    np.testing.assert_array_equal(np.argsort(scores, kind="stable"), np.argsort(mi, kind="stable"))
+
+
+def test_mutual_information_equals_brute_force_entropies(rng):
+    P = random_probabilities(rng, 20, 3, 15)
+    weights = random_weights(rng, 15)
+    reference = np.empty(20)
+    for n in range(20):
+        joint = P[n] * weights[None, :]  # (k, M): P(answer, w)
+        marginal_answer = joint.sum(axis=1)
+        reference[n] = sum(
+            joint[a, i] * np.log(joint[a, i] / (marginal_answer[a] * weights[i]))
+            for a in range(3)
+            for i in range(15)
+            if joint[a, i] > 0
+        )
+    np.testing.assert_allclose(mutual_information(P, weights), reference, rtol=1e-10, atol=1e-14)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), k=st.integers(2, 4), n_samples=st.integers(1, 30))
+def test_mutual_information_lies_between_zero_and_log_k(seed, k, n_samples):
+    P = random_probabilities(np.random.default_rng(seed), 10, k, n_samples)
+    mi = mutual_information(P)
+    assert (mi >= 0).all() and (mi <= np.log(k) + 1e-12).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), constant=st.floats(-1e3, 1e3), k=st.integers(2, 4))
+def test_a_constant_alignment_scores_that_constant(seed, constant, k):
+    generator = np.random.default_rng(seed)
+    P = random_probabilities(generator, 8, k, 10)
+    np.testing.assert_allclose(expected_alignment(P, np.full((10, 10), constant)), constant, rtol=1e-9, atol=1e-9)
+
+
+def test_an_uninformative_query_has_zero_information(rng):
+    P = np.full((1, 2, 25), 0.5)
+    assert mutual_information(P)[0] == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize(
+    "acquisition",
+    [
+        MutualInformation(),
+        VolumeRemoval(),
+        VolumeRemoval("expected"),
+        MaxRegret(),
+        "rho",
+        "loglikelihood",
+    ],
+    ids=lambda a: a if isinstance(a, str) else a.name,
+)
+def test_scores_do_not_depend_on_the_order_of_items_in_a_query(rng, acquisition):
+    context, items = _context(rng)
+    if acquisition == "rho":
+        acquisition = ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))
+    elif acquisition == "loglikelihood":
+        acquisition = ExpectedAlignment(LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(12)[::3], 1.5))
+    flipped = QueryContext(context.queries[:, ::-1].copy(), context.item_rewards, context.belief, context.beta, context.rng)
+    np.testing.assert_allclose(acquisition(flipped), acquisition(context), rtol=1e-12, atol=1e-12)
+
+
+def test_scores_of_triples_do_not_depend_on_item_order(rng):
+    context, items = _context(rng, n_items=7, k=3)
+    permuted = QueryContext(context.queries[:, [2, 0, 1]].copy(), context.item_rewards, context.belief, context.beta, context.rng)
+    for acquisition in (MutualInformation(), VolumeRemoval(), ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))):
+        np.testing.assert_allclose(acquisition(permuted), acquisition(context), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("variant", ["worst_case", "expected"])
+def test_volume_removal_prefers_uncertain_answers(variant):
+    P = np.array([[[0.5], [0.5]], [[0.95], [0.05]]])
+    scores = volume_removal(P, variant=variant)
+    assert scores[0] > scores[1]
+    expected = {"worst_case": [0.5, 0.05], "expected": [0.5, 1 - 0.95**2 - 0.05**2]}[variant]
+    np.testing.assert_allclose(scores, expected)
+
+
+def max_regret_slow(rewards: np.ndarray, queries: np.ndarray, log_density: np.ndarray) -> np.ndarray:
+    """Loop over sample pairs; favourites within each connected group of items."""
+    n_items = rewards.shape[1]
+    parent = list(range(n_items))
+
+    def find(x):
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
+    for i, j in queries:
+        parent[find(i)] = find(j)
+    used = sorted(set(queries.ravel().tolist()))
+    groups = {}
+    for item in used:
+        groups.setdefault(find(item), []).append(item)
+    index = {tuple(sorted(q)): n for n, q in enumerate(queries.tolist())}
+    scores = np.full(len(queries), -np.inf)
+    for members in groups.values():
+        for a in range(rewards.shape[0]):
+            for b in range(rewards.shape[0]):
+                best_a = members[int(np.argmax(rewards[a, members]))]
+                best_b = members[int(np.argmax(rewards[b, members]))]
+                regret = rewards[a, best_a] - rewards[a, best_b] + rewards[b, best_b] - rewards[b, best_a]
+                key = tuple(sorted((best_a, best_b)))
+                if best_a != best_b and key in index and regret > 0:
+                    value = log_density[a] + log_density[b] + np.log(regret)
+                    scores[index[key]] = max(scores[index[key]], value)
+    return scores
+
+
+@pytest.mark.parametrize("grouped", [False, True])
+def test_max_regret_equals_the_pairwise_definition(rng, grouped):
+    n_items, n_samples = 14, 25
+    rewards = rng.standard_normal((n_samples, n_items))
+    log_density = -50.0 * rng.random(n_samples)  # large magnitudes: exp() of these would underflow products
+    queries = ap.grouped_queries(np.arange(n_items) // 4) if grouped else ap.all_queries(n_items)
+    np.testing.assert_allclose(max_regret(rewards, queries, log_density), max_regret_slow(rewards, queries, log_density))
+
+
+def test_max_regret_asks_the_favourites_of_two_disagreeing_samples():
+    # Two samples: one prefers item 0, the other item 2; item 1 is nobody's favourite.
+    rewards = np.array([[3.0, 1.0, 0.0], [0.0, 1.0, 3.0]])
+    scores = max_regret(rewards, ap.all_queries(3), np.zeros(2))
+    assert np.argmax(scores) == 1  # the pair (0, 2)
+    assert np.isneginf(scores[[0, 2]]).all()
+
+
+def test_random_acquisition_is_reproducible_and_uniform(rng):
+    context, _ = _context(rng)
+    first = RandomAcquisition()(QueryContext(context.queries, context.item_rewards, context.belief, 1.0, np.random.default_rng(5)))
+    second = RandomAcquisition()(QueryContext(context.queries, context.item_rewards, context.belief, 1.0, np.random.default_rng(5)))
+    np.testing.assert_array_equal(first, second)
+    assert 0.4 < first.mean() < 0.6
+
+
+@pytest.mark.parametrize(
+    ("call", "argument"),
+    [
+        (lambda: mutual_information(np.ones((3, 2))), "P"),
+        (lambda: mutual_information(np.full((3, 1, 4), 1.0)), "P"),
+        (lambda: mutual_information(np.empty((0, 2, 4))), "P"),
+        (lambda: mutual_information(np.full((3, 2, 4), 0.7)), "P"),
+        (lambda: mutual_information(np.full((3, 2, 4), np.nan)), "P"),
+        (lambda: mutual_information(np.full((3, 2, 4), 0.5), weights=np.ones(3) / 3), "weights"),
+        (lambda: mutual_information(np.full((3, 2, 4), 0.5), weights=np.ones(4)), "weights"),
+        (lambda: mutual_information(np.full((3, 2, 4), 0.5), weights=np.array([2.0, -1.0, 0.0, 0.0])), "weights"),
+        (lambda: expected_alignment(np.full((3, 2, 4), 0.5), np.ones((3, 3))), "F"),
+        (lambda: expected_alignment(np.full((3, 2, 4), 0.5), np.full((4, 4), np.inf)), "F"),
+        (lambda: volume_removal(np.full((3, 2, 4), 0.5), variant="largest"), "variant"),
+        (lambda: max_regret(np.ones((2, 4)), [[0, 1, 2]], np.zeros(2)), "queries"),
+        (lambda: max_regret(np.ones((2, 4)), [[0, 1]], np.zeros(3)), "log_density"),
+        (lambda: max_regret(np.ones((2, 4)), [[0, 9]], np.zeros(2)), "queries"),
+    ],
+)
+def test_bad_input_is_named(call, argument):
+    with pytest.raises(InvalidInputError) as error:
+        call()
+    assert error.value.argument == argument

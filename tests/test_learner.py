@@ -1,0 +1,186 @@
+"""The ask/tell learner: end to end, persistence, reproducibility and input checks."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import alignpref as ap
+from alignpref.acquisition import POLICY_NAMES
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.metrics import EPICAlignment, NextStateReward, TargetDomain, Transitions
+
+D = 4
+
+
+@pytest.fixture
+def problem(rng):
+    source = rng.standard_normal((25, D))
+    target_items = rng.standard_normal((20, D)) + np.array([2.0, 0, 0, 0])
+    truth = ap.UnitSpherePrior(D).sample(1, rng)[0]
+    beta = ap.calibrate_beta(source @ truth, ap.all_queries(25))
+    target = TargetDomain(items=target_items, queries=ap.all_queries(20)[::4])
+    return source, target, truth, beta
+
+
+def _learner(problem, acquisition="mutual_information", seed=0, **settings):
+    source, target, _, beta = problem
+    return ap.Learner(
+        ap.LinearReward(), source, prior=ap.UnitSpherePrior(D), beta=beta, acquisition=acquisition,
+        target=target, n_samples=settings.pop("n_samples", 200), random_state=seed, **settings,
+    )
+
+
+@pytest.mark.parametrize("policy", [p for p in POLICY_NAMES if p != "epic"])
+def test_every_policy_learns_the_reward(problem, policy):
+    source, _, truth, beta = problem
+    learner = _learner(problem, policy)
+    human = ap.SimulatedHuman(source @ truth, beta, random_state=1)
+    before = learner.evaluate(truth, ["cosine"])["cosine"]
+    for _ in range(25):
+        query = learner.ask()
+        assert any((query == c).all() for c in learner.candidates_)
+        learner.tell(query, human.answer(query))
+    after = learner.evaluate(truth, ["loglikelihood", "rho", "cosine"])
+    assert after["cosine"] > max(before, 0.5)
+    assert learner.queries_.shape == (25, 2) and learner.answers_.shape == (25,)
+
+
+def test_epic_policy_on_a_goal_reward(rng):
+    mouth = np.array([0.0, 0.0, 1.0])
+    source = mouth + rng.uniform(-0.3, 0.3, (20, 6, 3))
+    target_paths = mouth + rng.uniform(-0.3, 0.3, (20, 6, 3)) + np.array([0.1, 0, 0])
+    states = target_paths[:, :-1].reshape(-1, 3)
+    next_states = target_paths[:, 1:].reshape(-1, 3)
+    actions = next_states - states
+    coverage = Transitions(states, actions, next_states)
+    state_reward = lambda params, s: ap.GoalDistanceReward()(params, s[:, None, :])  # noqa: E731
+    epic = EPICAlignment(NextStateReward(state_reward), coverage, states[::2], actions[::2], 0.99)
+    target = TargetDomain(items=target_paths, queries=ap.all_queries(20)[::7], epic=epic)
+    truth = mouth + np.array([0.05, -0.1, 0.08])
+    reward = ap.GoalDistanceReward()
+    beta = ap.calibrate_beta(reward(truth[None], source)[0], ap.all_queries(20))
+    learner = ap.Learner(reward, source, prior=ap.BoxPrior.around(mouth, 0.3), beta=beta, acquisition="epic", target=target, n_samples=200, random_state=0)
+    human = ap.SimulatedHuman(reward(truth[None], source)[0], beta, random_state=0)
+    start = learner.evaluate(truth, ["epic"])["epic"]
+    for _ in range(15):
+        query = learner.ask()
+        learner.tell(query, human.answer(query))
+    assert learner.evaluate(truth, ["epic"])["epic"] > start
+    assert np.linalg.norm(learner.belief().mean() - truth) < 0.15
+
+
+def test_queries_of_three_items(problem):
+    source, _, truth, beta = problem
+    learner = _learner(problem, "rho", candidates=ap.all_queries(10, 3))
+    human = ap.SimulatedHuman(source @ truth, beta, random_state=0)
+    for _ in range(5):
+        query = learner.ask()
+        assert query.shape == (3,)
+        learner.tell(query, human.answer(query))
+    with pytest.raises(InvalidInputError, match="pairwise"):
+        _learner(problem, "max_regret", candidates=ap.all_queries(10, 3)).ask()
+
+
+def test_the_same_seed_asks_the_same_queries(problem):
+    source, _, truth, beta = problem
+    runs = []
+    for _ in range(2):
+        learner = _learner(problem, "loglikelihood", seed=7)
+        human = ap.SimulatedHuman(source @ truth, beta, random_state=2)
+        for _ in range(8):
+            query = learner.ask()
+            learner.tell(query, human.answer(query))
+        runs.append(learner.queries_.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("policy", ["random", "rho", "max_regret"])
+def test_a_restored_learner_asks_the_same_next_query(problem, tmp_path, policy):
+    source, _, truth, beta = problem
+    original = _learner(problem, policy, seed=3)
+    human = ap.SimulatedHuman(source @ truth, beta, random_state=5)
+    for _ in range(6):
+        query = original.ask()
+        original.tell(query, human.answer(query))
+    path = original.save(tmp_path / "learner.npz")
+    restored = _learner(problem, policy, seed=999).restore(path)
+    for _ in range(4):  # the two continue identically, not just for one query
+        query = original.ask()
+        np.testing.assert_array_equal(restored.ask(), query)
+        answer = human.answer(query)
+        original.tell(query, answer)
+        restored.tell(query, answer)
+    np.testing.assert_array_equal(restored.belief().samples, original.belief().samples)
+
+
+def test_a_pending_query_survives_a_restore(problem):
+    original = _learner(problem, "random", seed=1)
+    query = original.ask()
+    restored = _learner(problem, "random", seed=1).load_state_dict(original.state_dict())
+    np.testing.assert_array_equal(restored.ask(), query)
+    np.testing.assert_array_equal(original.ask(), query)  # asking twice repeats the pending query
+
+
+def test_restoring_into_another_configuration_is_refused(problem, rng):
+    original = _learner(problem)
+    original.tell(original.ask(), int(original.ask()[0]))
+    other = _learner(problem, n_samples=300)
+    with pytest.raises(StateError, match="other items"):
+        other.load_state_dict(original.state_dict())
+
+
+def test_tell_checks_the_answer_and_the_query(problem):
+    learner = _learner(problem)
+    with pytest.raises(InvalidInputError, match="answer"):
+        learner.tell([0, 1], 2)
+    with pytest.raises(InvalidInputError, match="answer"):
+        learner.tell([0, 1], "left")
+    with pytest.raises(InvalidInputError, match="query"):
+        learner.tell([0, 99], 0)
+    with pytest.raises(InvalidInputError, match="query"):
+        learner.tell([3, 3], 3)
+    with pytest.raises(InvalidInputError, match="query"):
+        learner.tell([0, 1, 2], 0)
+    assert learner.answers_.shape == (0,)
+
+
+@pytest.mark.parametrize(
+    ("settings", "argument"),
+    [
+        ({"beta": 0.0}, "beta"),
+        ({"beta": -1.0}, "beta"),
+        ({"prior": ap.UnitSpherePrior(D + 1)}, "prior"),
+        ({"candidates": np.empty((0, 2), dtype=int)}, "candidates"),
+        ({"candidates": [[0, 30]]}, "candidates"),
+        ({"acquisition": "entropy"}, "policy"),
+        ({"items": np.full((5, D), np.nan)}, "items"),
+        ({"n_samples": 1}, "n_samples"),
+    ],
+)
+def test_bad_settings_are_named(problem, settings, argument):
+    source, target, _, beta = problem
+    config = {"items": source, "prior": ap.UnitSpherePrior(D), "beta": beta, "target": target, **settings}
+    learner = ap.Learner(ap.LinearReward(), config.pop("items"), **config)
+    with pytest.raises(InvalidInputError) as error:
+        learner.ask()
+    assert error.value.argument == argument
+
+
+def test_policies_that_need_a_target_say_so(problem):
+    source, _, _, beta = problem
+    learner = ap.Learner(ap.LinearReward(), source, prior=ap.UnitSpherePrior(D), beta=beta, acquisition="rho")
+    with pytest.raises(InvalidInputError, match="target"):
+        learner.ask()
+
+
+def test_readme_example_runs():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    match = re.search(r"<!-- example -->\s*```python\n(.*?)```", readme, re.S)
+    assert match, "README.md lost its ask/tell example"
+    namespace: dict = {}
+    exec(compile(match.group(1), "README example", "exec"), namespace)
+    assert namespace["learner"].answers_.shape[0] == 15

@@ -1,0 +1,247 @@
+"""Alignment metrics: definitions, identities of EPIC, numerical range."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import alignpref as ap
+from alignpref.errors import InvalidInputError
+from alignpref.metrics import (
+    CosineAlignment,
+    EPICAlignment,
+    LinearTransitionReward,
+    LogLikelihoodAlignment,
+    NextStateReward,
+    RhoAlignment,
+    TargetDomain,
+    Transitions,
+    build_metric,
+    canonically_shaped_rewards,
+    cosine_matrix,
+    epic_distance_matrix,
+    loglikelihood_matrix,
+    rho_matrix,
+)
+
+
+def loglikelihood_slow(a: np.ndarray, b: np.ndarray, queries: np.ndarray, beta: float) -> np.ndarray:
+    def g(scorer, chooser):
+        total = 0.0
+        for query in queries:
+            preferred = query[int(np.argmax(chooser[query]))]
+            logits = beta * scorer[query]
+            total += beta * scorer[preferred] - np.log(np.sum(np.exp(logits - logits.max()))) - logits.max()
+        return total
+
+    return np.array([[g(x, y) + g(y, x) for y in b] for x in a])
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_loglikelihood_matrix_matches_its_definition(rng, k):
+    a, b = rng.standard_normal((6, 10)), rng.standard_normal((4, 10))
+    queries = ap.all_queries(10, k)[:25]
+    np.testing.assert_allclose(loglikelihood_matrix(a, b, queries, 2.0), loglikelihood_slow(a, b, queries, 2.0), rtol=1e-12)
+
+
+def test_loglikelihood_matrix_is_symmetric_and_chunk_free(rng, monkeypatch):
+    a = rng.standard_normal((7, 12))
+    queries = ap.all_queries(12)
+    full = loglikelihood_matrix(a, a, queries, 1.0)
+    np.testing.assert_allclose(full, full.T)
+    assert (full <= 0).all()
+    monkeypatch.setattr("alignpref.metrics.loglikelihood._BLOCK_ENTRIES", 20)
+    np.testing.assert_allclose(loglikelihood_matrix(a, a, queries, 1.0), full, rtol=1e-12)
+
+
+def test_rho_matrix_matches_its_definition(rng):
+    a, b = rng.standard_normal((5, 8)), rng.standard_normal((3, 8))
+    expected = np.array(
+        [[-np.linalg.norm(np.exp(x) / np.exp(x).sum() - np.exp(y) / np.exp(y).sum()) for y in b] for x in a]
+    )
+    np.testing.assert_allclose(rho_matrix(a, b), expected, rtol=1e-7, atol=1e-10)
+    scaled = rho_matrix(a, b, beta=3.0)
+    np.testing.assert_allclose(scaled, rho_matrix(3.0 * a, 3.0 * b), rtol=1e-12)
+
+
+def test_rho_of_a_reward_with_itself_is_zero(rng):
+    a = rng.standard_normal((4, 30))
+    assert np.abs(np.diag(rho_matrix(a, a))).max() < 1e-7
+    assert (rho_matrix(a, a) >= -np.sqrt(2)).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(magnitude=st.floats(1.0, 1e4), seed=st.integers(0, 2**32 - 1))
+def test_rho_and_loglikelihood_stay_finite_for_large_rewards(magnitude, seed):
+    generator = np.random.default_rng(seed)
+    a, b = magnitude * generator.standard_normal((4, 9)), magnitude * generator.standard_normal((5, 9))
+    assert np.isfinite(rho_matrix(a, b)).all()
+    assert np.isfinite(loglikelihood_matrix(a, b, ap.all_queries(9), beta=10.0)).all()
+
+
+def test_reward_of_magnitude_1e4_gives_finite_metrics():
+    a = np.array([[1e4, -1e4, 0.0], [-1e4, 1e4, 5e3]])
+    assert np.isfinite(rho_matrix(a, a)).all()
+    ll = loglikelihood_matrix(a, a, ap.all_queries(3), 1.0)
+    assert np.isfinite(ll).all() and ll.min() < -1e3  # opposite rankings are maximally unlikely, yet finite
+
+
+def test_cosine_matrix(rng):
+    a, b = rng.standard_normal((3, 4)), rng.standard_normal((2, 4))
+    expected = np.array([[x @ y / np.linalg.norm(x) / np.linalg.norm(y) for y in b] for x in a])
+    np.testing.assert_allclose(cosine_matrix(a, b), expected)
+    np.testing.assert_allclose(CosineAlignment().evaluate(a, a[0])[0], 1.0)
+
+
+# ----------------------------------------------------------------------- EPIC
+STATE_DIM, ACTION_DIM = 3, 2
+
+
+def _transitions(rng, n):
+    return Transitions(rng.standard_normal((n, STATE_DIM)), rng.standard_normal((n, ACTION_DIM)), rng.standard_normal((n, STATE_DIM)))
+
+
+def _nonlinear_reward(params, transitions):
+    """A transition reward that uses s, a and s' nonlinearly; params (M, 3)."""
+    s, a, s_next = transitions.states, transitions.actions, transitions.next_states
+    return (
+        params[:, :1] * np.tanh(s_next @ np.array([1.0, -0.5, 0.3]))[None, :]
+        + params[:, 1:2] * (a**2).sum(axis=1)[None, :]
+        + params[:, 2:3] * np.sin(s[:, 0] * s_next[:, 1])[None, :]
+    )
+
+
+def _epic(rng, reward, discount=0.9, n=200, m=50):
+    coverage = _transitions(rng, n)
+    return EPICAlignment(reward, coverage, rng.standard_normal((m, STATE_DIM)), rng.standard_normal((m, ACTION_DIM)), discount)
+
+
+def _shaped(reward, potential, discount, scale=1.0):
+    def shaped(params, transitions):
+        return scale * reward(params, transitions) + discount * potential(transitions.next_states) - potential(transitions.states)
+
+    return shaped
+
+
+def test_epic_is_invariant_to_potential_shaping_and_positive_scaling(rng):
+    params = rng.standard_normal((6, 3))
+    metric = _epic(rng, _nonlinear_reward)
+    potential = lambda states: np.cos(states @ np.array([0.7, 1.1, -2.0])) + states[:, 0] ** 3  # noqa: E731
+    shaped = _shaped(_nonlinear_reward, potential, metric.discount, scale=3.5)
+    canonical = canonically_shaped_rewards(_nonlinear_reward, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount)
+    canonical_shaped = canonically_shaped_rewards(shaped, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount)
+    np.testing.assert_allclose(canonical_shaped, 3.5 * canonical, rtol=1e-9, atol=1e-9)
+    distances = epic_distance_matrix(canonical, canonical_shaped)
+    np.testing.assert_allclose(np.diag(distances), 0.0, atol=1e-7)
+
+
+def test_epic_of_a_reward_and_its_negation_is_one(rng):
+    metric = _epic(rng, _nonlinear_reward)
+    params = rng.standard_normal((5, 3))
+    np.testing.assert_allclose(np.diag(metric.distance_matrix(params, -params)), 1.0, atol=1e-12)
+
+
+def test_epic_is_a_symmetric_pseudometric_in_the_unit_interval(rng):
+    metric = _epic(rng, _nonlinear_reward)
+    params = rng.standard_normal((30, 3))
+    distances = metric.distance_matrix(params, params)
+    assert (distances >= 0).all() and (distances <= 1).all()
+    np.testing.assert_allclose(distances, distances.T, atol=1e-12)
+    np.testing.assert_allclose(np.diag(distances), 0.0, atol=1e-7)
+    # Triangle inequality over every triple of these random rewards.
+    slack = distances[:, None, :] + distances[None, :, :] - distances[:, :, None]
+    assert slack.min() >= -1e-9
+
+
+def test_epic_of_a_next_state_reward_is_the_pearson_distance_over_coverage_states(rng):
+    goal_like = lambda params, states: -np.linalg.norm(states[None, :, :] - params[:, None, :], axis=2)  # noqa: E731
+    coverage = _transitions(rng, 150)
+    state_samples, action_samples = rng.standard_normal((40, STATE_DIM)), rng.standard_normal((40, ACTION_DIM))
+    reduced = EPICAlignment(NextStateReward(goal_like), coverage, state_samples, action_samples, 0.95)
+    general = EPICAlignment(lambda p, t: goal_like(p, t.next_states), coverage, state_samples, action_samples, 0.95)
+    params = rng.standard_normal((8, STATE_DIM))
+    on_states = goal_like(params, coverage.next_states)
+    pearson = np.sqrt((1 - np.corrcoef(on_states)) / 2)
+    np.testing.assert_allclose(reduced.distance_matrix(params, params), pearson, atol=1e-7)
+    np.testing.assert_allclose(general.distance_matrix(params, params), pearson, atol=1e-7)
+
+
+def test_linear_closed_form_equals_the_sample_formula(rng):
+    def features(transitions):
+        s, a, s_next = transitions.states, transitions.actions, transitions.next_states
+        return np.column_stack([s_next[:, 0], a[:, 1] * s[:, 2], np.tanh(s_next[:, 1] - s[:, 1]), a[:, 0] ** 2])
+
+    closed = _epic(rng, LinearTransitionReward(features))
+    general = EPICAlignment(
+        lambda p, t: p @ features(t).T, closed.coverage, closed.state_samples, closed.action_samples, closed.discount
+    )
+    a, b = rng.standard_normal((9, 4)), rng.standard_normal((6, 4))
+    np.testing.assert_allclose(closed.canonical_rewards(a), general.canonical_rewards(a), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(closed.distance_matrix(a, b), general.distance_matrix(a, b), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(closed.matrix(a, b), -closed.distance_matrix(a, b))
+
+
+def test_general_canonicalization_is_blocked_without_changing_values(rng, monkeypatch):
+    metric = _epic(rng, _nonlinear_reward, n=40, m=10)
+    params = rng.standard_normal((25, 3))
+    whole = metric.canonical_rewards(params)
+    monkeypatch.setattr("alignpref.metrics.epic._BLOCK_ENTRIES", 800)  # one parameter row per block
+    np.testing.assert_allclose(metric.canonical_rewards(params), whole, rtol=1e-13)
+
+
+def test_epic_rejects_bad_transitions(rng):
+    with pytest.raises(InvalidInputError, match="next_states"):
+        Transitions(np.zeros((3, 2)), np.zeros((3, 1)), np.zeros((3, 4)))
+    with pytest.raises(InvalidInputError, match="actions"):
+        Transitions(np.zeros((3, 2)), np.zeros((2, 1)), np.zeros((3, 2)))
+    coverage = _transitions(rng, 10)
+    with pytest.raises(InvalidInputError, match="state_samples"):
+        EPICAlignment(_nonlinear_reward, coverage, np.zeros((1, STATE_DIM)), np.zeros((1, ACTION_DIM)))
+    with pytest.raises(InvalidInputError, match="discount"):
+        EPICAlignment(_nonlinear_reward, coverage, np.zeros((4, STATE_DIM)), np.zeros((4, ACTION_DIM)), discount=1.5)
+
+
+# ------------------------------------------------------------ metric objects
+def test_metric_objects_evaluate_samples_against_the_truth(rng):
+    items = rng.standard_normal((20, 4))
+    queries = ap.all_queries(20)[:40]
+    samples, truth = rng.standard_normal((7, 4)), rng.standard_normal(4)
+    ll = LogLikelihoodAlignment(ap.LinearReward(), items, queries, 2.0)
+    np.testing.assert_allclose(ll.evaluate(samples, truth), loglikelihood_matrix(samples @ items.T, (truth @ items.T)[None], queries, 2.0)[:, 0])
+    rho = RhoAlignment(ap.LinearReward(), items, beta=0.5)
+    np.testing.assert_allclose(rho.evaluate(samples, truth), rho_matrix(samples @ items.T, (truth @ items.T)[None], 0.5)[:, 0])
+    weights = np.full(7, 1 / 7)
+    assert rho.expected(samples, weights, truth) == pytest.approx(rho.evaluate(samples, truth).mean())
+
+
+def test_build_metric_explains_what_is_missing():
+    with pytest.raises(InvalidInputError, match="target"):
+        build_metric("rho", ap.LinearReward(), None, 1.0)
+    with pytest.raises(InvalidInputError, match="queries"):
+        build_metric("ll", ap.LinearReward(), TargetDomain(items=np.zeros((3, 2))), 1.0)
+    with pytest.raises(InvalidInputError, match="epic"):
+        build_metric("epic", ap.LinearReward(), TargetDomain(items=np.zeros((3, 2))), 1.0)
+    with pytest.raises(InvalidInputError, match="unknown metric"):
+        build_metric("kl", ap.LinearReward(), None, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("call", "argument"),
+    [
+        (lambda: loglikelihood_matrix(np.ones((2, 3)), np.ones((2, 4)), [[0, 1]], 1.0), "rewards_b"),
+        (lambda: loglikelihood_matrix(np.ones((2, 3)), np.ones((2, 3)), [[0, 1]], 0.0), "beta"),
+        (lambda: loglikelihood_matrix(np.ones((2, 3)), np.ones((2, 3)), [[0, 7]], 1.0), "queries"),
+        (lambda: loglikelihood_matrix(np.full((2, 3), np.nan), np.ones((2, 3)), [[0, 1]], 1.0), "rewards_a"),
+        (lambda: rho_matrix(np.ones((2, 3)), np.ones((2, 4))), "rewards_b"),
+        (lambda: rho_matrix(np.ones((2, 3)), np.ones((2, 3)), beta=-2.0), "beta"),
+        (lambda: rho_matrix(np.ones(3), np.ones((2, 3))), "rewards_a"),
+        (lambda: epic_distance_matrix(np.ones((2, 3)), np.ones((2, 3)), weights=np.ones(2)), "weights"),
+        (lambda: cosine_matrix(np.ones((2, 3)), np.ones((2, 2))), "params_b"),
+    ],
+)
+def test_bad_input_is_named(call, argument):
+    with pytest.raises(InvalidInputError) as error:
+        call()
+    assert error.value.argument == argument

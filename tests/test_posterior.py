@@ -1,0 +1,169 @@
+"""The SMC posterior: exactness against quadrature, support, reproducibility, persistence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import alignpref as ap
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.posterior import PreferenceLikelihood, SMCPosterior
+
+N_GRID = 200_000
+THETA = np.linspace(-np.pi, np.pi, N_GRID, endpoint=False)
+CIRCLE = np.stack([np.cos(THETA), np.sin(THETA)], axis=1)
+N_PARTICLES = 4000
+# Kuiper's statistic is invariant to where the circle is cut; sqrt(n) V < 2.001 with 99% probability for
+# n independent draws of the true distribution (its asymptotic critical value).
+KUIPER_99 = 2.001 / np.sqrt(N_PARTICLES)
+
+
+def _data(rng, beta, n_answers, n_items=30):
+    items = rng.standard_normal((n_items, 2))
+    truth = np.array([np.cos(1.0), np.sin(1.0)])
+    queries = ap.all_queries(n_items)[rng.choice(n_items * (n_items - 1) // 2, n_answers, replace=False)]
+    answers = ap.SimulatedHuman(items @ truth, beta, random_state=3).answer_all(queries)
+    positions = np.argmax(queries == answers[:, None], axis=1)
+    return items, queries, positions
+
+
+def _exact_cdf(items, queries, positions, beta):
+    """The exact posterior on the circle by quadrature on a fine grid (uniform prior)."""
+    log_density = PreferenceLikelihood(ap.LinearReward(), items, queries, positions, beta)(CIRCLE)
+    density = np.exp(log_density - log_density.max())
+    return np.cumsum(density / density.sum())
+
+
+def _kuiper(samples, weights, cdf):
+    angles = np.arctan2(samples[:, 1], samples[:, 0])
+    order = np.argsort(angles)
+    empirical = np.cumsum(weights[order])
+    exact = np.interp(angles[order], THETA, cdf)
+    return float(np.max(empirical - exact) + np.max(exact - (empirical - weights[order])))
+
+
+def _smc(items, queries, positions, beta, seed=0, n_moves=10):
+    posterior = SMCPosterior(ap.UnitSpherePrior(2), N_PARTICLES, n_moves=n_moves, random_state=seed).initialize()
+    for k in range(1, len(queries) + 1):  # one answer at a time, as a learner does
+        posterior.update(PreferenceLikelihood(ap.LinearReward(), items, queries[:k], positions[:k], beta))
+    return posterior
+
+
+@pytest.mark.parametrize(("beta", "n_answers"), [(3.0, 25), (25.0, 60)])
+def test_smc_matches_the_exact_posterior_on_the_circle(rng, beta, n_answers):
+    items, queries, positions = _data(rng, beta, n_answers)
+    cdf = _exact_cdf(items, queries, positions, beta)
+    posterior = _smc(items, queries, positions, beta)
+    belief = posterior.belief()
+    assert _kuiper(belief.samples, belief.weights, cdf) < KUIPER_99
+    assert posterior.n_resamples_ >= 1  # the test exercises resampling and the MCMC moves
+
+
+def test_the_statistic_rejects_wrong_samplers(rng):
+    """The same check fails for a sampler of the wrong posterior and for one that never rejuvenates."""
+    beta = 3.0
+    items, queries, positions = _data(rng, beta, 25)
+    cdf = _exact_cdf(items, queries, positions, beta)
+    wrong_beta = _smc(items, queries, positions, 4.0).belief()
+    assert _kuiper(wrong_beta.samples, wrong_beta.weights, cdf) > KUIPER_99
+    degenerate = _smc(items, queries, positions, beta, n_moves=0).belief()
+    assert _kuiper(degenerate.samples, degenerate.weights, cdf) > KUIPER_99
+    prior = ap.UnitSpherePrior(2).sample(N_PARTICLES, rng)
+    assert _kuiper(prior, np.full(N_PARTICLES, 1 / N_PARTICLES), cdf) > KUIPER_99
+
+
+def test_particles_stay_on_the_prior_support(rng):
+    items = rng.uniform(-1, 1, (20, 5, 3))
+    queries = ap.all_queries(20)[:30]
+    positions = rng.integers(0, 2, 30)
+    box = ap.BoxPrior.around([0.0, 0.0, 0.0], 0.3)
+    posterior = SMCPosterior(box, 500, random_state=1).initialize()
+    sphere = SMCPosterior(ap.UnitSpherePrior(4), 500, random_state=1).initialize()
+    features = rng.standard_normal((20, 4))
+    for k in range(1, 31):
+        posterior.update(PreferenceLikelihood(ap.GoalDistanceReward(), items, queries[:k], positions[:k], 5.0))
+        sphere.update(PreferenceLikelihood(ap.LinearReward(), features, queries[:k], positions[:k], 5.0))
+    assert (np.abs(posterior.samples_) <= 0.3).all()
+    np.testing.assert_allclose(np.linalg.norm(sphere.samples_, axis=1), 1.0, atol=1e-12)
+    assert posterior.n_resamples_ > 0 and sphere.n_resamples_ > 0
+
+
+def test_a_seed_reproduces_the_samples(rng):
+    items, queries, positions = _data(rng, 3.0, 10)
+    runs = []
+    for _ in range(2):
+        posterior = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=42).initialize()
+        for k in range(1, 11):
+            posterior.update(PreferenceLikelihood(ap.LinearReward(), items, queries[:k], positions[:k], 3.0))
+        runs.append(posterior.samples_)
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_effective_sample_size_is_reported_and_bounded(rng):
+    items, queries, positions = _data(rng, 3.0, 15)
+    posterior = SMCPosterior(ap.UnitSpherePrior(2), 1000, ess_threshold=0.5, random_state=0).initialize()
+    assert posterior.effective_sample_size_ == pytest.approx(1000)
+    for k in range(1, 16):
+        posterior.update(PreferenceLikelihood(ap.LinearReward(), items, queries[:k], positions[:k], 3.0))
+        assert 500 <= posterior.effective_sample_size_ <= 1000 + 1e-9
+    weights = posterior.weights_
+    assert posterior.effective_sample_size_ == pytest.approx(1 / np.sum(weights**2))
+
+
+def test_a_sharp_answer_is_absorbed_by_tempering(rng):
+    items = rng.standard_normal((10, 3))
+    posterior = SMCPosterior(ap.UnitSpherePrior(3), 500, random_state=0).initialize()
+    likelihood = PreferenceLikelihood(ap.LinearReward(), items, ap.all_queries(10), np.zeros(45, dtype=int), 200.0)
+    posterior.update(likelihood)  # 45 answers at once with beta = 200
+    assert posterior.n_resamples_ > 3
+    assert posterior.effective_sample_size_ >= 250
+    assert np.isfinite(posterior.log_likelihood_).all()
+
+
+def test_state_dict_continues_exactly(rng):
+    items, queries, positions = _data(rng, 3.0, 12)
+
+    def likelihood(k):
+        return PreferenceLikelihood(ap.LinearReward(), items, queries[:k], positions[:k], 3.0)
+
+    original = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=9).initialize()
+    for k in range(1, 7):
+        original.update(likelihood(k))
+    copy = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=123).load_state_dict(original.state_dict(), likelihood(6))
+    for k in range(7, 13):
+        original.update(likelihood(k))
+        copy.update(likelihood(k))
+    np.testing.assert_array_equal(original.samples_, copy.samples_)
+    np.testing.assert_array_equal(original.log_weights_, copy.log_weights_)
+
+
+def test_custom_prior_is_used_with_its_support(rng):
+    # Half-normal in 2-D: support x >= 0 on both axes.
+    prior = ap.CustomPrior(
+        log_density=lambda p: np.where((p >= 0).all(axis=1), -0.5 * (p**2).sum(axis=1), -np.inf),
+        sampler=lambda n, g: np.abs(g.standard_normal((n, 2))),
+        dimension=2,
+    )
+    features = rng.standard_normal((15, 2))
+    posterior = SMCPosterior(prior, 400, random_state=0).initialize()
+    for k in range(1, 21):
+        posterior.update(PreferenceLikelihood(ap.LinearReward(), features, ap.all_queries(15)[:k], np.zeros(k, dtype=int), 4.0))
+    assert (posterior.samples_ >= 0).all()
+
+
+def test_misuse_raises_clear_errors():
+    with pytest.raises(StateError, match="initialize"):
+        SMCPosterior(ap.UnitSpherePrior(2), 10).belief()
+    with pytest.raises(InvalidInputError, match="n_samples"):
+        SMCPosterior(ap.UnitSpherePrior(2), 1)
+    with pytest.raises(InvalidInputError, match="ess_threshold"):
+        SMCPosterior(ap.UnitSpherePrior(2), 10, ess_threshold=1.5)
+    with pytest.raises(InvalidInputError, match="prior"):
+        SMCPosterior("sphere", 10)  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError, match="high"):
+        ap.BoxPrior([0, 0], [1, -1])
+    with pytest.raises(InvalidInputError, match="dimension"):
+        ap.UnitSpherePrior(1)
+    bad_sampler = ap.CustomPrior(lambda p: np.zeros(len(p)), lambda n, g: np.zeros((n, 3)), dimension=2)
+    with pytest.raises(InvalidInputError, match="sampler output"):
+        SMCPosterior(bad_sampler, 10).initialize()

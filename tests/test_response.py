@@ -1,0 +1,158 @@
+"""The Boltzmann response model, simulated humans and beta calibration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import alignpref as ap
+from alignpref.errors import InvalidInputError
+
+
+def brute_force_probabilities(rewards: np.ndarray, queries: np.ndarray, beta: float) -> np.ndarray:
+    out = np.empty((len(queries), queries.shape[1], rewards.shape[0]))
+    for n, query in enumerate(queries):
+        for i, row in enumerate(rewards):
+            values = np.array([np.exp(beta * row[item]) for item in query], dtype=np.float64)
+            out[n, :, i] = values / values.sum()
+    return out
+
+
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_probabilities_match_the_definition(rng, k):
+    rewards = rng.standard_normal((7, 9))
+    queries = ap.all_queries(9, k)[:20]
+    P = ap.choice_probabilities(rewards, queries, beta=1.7)
+    assert P.shape == (len(queries), k, 7)
+    np.testing.assert_allclose(P, brute_force_probabilities(rewards, queries, 1.7), rtol=1e-12, atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    magnitude=st.floats(1.0, 1e12),
+    beta=st.floats(1e-3, 1e3),
+    k=st.integers(2, 4),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_any_reward_magnitude_gives_finite_normalized_probabilities(magnitude, beta, k, seed):
+    generator = np.random.default_rng(seed)
+    rewards = magnitude * generator.standard_normal((5, 6))
+    queries = ap.all_queries(6, k)
+    log_p = ap.choice_log_probabilities(rewards, queries, beta)
+    assert not np.isnan(log_p).any()
+    assert (log_p <= 0).all()
+    np.testing.assert_allclose(np.exp(log_p).sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_permuting_items_permutes_probabilities(rng):
+    rewards = rng.standard_normal((4, 6))
+    queries = ap.all_queries(6, 3)
+    order = [2, 0, 1]
+    P = ap.choice_probabilities(rewards, queries, 2.0)
+    np.testing.assert_allclose(ap.choice_probabilities(rewards, queries[:, order], 2.0), P[:, order], atol=1e-15)
+
+
+def test_a_single_reward_vector_is_one_sample(rng):
+    rewards = rng.standard_normal(5)
+    P = ap.choice_probabilities(rewards, [[0, 1], [3, 4]], 1.0)
+    assert P.shape == (2, 2, 1)
+
+
+def test_simulated_human_answers_with_boltzmann_frequencies(rng):
+    rewards = np.array([0.0, 0.5, 1.0])
+    human = ap.SimulatedHuman(rewards, beta=2.0, random_state=1)
+    answers = human.answer_all(np.tile([0, 1, 2], (20000, 1)))
+    expected = ap.choice_probabilities(rewards, [[0, 1, 2]], 2.0)[0, :, 0]
+    observed = np.bincount(answers, minlength=3) / answers.size
+    # Three binomial standard errors at n = 20000 are below 0.011.
+    np.testing.assert_allclose(observed, expected, atol=0.011)
+
+
+def test_humans_with_one_seed_share_their_random_stream():
+    rewards = np.linspace(0, 1, 10)
+    first = ap.SimulatedHuman(rewards, 3.0, random_state=7)
+    second = ap.SimulatedHuman(rewards, 3.0, random_state=7)
+    queries = ap.all_queries(10)
+    assert [first.answer(q) for q in queries[:50]] == [second.answer(q) for q in queries[:50]]
+
+
+def test_batch_answers_equal_answers_one_at_a_time():
+    rewards = np.linspace(-1, 1, 12)
+    queries = ap.all_queries(12, 3)
+    one_by_one = ap.SimulatedHuman(rewards, 2.5, random_state=11)
+    batch = ap.SimulatedHuman(rewards, 2.5, random_state=11)
+    assert [one_by_one.answer(q) for q in queries] == batch.answer_all(queries).tolist()
+
+
+def test_answers_are_items_of_the_query():
+    human = ap.SimulatedHuman(np.arange(8.0), 1.0, random_state=0)
+    for query in ap.all_queries(8, 3):
+        assert human.answer(query) in query
+
+
+@pytest.mark.parametrize("target", [0.75, 0.9, 0.95, 0.99])
+def test_calibrate_beta_reaches_its_target_agreement(rng, target):
+    features = rng.standard_normal((60, 5))
+    weights = rng.standard_normal(5)
+    rewards = features @ weights
+    queries = ap.all_queries(60)
+    beta = ap.calibrate_beta(rewards, queries, target)
+    assert abs(ap.agreement(rewards, queries, beta) - target) < 1e-3
+    # Simulated answers agree at the target rate within 0.5 percentage points.
+    human = ap.SimulatedHuman(rewards, beta, random_state=3)
+    repeats = np.repeat(queries, 40, axis=0)
+    answers = human.answer_all(repeats)
+    preferred = repeats[np.arange(len(repeats)), np.argmax(rewards[repeats], axis=1)]
+    assert abs(np.mean(answers == preferred) - target) < 0.005
+
+
+def test_agreement_grows_with_beta(rng):
+    rewards = rng.standard_normal(30)
+    queries = ap.all_queries(30)
+    values = [ap.agreement(rewards, queries, beta) for beta in np.geomspace(1e-3, 1e3, 25)]
+    assert np.all(np.diff(values) > 0)
+
+
+def test_calibrate_beta_rejects_unreachable_targets():
+    queries = ap.all_queries(4)
+    with pytest.raises(InvalidInputError, match="target"):
+        ap.calibrate_beta(np.zeros(4), queries, 0.95)  # all tied: agreement is 1/2 for every beta
+    with pytest.raises(InvalidInputError, match="target"):
+        ap.calibrate_beta(np.arange(4.0), queries, 0.4)  # below chance
+    with pytest.raises(InvalidInputError, match="target"):
+        ap.calibrate_beta(np.arange(4.0), queries, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("rewards", "queries", "beta", "argument"),
+    [
+        (np.ones((2, 3)), [[0, 1]], 0.0, "beta"),
+        (np.ones((2, 3)), [[0, 1]], -1.0, "beta"),
+        (np.ones((2, 3)), [[0, 1]], float("nan"), "beta"),
+        (np.ones((2, 3)), [[0, 1]], "fast", "beta"),
+        (np.array([[0.0, np.nan, 1.0]]), [[0, 1]], 1.0, "rewards"),
+        (np.array([[0.0, np.inf, 1.0]]), [[0, 1]], 1.0, "rewards"),
+        (np.ones((2, 3, 4)), [[0, 1]], 1.0, "rewards"),
+        (np.ones((2, 3)), [[0]], 1.0, "queries"),
+        (np.ones((2, 3)), np.empty((0, 2), dtype=int), 1.0, "queries"),
+        (np.ones((2, 3)), [[0, 3]], 1.0, "queries"),
+        (np.ones((2, 3)), [[-1, 0]], 1.0, "queries"),
+        (np.ones((2, 3)), [[1, 1]], 1.0, "queries"),
+        (np.ones((2, 3)), [[0.5, 1]], 1.0, "queries"),
+        (np.ones((2, 3)), [0, 1], 1.0, "queries"),
+    ],
+)
+def test_bad_input_is_named(rewards, queries, beta, argument):
+    with pytest.raises(InvalidInputError) as error:
+        ap.choice_probabilities(rewards, queries, beta)
+    assert error.value.argument == argument
+
+
+def test_simulated_human_rejects_an_invalid_query():
+    human = ap.SimulatedHuman(np.arange(3.0), 1.0, random_state=0)
+    with pytest.raises(InvalidInputError, match="query"):
+        human.answer([0, 5])
+    with pytest.raises(InvalidInputError, match="beta"):
+        ap.SimulatedHuman(np.arange(3.0), 0.0)
