@@ -1,0 +1,96 @@
+from __future__ import annotations
+
+import hashlib
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from alignpref.domains.feeding import ARMS, BasePose, ModelUnavailableError, load_arm
+from alignpref.domains.feeding import models
+from alignpref.domains.feeding.models import ROBOSUITE_MEMBERS, extract_robosuite_models
+
+
+def make_wheel(folder: Path, members: dict[str, str]) -> tuple[Path, str]:
+    wheel = folder / "robosuite-fake.whl"
+    with zipfile.ZipFile(wheel, "w") as archive:
+        for name, text in members.items():
+            archive.writestr(name, text)
+    return wheel, hashlib.sha256(wheel.read_bytes()).hexdigest()
+
+
+FAKE_MEMBERS = {
+    ROBOSUITE_MEMBERS["sawyer"]: "<mujoco model='sawyer'/>",
+    ROBOSUITE_MEMBERS["jaco"]: "<mujoco model='jaco'/>",
+    f"robosuite-{models.ROBOSUITE_VERSION}.dist-info/licenses/LICENSE": "MIT License",
+    "robosuite/other.py": "ignored",
+}
+
+
+def test_extracts_only_the_robot_files_and_license(tmp_path):
+    wheel, digest = make_wheel(tmp_path, FAKE_MEMBERS)
+    destination = tmp_path / "cache"
+    extract_robosuite_models(wheel, destination, expected_sha256=digest)
+    assert (destination / "sawyer" / "robot.xml").read_text() == "<mujoco model='sawyer'/>"
+    assert (destination / "jaco" / "robot.xml").read_text() == "<mujoco model='jaco'/>"
+    assert (destination / "LICENSE").read_text() == "MIT License"
+    assert sorted(p.name for p in destination.rglob("*") if p.is_file()) == ["LICENSE", "robot.xml", "robot.xml"]
+
+
+def test_refuses_a_wheel_with_the_wrong_checksum(tmp_path):
+    wheel, _ = make_wheel(tmp_path, FAKE_MEMBERS)
+    with pytest.raises(ModelUnavailableError, match="SHA-256"):
+        extract_robosuite_models(wheel, tmp_path / "cache")
+    assert not (tmp_path / "cache").exists()
+
+
+def test_refuses_a_wheel_without_the_robots(tmp_path):
+    wheel, digest = make_wheel(tmp_path, {"robosuite/__init__.py": ""})
+    with pytest.raises(ModelUnavailableError, match="not a robosuite"):
+        extract_robosuite_models(wheel, tmp_path / "cache", expected_sha256=digest)
+
+
+def test_local_wheel_from_the_environment_is_checked_before_caching(tmp_path, monkeypatch):
+    wheel, _ = make_wheel(tmp_path, FAKE_MEMBERS)
+    monkeypatch.setenv("ALIGNPREF_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv(models.WHEEL_ENV_VAR, str(wheel))
+    with pytest.raises(ModelUnavailableError, match="SHA-256"):
+        models.robosuite_model_file("jaco")
+    assert not list((tmp_path / "cache").rglob("robot.xml"))
+
+
+@pytest.fixture(scope="module")
+def robosuite_arms() -> dict:
+    """Both arms from the robosuite models, when they are cached or may be fetched; else skip."""
+    folder = models.cache_dir("models", f"robosuite-{models.ROBOSUITE_VERSION}")
+    cached = all((folder / arm / "robot.xml").is_file() for arm in ARMS)
+    allowed = bool(os.environ.get(models.WHEEL_ENV_VAR)) or os.environ.get("ALIGNPREF_TEST_DOWNLOAD_MODELS") == "1"
+    if not (cached or allowed):
+        pytest.skip("robosuite models not cached; set ALIGNPREF_TEST_DOWNLOAD_MODELS=1 or ALIGNPREF_ROBOSUITE_WHEEL to test them")
+    return {arm: load_arm(arm) for arm in ARMS}
+
+
+@pytest.mark.parametrize("arm", ["sawyer", "jaco"])
+def test_robosuite_model_agrees_with_the_urdf(arm, robosuite_arms, urdf_arms):
+    robosuite = robosuite_arms[arm]
+    urdf = urdf_arms[arm]
+    rng = np.random.default_rng(0)
+    lower = np.maximum(robosuite.joint_lower, urdf.joint_lower)
+    upper = np.minimum(robosuite.joint_upper, urdf.joint_upper)
+    angles = rng.uniform(lower, upper, size=(300, 7))
+    robosuite_positions, robosuite_rotations = robosuite.spoon_poses(angles)
+    urdf_positions, urdf_rotations = urdf.spoon_poses(angles)
+    assert np.abs(robosuite_positions - urdf_positions).max() < 2e-5
+    assert np.abs(robosuite_rotations - urdf_rotations).max() < 1e-4
+
+
+@pytest.mark.parametrize("arm", ["sawyer", "jaco"])
+def test_robosuite_model_reproduces_assistive_gym_spoon_positions(arm, robosuite_arms, reset_fixtures):
+    spec = ARMS[arm]
+    robosuite = robosuite_arms[arm]
+    for record in reset_fixtures[arm]:
+        base = BasePose.from_pybullet_inertial(record["base_pos"], record["base_orn"], spec.pybullet_inertial_origin)
+        spoon = robosuite.with_base(base).spoon_positions(np.array(record["q0"]))
+        assert np.linalg.norm(spoon - np.array(record["spoon"])) < 0.5e-3
