@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from alignpref.domains.feeding import ARMS, BasePose, ModelUnavailableError, load_arm
-from alignpref.domains.feeding import models
+from alignpref.domains.feeding import ARMS, BasePose, ModelUnavailableError, load_arm, models
 from alignpref.domains.feeding.models import ROBOSUITE_MEMBERS, extract_robosuite_models
 
 
@@ -68,7 +67,7 @@ def robosuite_arms() -> dict:
     cached = all((folder / arm / "robot.xml").is_file() for arm in ARMS)
     allowed = bool(os.environ.get(models.WHEEL_ENV_VAR)) or os.environ.get("ALIGNPREF_TEST_DOWNLOAD_MODELS") == "1"
     if not (cached or allowed):
-        pytest.skip("robosuite models not cached; set ALIGNPREF_TEST_DOWNLOAD_MODELS=1 or ALIGNPREF_ROBOSUITE_WHEEL to test them")
+        pytest.skip("robosuite models not cached (set ALIGNPREF_TEST_DOWNLOAD_MODELS=1 or ALIGNPREF_ROBOSUITE_WHEEL)")
     return {arm: load_arm(arm) for arm in ARMS}
 
 

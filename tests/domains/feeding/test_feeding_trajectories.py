@@ -54,7 +54,10 @@ def test_joint_limits_respected(arm, urdf_arms, trajectories):
     assert np.all(angles >= kinematics.joint_lower) and np.all(angles <= kinematics.joint_upper)
     noisy = generate_trajectories(arm, 10, 1, kinematics=kinematics, noise_std=3.0)
     assert np.all(noisy.joint_angles >= kinematics.joint_lower) and np.all(noisy.joint_angles <= kinematics.joint_upper)
-    assert np.isclose(noisy.joint_angles, kinematics.joint_lower).any() or np.isclose(noisy.joint_angles, kinematics.joint_upper).any()
+    assert (
+        np.isclose(noisy.joint_angles, kinematics.joint_lower).any()
+        or np.isclose(noisy.joint_angles, kinematics.joint_upper).any()
+    )
 
 
 @pytest.mark.parametrize("arm", ["sawyer", "jaco"])
@@ -108,16 +111,16 @@ def test_arrays_are_read_only(trajectories):
 def test_bad_arguments_name_the_argument(urdf_arms):
     kinematics = urdf_arms["sawyer"]
     cases = [
-        (dict(arm="kuka", n=3), "arm"),
-        (dict(arm="sawyer", n=0), "n"),
-        (dict(arm="sawyer", n=2.5), "n"),
-        (dict(arm="sawyer", n=3, n_steps=0), "n_steps"),
-        (dict(arm="sawyer", n=3, noise_std=-0.1), "noise_std"),
-        (dict(arm="sawyer", n=3, start_std=float("nan")), "start_std"),
-        (dict(arm="sawyer", n=3, noise_smoothing=-1), "noise_smoothing"),
-        (dict(arm="sawyer", n=3, target_box=(0, 1)), "target_box"),
-        (dict(arm="jaco", n=3), "kinematics"),
-        (dict(arm="sawyer", n=3, random_state="seed"), "random_state"),
+        ({"arm": "kuka", "n": 3}, "arm"),
+        ({"arm": "sawyer", "n": 0}, "n"),
+        ({"arm": "sawyer", "n": 2.5}, "n"),
+        ({"arm": "sawyer", "n": 3, "n_steps": 0}, "n_steps"),
+        ({"arm": "sawyer", "n": 3, "noise_std": -0.1}, "noise_std"),
+        ({"arm": "sawyer", "n": 3, "start_std": float("nan")}, "start_std"),
+        ({"arm": "sawyer", "n": 3, "noise_smoothing": -1}, "noise_smoothing"),
+        ({"arm": "sawyer", "n": 3, "target_box": (0, 1)}, "target_box"),
+        ({"arm": "jaco", "n": 3}, "kinematics"),
+        ({"arm": "sawyer", "n": 3, "random_state": "seed"}, "random_state"),
     ]
     for arguments, name in cases:
         arguments.setdefault("kinematics", kinematics)
@@ -140,5 +143,7 @@ def test_trajectory_container_checks_shapes():
 
 def test_white_noise_and_custom_target_box(urdf_arms):
     box = Box.around((0.0, -0.2, 1.1), 0.05)
-    result = generate_trajectories("jaco", 5, 0, kinematics=urdf_arms["jaco"], n_steps=4, noise_smoothing=0, target_box=box)
+    result = generate_trajectories(
+        "jaco", 5, 0, kinematics=urdf_arms["jaco"], n_steps=4, noise_smoothing=0, target_box=box
+    )
     assert result.n_steps == 4 and box.contains(result.targets).all()

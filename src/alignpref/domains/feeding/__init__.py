@@ -28,8 +28,8 @@ from alignpref.domains.feeding.trajectories import ACTION_DIM, STATE_DIM, Feedin
 
 __all__ = [
     "ACTION_DIM",
-    "ARM_NAMES",
     "ARMS",
+    "ARM_NAMES",
     "GOAL_BOX",
     "JACO",
     "MOUTH",

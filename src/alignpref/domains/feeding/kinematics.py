@@ -166,7 +166,9 @@ class ArmKinematics:
             raise InvalidInputError("spoon_positions", f"expected shape (n, 3), got {targets.shape}")
         seed_array = as_float_array(seeds, "seeds", ndim=(1, 2))
         if seed_array.shape[-1] != N_JOINTS or (seed_array.ndim == 2 and seed_array.shape[0] != targets.shape[0]):
-            raise InvalidInputError("seeds", f"expected shape ({N_JOINTS},) or ({targets.shape[0]}, {N_JOINTS}), got {seed_array.shape}")
+            raise InvalidInputError(
+                "seeds", f"expected shape ({N_JOINTS},) or ({targets.shape[0]}, {N_JOINTS}), got {seed_array.shape}"
+            )
         orientation = as_float_array(tool_orientation, "tool_orientation", ndim=1)
         if orientation.shape != (4,) or not np.isclose(np.linalg.norm(orientation), 1.0, atol=1e-3):
             raise InvalidInputError("tool_orientation", f"expected a unit quaternion (w, x, y, z), got {orientation}")
@@ -215,12 +217,14 @@ class ArmKinematics:
         return IKSolution(joint_angles, position_error, orientation_error, converged)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cached_model(arm: ArmSpec, source: Path | None) -> mujoco.MjModel:
     return compile_arm_model(arm, source)
 
 
-def load_arm(arm: str | ArmSpec, *, model_file: str | Path | None = None, base: BasePose | None = None) -> ArmKinematics:
+def load_arm(
+    arm: str | ArmSpec, *, model_file: str | Path | None = None, base: BasePose | None = None
+) -> ArmKinematics:
     """Kinematics of ``arm`` (``"sawyer"`` or ``"jaco"``), compiled once per process and source.
 
     Args:

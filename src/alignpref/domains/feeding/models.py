@@ -74,7 +74,9 @@ def extract_robosuite_models(wheel: Path, destination: Path, expected_sha256: st
         raise ModelUnavailableError(f"robosuite wheel not found at {wheel}")
     actual = _sha256(wheel)
     if actual != expected_sha256:
-        raise ModelUnavailableError(f"{wheel} has SHA-256 {actual}, expected {expected_sha256} (robosuite {ROBOSUITE_VERSION})")
+        raise ModelUnavailableError(
+            f"{wheel} has SHA-256 {actual}, expected {expected_sha256} (robosuite {ROBOSUITE_VERSION})"
+        )
     members = {f"{arm}/robot.xml": member for arm, member in ROBOSUITE_MEMBERS.items()} | {"LICENSE": _LICENSE_MEMBER}
     try:
         with zipfile.ZipFile(wheel) as archive:

@@ -64,13 +64,17 @@ def plot_spoon_paths(
     figure = Figure(figsize=(15, 5.2), layout="constrained")
     FigureCanvasAgg(figure)
     axes = figure.subplots(1, 3)
-    for axis, (first, second, view) in zip(axes, _PROJECTIONS):
+    for axis, (first, second, view) in zip(axes, _PROJECTIONS, strict=True):
         for index, trajectory_set in enumerate(trajectories):
             color = _ARM_COLORS.get(trajectory_set.arm, f"C{index + 2}")
             paths = trajectory_set.spoon_path[:max_paths]
             for number, spoon_path in enumerate(paths):
                 axis.plot(
-                    spoon_path[:, first], spoon_path[:, second], color=color, alpha=0.35, linewidth=0.9,
+                    spoon_path[:, first],
+                    spoon_path[:, second],
+                    color=color,
+                    alpha=0.35,
+                    linewidth=0.9,
                     label=f"{trajectory_set.arm} ({len(paths)} paths)" if number == 0 else None,
                 )
             axis.scatter(paths[:, 0, first], paths[:, 0, second], color=color, s=10, marker="o")
@@ -78,11 +82,26 @@ def plot_spoon_paths(
         low, high = goal_box.low, goal_box.high
         axis.add_patch(
             Rectangle(
-                (low[first], low[second]), high[first] - low[first], high[second] - low[second],
-                fill=False, edgecolor="black", linestyle="--", linewidth=1.2, label="goal box",
+                (low[first], low[second]),
+                high[first] - low[first],
+                high[second] - low[second],
+                fill=False,
+                edgecolor="black",
+                linestyle="--",
+                linewidth=1.2,
+                label="goal box",
             )
         )
-        axis.scatter([mouth_array[first]], [mouth_array[second]], color="gold", edgecolor="black", s=160, marker="*", zorder=5, label="mouth")
+        axis.scatter(
+            [mouth_array[first]],
+            [mouth_array[second]],
+            color="gold",
+            edgecolor="black",
+            s=160,
+            marker="*",
+            zorder=5,
+            label="mouth",
+        )
         axis.set_xlabel(_AXIS_LABELS[first])
         axis.set_ylabel(_AXIS_LABELS[second])
         axis.set_title(view)

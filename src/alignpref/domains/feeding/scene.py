@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from alignpref._validation import as_float_array, as_generator, positive_int, RandomState
+from alignpref._validation import RandomState, as_float_array, as_generator, positive_int
 from alignpref.errors import InvalidInputError
 
 

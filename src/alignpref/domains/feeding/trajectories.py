@@ -72,7 +72,9 @@ class FeedingTrajectories:
         joint_angles = as_float_array(self.joint_angles, "joint_angles", ndim=3)
         n, steps_plus_one, joints = joint_angles.shape
         if n < 1 or steps_plus_one < 2 or joints != N_JOINTS:
-            raise InvalidInputError("joint_angles", f"expected shape (n >= 1, T+1 >= 2, {N_JOINTS}), got {joint_angles.shape}")
+            raise InvalidInputError(
+                "joint_angles", f"expected shape (n >= 1, T+1 >= 2, {N_JOINTS}), got {joint_angles.shape}"
+            )
         spoon_path = as_float_array(self.spoon_path, "spoon_path", ndim=3)
         if spoon_path.shape != (n, steps_plus_one, 3):
             raise InvalidInputError("spoon_path", f"expected shape ({n}, {steps_plus_one}, 3), got {spoon_path.shape}")
