@@ -10,6 +10,7 @@ import pytest
 
 from alignpref.domains.feeding import ARMS, BasePose, ModelUnavailableError, load_arm, models
 from alignpref.domains.feeding.models import ROBOSUITE_MEMBERS, extract_robosuite_models
+from alignpref.errors import InvalidInputError
 
 
 def make_wheel(folder: Path, members: dict[str, str]) -> tuple[Path, str]:
@@ -58,6 +59,8 @@ def test_local_wheel_from_the_environment_is_checked_before_caching(tmp_path, mo
     with pytest.raises(ModelUnavailableError, match="SHA-256"):
         models.robosuite_model_file("jaco")
     assert not list((tmp_path / "cache").rglob("robot.xml"))
+    with pytest.raises(InvalidInputError, match="arm"):
+        models.robosuite_model_file("panda")
 
 
 @pytest.fixture(scope="module")

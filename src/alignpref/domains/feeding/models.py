@@ -19,6 +19,7 @@ added at the spoon point.
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import tempfile
@@ -29,7 +30,7 @@ from pathlib import Path
 import mujoco
 
 from alignpref.cache import cache_dir
-from alignpref.domains.feeding.scene import ArmSpec
+from alignpref.domains.feeding.scene import ArmSpec, arm_spec
 from alignpref.errors import AlignprefError
 
 ROBOSUITE_VERSION = "1.5.2"
@@ -50,6 +51,8 @@ ROBOSUITE_MEMBERS = {
 _LICENSE_MEMBER = f"robosuite-{ROBOSUITE_VERSION}.dist-info/licenses/LICENSE"
 
 SPOON_SITE = "spoon"
+
+_log = logging.getLogger(__name__)
 
 
 class ModelUnavailableError(AlignprefError, OSError):
@@ -92,6 +95,7 @@ def extract_robosuite_models(wheel: Path, destination: Path, expected_sha256: st
 
 def _download_wheel(folder: Path) -> Path:
     target = folder / ROBOSUITE_WHEEL_NAME
+    _log.info("downloading %s (about 157 MB, once) for its robot models", ROBOSUITE_WHEEL_URL)
     try:
         with urllib.request.urlopen(ROBOSUITE_WHEEL_URL, timeout=60) as response, target.open("wb") as stream:
             shutil.copyfileobj(response, stream, 1 << 20)
@@ -106,7 +110,7 @@ def _download_wheel(folder: Path) -> Path:
 def robosuite_model_file(arm: str) -> Path:
     """Path of ``arm``'s robosuite MJCF in the cache, obtaining the wheel first if needed."""
     folder = cache_dir("models", f"robosuite-{ROBOSUITE_VERSION}")
-    target = folder / arm / "robot.xml"
+    target = folder / arm_spec(arm).name / "robot.xml"
     if not target.is_file():
         local_wheel = os.environ.get(WHEEL_ENV_VAR)
         if local_wheel:
