@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_probabilities, random_weights
+from random_arrays import random_probabilities, random_weights
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -1,0 +1,102 @@
+"""What a domain hands to the learner, the experiments and the labeling interfaces.
+
+A :class:`Problem` is one instance of a domain (one seed): the source pool the
+person compares, the candidate queries, the target domain the reward is
+deployed on, the reward family and prior, beta, and, for simulated people,
+the true parameters. :class:`ItemDisplay` says how a person sees an item.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref.learner import Learner
+from alignpref.metrics.target import TargetDomain
+from alignpref.priors import Prior
+from alignpref.rewards import RewardFamily
+
+FloatArray = NDArray[np.float64]
+IndexArray = NDArray[np.intp]
+
+
+@dataclass(frozen=True)
+class FeatureDisplay:
+    """Items shown as rows of named features: ``values (n_items, d)``."""
+
+    names: tuple[str, ...]
+    values: FloatArray
+
+
+@dataclass(frozen=True)
+class TextDisplay:
+    """Items shown as texts, each with its context (for example the post a comment answers)."""
+
+    texts: tuple[str, ...]
+    contexts: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class TrajectoryDisplay:
+    """Items shown as 3-D paths ``(n_items, T, 3)``, with named landmarks of the scene."""
+
+    paths: FloatArray
+    landmarks: dict[str, FloatArray] = field(default_factory=dict)
+
+
+ItemDisplay = FeatureDisplay | TextDisplay | TrajectoryDisplay
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One instance of a domain.
+
+    Attributes:
+        domain: domain name (``"synthetic"``, ``"feeding"``, ``"shp"``).
+        seed: the seed the instance was drawn from.
+        reward: reward family.
+        prior: prior over its parameters.
+        source_items: the pool the person compares (first axis = item).
+        candidates: ``(N, k)`` candidate queries over ``source_items``.
+        target: the deployment domain the metrics are measured on.
+        beta: rationality coefficient (calibrated for simulated people).
+        true_params: ``(p,)`` true parameters of a simulated person, else ``None``.
+        metrics: metric names reported for this domain.
+        display: how a person sees the source items.
+    """
+
+    domain: str
+    seed: int
+    reward: RewardFamily
+    prior: Prior
+    source_items: Any
+    candidates: IndexArray
+    target: TargetDomain
+    beta: float
+    true_params: FloatArray | None
+    metrics: tuple[str, ...]
+    display: ItemDisplay
+
+    def learner(self, policy: str, *, n_samples: int = 1000, random_state: Any = None, **settings: Any) -> Learner:
+        """A :class:`~alignpref.Learner` for this problem with query policy ``policy``."""
+        return Learner(
+            self.reward,
+            self.source_items,
+            prior=self.prior,
+            beta=self.beta,
+            acquisition=policy,
+            target=self.target,
+            candidates=self.candidates,
+            n_samples=n_samples,
+            random_state=random_state,
+            **settings,
+        )
+
+    def true_item_rewards(self) -> FloatArray:
+        """``(n_items,)`` rewards of the source items under the true parameters."""
+        if self.true_params is None:
+            raise ValueError(f"problem {self.domain!r} has no true parameters (a real person answers it)")
+        return self.reward(self.true_params[None, :], self.source_items)[0]
