@@ -11,3 +11,16 @@ from alignpref import __version__
 @click.version_option(__version__, prog_name="alignpref")
 def main() -> None:
     """Active preference-based reward learning that targets the alignment you care about."""
+
+
+def _register() -> None:
+    from alignpref.experiments.cli import plot, run, summarize
+
+    for command in (run, plot, summarize):
+        main.add_command(command)
+
+
+_register()
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Experiments: the paper's sweeps over seeds and policies, their figures and summaries."""

@@ -1,0 +1,81 @@
+"""The paper's figures: one panel per metric, mean +- standard error over seeds against queries."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from alignpref.experiments.metric_info import POLICY_LABELS, metric_info
+
+#: Policy order and colours shared by all figures (pi^f first, then pi^MI, then the extra baselines).
+POLICY_ORDER = ("loglikelihood", "rho", "epic", "mutual_information", "volume_removal", "max_regret", "random")
+PANEL_ORDER = ("loglikelihood", "rho", "epic", "cosine", "mean_distance")
+_COLOURS = {
+    "loglikelihood": "#1b9e77",
+    "rho": "#d95f02",
+    "epic": "#7570b3",
+    "mutual_information": "#000000",
+    "volume_removal": "#e7298a",
+    "max_regret": "#66a61e",
+    "random": "#999999",
+}
+
+
+def curves(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Mean, standard error and seed count per (metric, policy, n_queries)."""
+    grouped = metrics.groupby(["metric", "policy", "n_queries"])["value"]
+    table = grouped.agg(mean="mean", std="std", n_seeds="count").reset_index()
+    table["se"] = (table["std"] / np.sqrt(table["n_seeds"])).fillna(0.0)
+    return table.drop(columns="std")
+
+
+def plot_results(metrics: pd.DataFrame, path: str | Path, *, title: str | None = None, metric_order: Sequence[str] | None = None) -> list[Path]:
+    """Draw the figure and write it as ``path`` with suffixes ``.png`` and ``.pdf``.
+
+    Args:
+        metrics: the tidy metrics table (``seed, policy, n_queries, metric, value``).
+        path: output path; its suffix is replaced.
+        title: figure title (default: the number of seeds).
+        metric_order: panels to draw (default: every metric in the table).
+
+    Returns:
+        The written files.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    summary = curves(metrics)
+    present = set(summary["metric"])
+    panels = list(metric_order or [m for m in PANEL_ORDER if m in present] + sorted(present - set(PANEL_ORDER)))
+    policies = [p for p in POLICY_ORDER if p in set(summary["policy"])] + sorted(set(summary["policy"]) - set(POLICY_ORDER))
+    figure, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
+    for axis, metric in zip(axes[0], panels, strict=True):
+        for policy in policies:
+            line = summary[(summary["metric"] == metric) & (summary["policy"] == policy)].sort_values("n_queries")
+            if line.empty:
+                continue
+            colour = _COLOURS.get(policy)
+            width = 2.2 if policy in ("loglikelihood", "rho", "epic", "mutual_information") else 1.2
+            axis.plot(line["n_queries"], line["mean"], color=colour, linewidth=width, label=POLICY_LABELS.get(policy, policy))
+            axis.fill_between(line["n_queries"], line["mean"] - line["se"], line["mean"] + line["se"], color=colour, alpha=0.18, linewidth=0)
+        axis.set_xlabel("number of queries")
+        axis.set_title(metric_info(metric).label, fontsize=10)
+        axis.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8, frameon=False)
+    n_seeds = metrics["seed"].nunique()
+    figure.suptitle(title or f"mean $\\pm$ standard error over {n_seeds} seeds", fontsize=11)
+    figure.tight_layout()
+    base = Path(path)
+    written = []
+    for suffix in (".png", ".pdf"):
+        target = base.with_suffix(suffix)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        figure.savefig(target, dpi=150)
+        written.append(target)
+    plt.close(figure)
+    return written

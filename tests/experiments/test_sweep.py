@@ -1,0 +1,177 @@
+"""Sweeps: pairing across policies, resume after a kill, the Dask path, figures and summaries."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from scipy.stats import wilcoxon
+
+from alignpref.cli import main
+from alignpref.errors import InvalidInputError
+from alignpref.experiments.plotting import plot_results
+from alignpref.experiments.results import load_metrics
+from alignpref.experiments.summary import compare, summary_markdown
+from alignpref.experiments.registry import get_experiment
+from alignpref.experiments.sweep import build_spec, run_single, run_sweep, simulated_person
+
+SMALL = {"n_source": 12, "n_target_items": 12, "n_target_queries": 10}
+
+
+def _spec(**overrides):
+    options = {"seeds": 2, "policies": ["mi", "ll", "random"], "n_queries": 3, "n_samples": 60, "settings": SMALL}
+    options.update(overrides)
+    return build_spec("synthetic", **options)
+
+
+def test_policies_of_a_seed_share_the_problem_the_prior_and_the_answer_stream():
+    spec = _spec(n_queries=4)
+    runs = {policy: run_single(spec, 1, policy) for policy in spec.policies}
+    start = {policy: metrics[metrics["n_queries"] == 0].drop(columns="policy").reset_index(drop=True) for policy, (metrics, _) in runs.items()}
+    pd.testing.assert_frame_equal(start["mutual_information"], start["loglikelihood"])
+    pd.testing.assert_frame_equal(start["mutual_information"], start["random"])
+    # The person answers from one random stream per seed: replaying each policy's queries through a fresh
+    # person of that seed reproduces every recorded answer, so answer i of every policy used the same draw.
+    problem = get_experiment("synthetic").make_problem(1, get_experiment("synthetic").settings(spec.settings), None)
+    for policy, (_, queries) in runs.items():
+        person = simulated_person(problem, 1)
+        replayed = [person.answer(row) for row in queries[["item_0", "item_1"]].to_numpy()]
+        assert replayed == queries["answer"].tolist(), policy
+    assert len({tuple(q["item_0"]) for _, q in runs.values()}) > 1  # the policies asked different queries
+
+
+def test_a_run_is_reproducible_and_records_every_query():
+    spec = _spec()
+    metrics, queries = run_single(spec, 0, "loglikelihood")
+    again, again_queries = run_single(spec, 0, "loglikelihood")
+    pd.testing.assert_frame_equal(metrics, again)
+    pd.testing.assert_frame_equal(queries, again_queries)
+    assert sorted(metrics["n_queries"].unique()) == [0, 1, 2, 3]
+    assert set(metrics["metric"]) == {"loglikelihood", "rho", "cosine"}
+    assert len(queries) == 3 and (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
+
+
+def test_sweep_writes_tidy_tables_and_settings(tmp_path):
+    spec = _spec()
+    metrics = run_sweep(spec, tmp_path, workers=1, progress=False)
+    assert list(metrics.columns) == ["seed", "policy", "n_queries", "metric", "value"]
+    assert len(metrics) == 2 * 3 * 4 * 3  # seeds x policies x (K + 1) x metrics
+    assert (tmp_path / "settings.toml").exists() and (tmp_path / "queries.parquet").exists()
+    pd.testing.assert_frame_equal(load_metrics(tmp_path), metrics)
+
+
+def test_a_results_folder_refuses_other_settings(tmp_path):
+    run_sweep(_spec(), tmp_path, workers=1, progress=False)
+    with pytest.raises(InvalidInputError, match="other settings"):
+        run_sweep(_spec(n_samples=70), tmp_path, workers=1, progress=False)
+
+
+def test_local_processes_give_the_same_table_as_one_process(tmp_path):
+    spec = _spec()
+    serial = run_sweep(spec, tmp_path / "serial", workers=1, progress=False)
+    parallel = run_sweep(spec, tmp_path / "parallel", workers=2, progress=False)
+    pd.testing.assert_frame_equal(serial, parallel)
+
+
+def test_dask_cluster_gives_the_same_table(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = _spec()
+    local = run_sweep(spec, tmp_path / "local", workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    pd.testing.assert_frame_equal(local, remote)
+
+
+def test_a_killed_sweep_resumes_to_the_same_table(tmp_path):
+    command = [sys.executable, "-m", "alignpref.cli", "run", "synthetic", "--quick", "--seeds", "6", "--queries", "6",
+               "--workers", "1", "--no-progress", "--out"]
+    environment = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    killed = subprocess.Popen([*command, str(tmp_path / "killed")], env=environment, start_new_session=True,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = tmp_path / "killed" / "runs"
+    deadline = time.monotonic() + 120
+    while len(list(runs.glob("*/*.metrics.parquet"))) < 3 and killed.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(killed.pid, signal.SIGKILL)
+    killed.wait()
+    finished_at_kill = len(list(runs.glob("*/*.metrics.parquet")))
+    assert 3 <= finished_at_kill < 36, "the sweep must be killed midway"
+    assert not (tmp_path / "killed" / "metrics.parquet").exists()
+    subprocess.run([*command, str(tmp_path / "killed")], env=environment, check=True, capture_output=True)
+    subprocess.run([*command, str(tmp_path / "whole")], env=environment, check=True, capture_output=True)
+    pd.testing.assert_frame_equal(load_metrics(tmp_path / "killed"), load_metrics(tmp_path / "whole"))
+    resumed = pd.read_parquet(tmp_path / "killed" / "queries.parquet")
+    pd.testing.assert_frame_equal(resumed, pd.read_parquet(tmp_path / "whole" / "queries.parquet"))
+
+
+def _toy_table(rng):
+    rows = []
+    for seed in range(12):
+        base = rng.normal()
+        for policy, shift in (("mutual_information", 0.0), ("loglikelihood", 0.5), ("random", -0.2)):
+            for k in range(0, 11):
+                rows.append({"seed": seed, "policy": policy, "n_queries": k, "metric": "loglikelihood", "value": -10 + k * (1 + shift) + base + 0.1 * rng.normal()})
+    return pd.DataFrame(rows)
+
+
+def test_summary_statistics_are_the_paired_ones(rng):
+    table = _toy_table(rng)
+    result = compare(table, "loglikelihood", 10)
+    at = table[(table.n_queries == 10)].pivot_table(index="seed", columns="policy", values="value")
+    assert result["loglikelihood"].mean == pytest.approx(at["loglikelihood"].mean())
+    assert result["loglikelihood"].se == pytest.approx(at["loglikelihood"].std(ddof=1) / np.sqrt(12))
+    assert result["loglikelihood"].improvement == pytest.approx(
+        (at["loglikelihood"].mean() - at["mutual_information"].mean()) / abs(at["mutual_information"].mean())
+    )
+    assert result["loglikelihood"].p_value == pytest.approx(wilcoxon(at["loglikelihood"] - at["mutual_information"]).pvalue)
+    assert result["mutual_information"].improvement is None
+    assert result["loglikelihood"].p_value < 0.01 and result["loglikelihood"].improvement > 0
+    text = summary_markdown(table, [5, 10])
+    assert "| loglikelihood |" in text and "K = 10" in text and "Wilcoxon" in text
+
+
+def test_figure_is_written_as_png_and_pdf(rng, tmp_path):
+    written = plot_results(_toy_table(rng), tmp_path / "figure")
+    assert [p.suffix for p in written] == [".png", ".pdf"]
+    assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and written[0].stat().st_size > 10_000
+    assert written[1].read_bytes()[:5] == b"%PDF-"
+
+
+def test_cli_run_plot_summarize(tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "results"
+    result = runner.invoke(main, ["run", "synthetic", "--seeds", "2", "--policies", "mi,rho", "--queries", "2", "--samples", "50",
+                                  "--pool-size", "10", "--set", "n_target_items=10", "--set", "n_target_queries=8",
+                                  "--workers", "1", "--no-progress", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert runner.invoke(main, ["plot", str(out)]).exit_code == 0 and (out / "figure.png").exists()
+    summary = runner.invoke(main, ["summarize", str(out), "--at", "1,2"])
+    assert summary.exit_code == 0 and "| rho |" in summary.output and (out / "summary.md").exists()
+    again = runner.invoke(main, ["run", "--config", str(out / "settings.toml"), "synthetic", "--no-progress", "--out", str(out)])
+    assert again.exit_code == 0, again.output  # the written settings are a valid config: nothing left to run
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["run", "synthetic", "--policies", "mi,entropy"], "unknown policy 'entropy'"),
+        (["run", "synthetic", "--set", "n_sources=3"], "no setting 'n_sources'"),
+        (["run", "synthetic", "--set", "n_source=many"], "n_source='many'"),
+        (["run", "synthetic", "--queries", "0"], "n_queries"),
+        (["run", "synthetic", "--seeds", "x"], "expected a count"),
+        (["summarize", "."], "no metrics.parquet"),
+    ],
+)
+def test_cli_errors_are_one_clear_line(tmp_path, arguments, message, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(main, arguments)
+    assert result.exit_code != 0
+    assert message in result.output and "Traceback" not in result.output
