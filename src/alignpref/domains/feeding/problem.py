@@ -1,0 +1,121 @@
+"""The assistive feeding experiment as a :class:`~alignpref.domains.base.Problem` (paper, Results / Assistive Gym).
+
+Queries are pairs of **Sawyer** spoon trajectories (source); the goal ``w``
+learned from the answers is deployed on the **Jaco** (target). The reward is
+``R_w(xi) = -sum_t ||spoon_t - w||`` over the 20 steps. Per seed:
+
+- the true goal is goal ``seed % n_goals`` of a fixed set of ``n_goals = 20``
+  goals drawn uniformly in ``GOAL_BOX`` (mouth +- 0.15 m), so the paper's 100
+  seeds use each goal 5 times;
+- ``n_source = 100`` Sawyer trajectories, whose 4,950 pairs are the candidates;
+- ``n_target = 100`` Jaco trajectories: the trajectory set of ``f^rho``; the
+  query set of ``f^LL`` is ``n_target_queries = 100`` distinct random pairs of
+  them; their ``n_target * 20`` transitions are EPIC's coverage, and EPIC's state
+  and action distributions are ``n_epic_samples`` states and actions drawn
+  from those transitions independently (discount ``epic_discount``);
+- prior uniform on ``PRIOR_BOX`` (mouth +- 0.3 m); beta calibrated to 95%
+  agreement on the Sawyer pairs.
+
+The reward of a transition depends on the next state only (the spoon position
+in it), so EPIC uses its exact next-state reduction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref._validation import fraction, positive_int
+from alignpref.domains.base import Problem, TrajectoryDisplay
+from alignpref.domains.feeding.scene import GOAL_BOX, MOUTH, PRIOR_BOX
+from alignpref.domains.feeding.trajectories import generate_trajectories
+from alignpref.metrics.epic import EPICAlignment, NextStateReward, Transitions
+from alignpref.metrics.target import TargetDomain
+from alignpref.priors import BoxPrior
+from alignpref.queries import all_queries, subsample_queries
+from alignpref.response import calibrate_beta
+from alignpref.rewards import GoalDistanceReward
+
+FloatArray = NDArray[np.float64]
+
+#: Columns of the spoon position in a feeding state (joint angles first).
+SPOON_COLUMNS = slice(7, 10)
+
+
+@dataclass(frozen=True)
+class FeedingSettings:
+    """Sizes of the feeding experiment (defaults: the paper's, where it states them)."""
+
+    n_goals: int = 20
+    goal_set_seed: int = 2024
+    n_source: int = 100
+    n_target: int = 100
+    n_target_queries: int = 100
+    n_steps: int = 20
+    n_epic_samples: int = 200
+    epic_discount: float = 0.99
+    agreement: float = 0.95
+    rho_beta: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_goals", "n_target_queries", "n_steps"):
+            positive_int(getattr(self, name), name)
+        for name in ("n_source", "n_target", "n_epic_samples"):
+            positive_int(getattr(self, name), name, minimum=2)
+        positive_int(self.goal_set_seed, "goal_set_seed", minimum=0)
+        fraction(self.agreement, "agreement", low=0.5)
+        fraction(self.epic_discount, "epic_discount", open_interval=False)
+
+
+def true_goals(settings: FeedingSettings) -> FloatArray:
+    """The fixed set of true goals ``(n_goals, 3)``, uniform in ``GOAL_BOX``."""
+    return GOAL_BOX.sample(settings.n_goals, np.random.default_rng(settings.goal_set_seed))
+
+
+def spoon_reward(params: FloatArray, states: FloatArray) -> FloatArray:
+    """``-||spoon(s) - w||`` of feeding states ``(n, 10)`` for goals ``(M, 3)``: ``(M, n)``."""
+    return GoalDistanceReward()(params, states[:, None, SPOON_COLUMNS])
+
+
+def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Problem:
+    """The feeding instance of seed ``seed``."""
+    settings = settings or FeedingSettings()
+    seed = positive_int(seed, "seed", minimum=0)
+    sawyer_rng, jaco_rng, query_rng, epic_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+    truth = true_goals(settings)[seed % settings.n_goals]
+    sawyer = generate_trajectories("sawyer", settings.n_source, sawyer_rng, n_steps=settings.n_steps)
+    jaco = generate_trajectories("jaco", settings.n_target, jaco_rng, n_steps=settings.n_steps)
+    reward = GoalDistanceReward()
+    candidates = all_queries(settings.n_source)
+    states, actions, next_states = jaco.transitions()
+    draw = epic_rng.integers(0, len(states), size=(2, settings.n_epic_samples))
+    epic = EPICAlignment(
+        NextStateReward(spoon_reward),
+        Transitions(states, actions, next_states),
+        state_samples=states[draw[0]],
+        action_samples=actions[draw[1]],
+        discount=settings.epic_discount,
+    )
+    target = TargetDomain(
+        items=jaco.spoon_positions,
+        queries=subsample_queries(all_queries(settings.n_target), settings.n_target_queries, query_rng),
+        epic=epic,
+        rho_beta=settings.rho_beta,
+    )
+    source_items = np.asarray(sawyer.spoon_positions)
+    beta = calibrate_beta(reward(truth[None], source_items)[0], candidates, settings.agreement)
+    return Problem(
+        domain="feeding",
+        seed=seed,
+        reward=reward,
+        prior=BoxPrior(PRIOR_BOX.low, PRIOR_BOX.high),
+        source_items=source_items,
+        candidates=candidates,
+        target=target,
+        beta=beta,
+        true_params=truth,
+        metrics=("loglikelihood", "rho", "epic", "mean_distance"),
+        display=TrajectoryDisplay(np.asarray(sawyer.spoon_path), {"mouth": np.asarray(MOUTH)}),
+    )
