@@ -30,3 +30,12 @@ class StateError(AlignprefError, RuntimeError):
     Examples: ``tell`` for a query that was never asked, restoring a learner
     from a state saved by a differently configured one.
     """
+
+
+class ResourceUnavailableError(AlignprefError, RuntimeError):
+    """An optional dependency, model or data set cannot be had here.
+
+    Examples: ``transformers`` is not installed, the Hugging Face hub cannot be
+    reached, the TweetEval data folder was not given. The message says what to
+    install or pass instead.
+    """
