@@ -1,0 +1,27 @@
+"""Helpers of the SHP domain tests: reading and writing SHP records."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+
+def read_records(path: Path, n_posts: int | None = None) -> list[dict[str, Any]]:
+    """The SHP records of ``path``, only those of its first ``n_posts`` posts if given."""
+    records = [json.loads(line) for line in path.read_text(encoding="utf-8").split("\n") if line.strip()]
+    if n_posts is None:
+        return records
+    posts = list(dict.fromkeys(r["post_id"] for r in records))[:n_posts]
+    return [r for r in records if r["post_id"] in posts]
+
+
+def write_jsonl(path: Path, records: list[dict[str, Any]]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    return path
+
+
+def pair(post: str, a: str, b: str, *, history: str = "A question?", label: int | None = 1, **extra: Any) -> dict[str, Any]:
+    """A minimal SHP record comparing comment texts ``a`` and ``b`` of post ``post``."""
+    return {"post_id": post, "history": history, "human_ref_A": a, "human_ref_B": b, "labels": label, **extra}
