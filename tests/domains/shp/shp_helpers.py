@@ -22,6 +22,8 @@ def write_jsonl(path: Path, records: list[dict[str, Any]]) -> Path:
     return path
 
 
-def pair(post: str, a: str, b: str, *, history: str = "A question?", label: int | None = 1, **extra: Any) -> dict[str, Any]:
+def pair(
+    post: str, a: str, b: str, *, history: str = "A question?", label: int | None = 1, **extra: Any
+) -> dict[str, Any]:
     """A minimal SHP record comparing comment texts ``a`` and ``b`` of post ``post``."""
     return {"post_id": post, "history": history, "human_ref_A": a, "human_ref_B": b, "labels": label, **extra}

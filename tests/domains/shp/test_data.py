@@ -53,7 +53,7 @@ def test_pairs_point_at_the_right_texts_and_labels(stackexchange: Path) -> None:
         assert pets.post_texts[pets.groups[a]] == records[k]["history"]
         assert pets.post_ids[pets.groups[a]] == records[k]["post_id"]
         label = records[k]["labels"]
-        assert (np.isnan(pets.pair_labels[k]) if label is None else pets.pair_labels[k] == label)
+        assert np.isnan(pets.pair_labels[k]) if label is None else pets.pair_labels[k] == label
 
 
 def test_beer_keeps_the_full_shp_metadata(stackexchange: Path) -> None:

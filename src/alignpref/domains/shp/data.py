@@ -284,16 +284,21 @@ def _iter_files(files: list[Path], *, domain: str | None) -> Iterator[tuple[str,
                 yield f"{file}, line {number}", record
     if domain is not None and not kept:
         raise InvalidInputError(
-            "subreddit", f"no record of {domain!r} in {', '.join(map(str, files))}; "
-            f"its domains are: {', '.join(sorted(seen_domains)) or 'none'}"
+            "subreddit",
+            f"no record of {domain!r} in {', '.join(map(str, files))}; "
+            f"its domains are: {', '.join(sorted(seen_domains)) or 'none'}",
         )
 
 
 def _load_from_hub(subreddit: str | None, split: str | None) -> Community:
     if subreddit is None:
-        raise InvalidInputError("subreddit", f"loading {SHP_HUB_DATASET} needs a subreddit: one of {', '.join(SHP_SUBREDDITS)}")
+        raise InvalidInputError(
+            "subreddit", f"loading {SHP_HUB_DATASET} needs a subreddit: one of {', '.join(SHP_SUBREDDITS)}"
+        )
     if subreddit not in SHP_SUBREDDITS:
-        raise InvalidInputError("subreddit", f"SHP has no subreddit {subreddit!r}; choose one of {', '.join(SHP_SUBREDDITS)}")
+        raise InvalidInputError(
+            "subreddit", f"SHP has no subreddit {subreddit!r}; choose one of {', '.join(SHP_SUBREDDITS)}"
+        )
     try:
         import datasets
     except ImportError as exc:
@@ -305,7 +310,7 @@ def _load_from_hub(subreddit: str | None, split: str | None) -> Community:
         loaded = datasets.load_dataset(SHP_HUB_DATASET, data_dir=subreddit)
     except Exception as exc:  # network, authentication and cache errors all mean "not available here"
         raise ResourceUnavailableError(
-            f"could not load {SHP_HUB_DATASET} (data_dir={subreddit!r}) from the Hugging Face hub: {exc}. "
+            f"could not load {SHP_HUB_DATASET} (data_dir={subreddit!r}) from the Hugging Face hub: {str(exc).rstrip('.')}. "
             "Offline, pass a local folder in SHP's layout (<subreddit>/train.json, ...) instead"
         ) from exc
 
@@ -363,12 +368,13 @@ class _Builder:
             key = self._comment_key(post, record, side, text, where)
             keys.append(key)
             if text.strip():
-                post["comments"].setdefault(key, {
+                comment = {
                     "text": text,
                     "score": _optional_number(record, f"score_{side}", where),
                     "created": _optional_number(record, f"created_at_utc_{side}", where),
                     "where": where,
-                })  # fmt: skip
+                }
+                post["comments"].setdefault(key, comment)
         if any(not record[f"human_ref_{side}"].strip() for side in ("A", "B")):
             self.skipped[_SKIP_EMPTY_COMMENT] += 1
         elif keys[0] == keys[1]:
@@ -393,8 +399,14 @@ class _Builder:
         return key
 
     def build(self, name: str) -> Community:
-        post_ids, post_texts, post_splits = [], [], []
-        comment_ids, comments, groups, scores, created = [], [], [], [], []
+        post_ids: list[str] = []
+        post_texts: list[str] = []
+        post_splits: list[str | None] = []
+        comment_ids: list[str] = []
+        comments: list[str] = []
+        groups: list[int] = []
+        scores: list[float] = []
+        created: list[float] = []
         index: dict[tuple[str, tuple[str, str]], int] = {}
         for post_id, post in self.posts.items():
             if not post["text"].strip():
@@ -415,8 +427,11 @@ class _Builder:
             post_splits.append(post["split"])
         kept = [(index[(p, a)], index[(p, b)], lab) for p, a, b, lab in self.pairs if (p, a) in index]
         if not comments:
-            raise InvalidInputError("source", f"no post with two or more comments in community {name!r}"
-                                              + (f" (skipped: {dict(self.skipped)})" if self.skipped else ""))
+            raise InvalidInputError(
+                "source",
+                f"no post with two or more comments in community {name!r}"
+                + (f" (skipped: {dict(self.skipped)})" if self.skipped else ""),
+            )
         if self.skipped:
             logger.info("SHP community %s: skipped %s", name, dict(self.skipped))
         return Community(
