@@ -56,8 +56,10 @@ def session_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 @pytest.fixture(scope="session")
 def offline(tweeteval_dir: Path) -> Any:
     """The offline backend with its TweetEval classifiers trained once for the session."""
-    from alignpref.domains.shp import offline_backend
+    from alignpref.domains.shp import TfidfTweetEvalScorer, offline_backend
 
     backend = offline_backend(tweeteval_dir)
-    backend.scorers[0].models()
+    classifiers = backend.scorers[0]
+    assert isinstance(classifiers, TfidfTweetEvalScorer)
+    classifiers.models()
     return backend

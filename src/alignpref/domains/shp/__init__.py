@@ -1,14 +1,80 @@
-"""The NLP domain: Stanford Human Preferences comments grouped by post, and their features."""
+"""The NLP domain: Stanford Human Preferences comments and their 11 features.
+
+Each comment is a "trajectory" with 11 features (:data:`FEATURE_NAMES`); a
+linear reward over normalized features is learned from preferences between
+comments of the same post in a source community and evaluated on a target
+community (the paper's r/askvet -> r/askphilosophy, or here, offline, the
+Stack Exchange sites pets -> philosophy in SHP's format).
+
+Typical use::
+
+    from alignpref.domains.shp import load_shp, compute_features, normalize
+
+    source = load_shp("path/to/stackexchange/pets.jsonl")        # or load_shp("stanfordnlp/SHP", subreddit="askvet")
+    target = load_shp("path/to/stackexchange/philosophy.jsonl")
+    phi_s = compute_features(source, tweeteval_data="path/to/tweeteval/datasets")
+    phi_t = compute_features(target, tweeteval_data="path/to/tweeteval/datasets")
+    z_s, z_t = normalize(phi_s, phi_t)                              # source statistics for both
+    queries = source.within_post_pairs()                             # (n_queries, 2) comment indices
+
+See ``docs/shp.md`` for data sources, backends, the cache and the choices made.
+"""
 
 from alignpref.domains.shp.data import SHP_HUB_DATASET, SHP_SPLITS, SHP_SUBREDDITS, Community, load_shp
+from alignpref.domains.shp.features import (
+    FEATURE_NAMES,
+    TWEETEVAL_DIR_ENV,
+    CommentScorer,
+    FeatureBackend,
+    FeatureScaling,
+    FeatureTable,
+    compute_features,
+    normalize,
+    offline_backend,
+    roberta_backend,
+)
 from alignpref.domains.shp.readability import READABILITY_FEATURES, ReadabilityScorer
+from alignpref.domains.shp.relevance import EmbeddingRelevanceScorer
+from alignpref.domains.shp.tweeteval import (
+    TWEETEVAL_LABELS,
+    TWEETEVAL_TASKS,
+    RobertaTweetEvalScorer,
+    TfidfTweetEvalScorer,
+    TweetEvalData,
+    TweetEvalScores,
+    VaderSentimentScorer,
+    evaluate_tweeteval,
+    task_score,
+    tweet_preprocess,
+)
 
 __all__ = [
+    "FEATURE_NAMES",
     "READABILITY_FEATURES",
     "SHP_HUB_DATASET",
     "SHP_SPLITS",
     "SHP_SUBREDDITS",
+    "TWEETEVAL_DIR_ENV",
+    "TWEETEVAL_LABELS",
+    "TWEETEVAL_TASKS",
+    "CommentScorer",
     "Community",
+    "EmbeddingRelevanceScorer",
+    "FeatureBackend",
+    "FeatureScaling",
+    "FeatureTable",
     "ReadabilityScorer",
+    "RobertaTweetEvalScorer",
+    "TfidfTweetEvalScorer",
+    "TweetEvalData",
+    "TweetEvalScores",
+    "VaderSentimentScorer",
+    "compute_features",
+    "evaluate_tweeteval",
     "load_shp",
+    "normalize",
+    "offline_backend",
+    "roberta_backend",
+    "task_score",
+    "tweet_preprocess",
 ]
