@@ -1,36 +1,46 @@
 """The experiments the command line can run, and what each one needs.
 
 An :class:`Experiment` says how to build the :class:`~alignpref.domains.base.Problem`
-of a seed from its settings, which policies and metrics it uses by default, and
-which smaller settings ``--quick`` uses.
+of a seed from its settings, which policies it uses by default, and which
+smaller settings ``--quick`` uses.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from alignpref.domains.base import Problem
-from alignpref.domains.synthetic import SyntheticSettings, synthetic_problem
 from alignpref.errors import InvalidInputError
 
 #: The paper's baseline, its pi^f policies, and the extra baselines.
 ALL_BASELINES = ("random", "volume_removal", "max_regret")
 
 
+def _resolve(path: str) -> Any:
+    """The object at ``"package.module:name"`` (imported on first use, so optional domains stay optional)."""
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
 @dataclass(frozen=True)
 class Experiment:
     """How to run one of the paper's experiments.
 
+    The domain code is named by ``"module:name"`` paths and imported only when
+    the experiment runs, so an experiment whose optional dependencies are
+    missing does not break the others.
+
     Attributes:
         name: the name on the command line (``alignpref run NAME``).
-        settings_type: frozen dataclass of the domain's settings (sizes, distributions).
-        make_problem: ``(seed, settings, prepared) -> Problem``.
-        prepare: ``settings -> prepared``, run once by the driver before the
+        settings_path: frozen dataclass of the domain's settings (sizes, distributions).
+        problem_path: ``(seed, settings[, prepared]) -> Problem``.
+        prepare_path: ``settings -> prepared``, run once by the driver before the
             runs (for example features computed from a data set); its result is
-            shipped to every worker. ``None`` means nothing to prepare.
+            shipped to every worker and passed to the problem function.
         policies: default policies.
         pool_size_setting: the settings field that ``--pool-size`` sets.
         n_seeds: default number of seeds (the paper's).
@@ -40,15 +50,19 @@ class Experiment:
     """
 
     name: str
-    settings_type: type
-    make_problem: Callable[[int, Any, Any], Problem]
+    settings_path: str
+    problem_path: str
     policies: tuple[str, ...]
     pool_size_setting: str
     n_seeds: int
     n_queries: int = 50
     n_samples: int = 500
-    prepare: Callable[[Any], Any] | None = None
+    prepare_path: str | None = None
     quick: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def settings_type(self) -> type:
+        return _resolve(self.settings_path)
 
     def settings(self, overrides: Mapping[str, Any] | None = None) -> Any:
         """The domain settings with ``overrides`` applied (unknown names are an error)."""
@@ -59,6 +73,15 @@ class Experiment:
                 raise InvalidInputError("settings", f"{self.name} has no setting {key!r}; known: {', '.join(known)}")
             values[key] = _coerce(value, known[key], key)
         return self.settings_type(**values)
+
+    def prepare(self, settings: Any) -> Any:
+        """The data shared by every run (``None`` when the experiment needs none)."""
+        return _resolve(self.prepare_path)(settings) if self.prepare_path else None
+
+    def make_problem(self, seed: int, settings: Any, prepared: Any = None) -> Problem:
+        """The problem of ``seed``."""
+        build: Callable[..., Problem] = _resolve(self.problem_path)
+        return build(seed, settings, prepared) if self.prepare_path else build(seed, settings)
 
 
 def _coerce(value: Any, spec: dataclasses.Field, key: str) -> Any:
@@ -78,21 +101,34 @@ def _coerce(value: Any, spec: dataclasses.Field, key: str) -> Any:
     return value
 
 
-def _synthetic(seed: int, settings: SyntheticSettings, prepared: None) -> Problem:
-    return synthetic_problem(seed, settings)
-
-
 EXPERIMENTS: dict[str, Experiment] = {
     "synthetic": Experiment(
         name="synthetic",
-        settings_type=SyntheticSettings,
-        make_problem=_synthetic,
+        settings_path="alignpref.domains.synthetic:SyntheticSettings",
+        problem_path="alignpref.domains.synthetic:synthetic_problem",
         policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
         pool_size_setting="n_source",
         n_seeds=50,
-        n_queries=50,
-        n_samples=500,
         quick={"n_seeds": 3, "n_queries": 8, "n_samples": 150, "n_source": 30, "n_target_items": 30, "n_target_queries": 30},
+    ),
+    "feeding": Experiment(
+        name="feeding",
+        settings_path="alignpref.domains.feeding.problem:FeedingSettings",
+        problem_path="alignpref.domains.feeding.problem:feeding_problem",
+        policies=("mutual_information", "loglikelihood", "epic", "rho", *ALL_BASELINES),
+        pool_size_setting="n_source",
+        n_seeds=100,
+        quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "n_source": 20, "n_target": 20, "n_target_queries": 20, "n_epic_samples": 50},
+    ),
+    "shp": Experiment(
+        name="shp",
+        settings_path="alignpref.domains.shp.problem:SHPSettings",
+        problem_path="alignpref.domains.shp.problem:shp_problem",
+        prepare_path="alignpref.domains.shp.problem:prepare_shp",
+        policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
+        pool_size_setting="max_source_posts",
+        n_seeds=50,
+        quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
     ),
 }
 

@@ -208,7 +208,7 @@ def run_sweep(
     store.write_settings(spec.to_toml_dict())
     pending = [(seed, policy) for seed in spec.seeds for policy in spec.policies if not store.is_finished(seed, policy)]
     experiment = get_experiment(spec.experiment)
-    prepared = experiment.prepare(experiment.settings(spec.settings)) if experiment.prepare and pending else None
+    prepared = experiment.prepare(experiment.settings(spec.settings)) if pending else None
     total = len(spec.seeds) * len(spec.policies)
     bar = _progress_bar(total, total - len(pending), spec, enabled=progress)
     failures: list[str] = []

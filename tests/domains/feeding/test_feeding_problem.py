@@ -1,0 +1,60 @@
+"""The feeding experiment's problem: Sawyer source, Jaco target, goal reward, EPIC on Jaco transitions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import alignpref as ap
+from alignpref.domains.feeding import GOAL_BOX, PRIOR_BOX
+from alignpref.domains.feeding.problem import FeedingSettings, feeding_problem, spoon_reward, true_goals
+from alignpref.errors import InvalidInputError
+
+SMALL = FeedingSettings(n_source=15, n_target=12, n_target_queries=20, n_epic_samples=30)
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return feeding_problem(3, SMALL)
+
+
+def test_goals_repeat_every_twenty_seeds_and_lie_in_the_goal_box():
+    goals = true_goals(FeedingSettings())
+    assert goals.shape == (20, 3)
+    assert ((goals >= GOAL_BOX.low) & (goals <= GOAL_BOX.high)).all()
+    np.testing.assert_array_equal(feeding_problem(3, SMALL).true_params, feeding_problem(23, SMALL).true_params)
+    assert not np.array_equal(feeding_problem(3, SMALL).source_items, feeding_problem(23, SMALL).source_items)
+
+
+def test_problem_shapes_and_calibration(problem):
+    assert problem.source_items.shape == (15, 20, 3)
+    assert problem.candidates.shape == (105, 2)
+    assert problem.target.items.shape == (12, 20, 3)
+    assert problem.target.queries.shape == (20, 2)
+    assert len(problem.target.epic.coverage) == 12 * 20
+    assert isinstance(problem.prior, ap.BoxPrior)
+    np.testing.assert_allclose(problem.prior.low, PRIOR_BOX.low)
+    rewards = problem.true_item_rewards()
+    assert ap.agreement(rewards, problem.candidates, problem.beta) == pytest.approx(0.95, abs=1e-3)
+
+
+def test_the_sum_of_transition_rewards_is_the_trajectory_reward(problem):
+    epic = problem.target.epic
+    goals = np.array([problem.true_params, problem.true_params + 0.05])
+    per_transition = spoon_reward(goals, epic.coverage.next_states).reshape(2, 12, 20).sum(axis=2)
+    np.testing.assert_allclose(per_transition, ap.GoalDistanceReward()(goals, problem.target.items), rtol=1e-10)
+
+
+def test_epic_on_the_target_ranks_a_near_goal_above_a_far_one(problem):
+    truth = problem.true_params
+    near, far = truth + np.array([0.01, 0, 0]), truth + np.array([0.25, -0.2, 0.2])
+    values = problem.target.epic.evaluate(np.array([truth, near, far]), truth)
+    assert values[0] == pytest.approx(0.0, abs=1e-7)
+    assert values[0] > values[1] > values[2]
+
+
+def test_settings_are_checked():
+    with pytest.raises(InvalidInputError, match="n_source"):
+        FeedingSettings(n_source=1)
+    with pytest.raises(InvalidInputError, match="epic_discount"):
+        FeedingSettings(epic_discount=1.5)

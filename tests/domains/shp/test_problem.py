@@ -1,0 +1,73 @@
+"""The NLP experiment's problem: features normalized with source statistics, queries within posts."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import alignpref as ap
+from alignpref.domains.shp.problem import SHPData, SHPSettings, prepare_shp, shp_problem
+from alignpref.errors import InvalidInputError
+
+
+def _first_posts(source: Path, target: Path, n_posts: int) -> None:
+    posts: dict[str, list[str]] = {}
+    for line in source.read_text().splitlines():
+        record = json.loads(line)
+        posts.setdefault(record["post_id"], []).append(line)
+    kept = [line for lines in list(posts.values())[:n_posts] for line in lines]
+    target.write_text("\n".join(kept) + "\n")
+
+
+@pytest.fixture(scope="module")
+def small_data(stackexchange: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("shp-small")
+    _first_posts(stackexchange / "pets.jsonl", folder / "pets.jsonl", 8)
+    _first_posts(stackexchange / "philosophy.jsonl", folder / "philosophy.jsonl", 6)
+    return folder
+
+
+def test_prepare_normalizes_with_source_statistics(small_data: Path, tweeteval_dir: Path, offline) -> None:
+    settings = SHPSettings(data=str(small_data), source="pets", target="philosophy", tweeteval_data=str(tweeteval_dir))
+    data = prepare_shp(settings)
+    assert data.source_features.shape[1] == 11 and data.target_features.shape[1] == 11
+    varying = data.source_features.std(axis=0) > 0
+    np.testing.assert_allclose(data.source_features.mean(axis=0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(data.source_features.std(axis=0)[varying], 1.0, rtol=1e-9)
+    assert len(data.source_comments) == len(data.source_posts) == data.source_features.shape[0]
+    problem = shp_problem(0, settings, data)
+    assert (data.source_groups[problem.candidates[:, 0]] == data.source_groups[problem.candidates[:, 1]]).all()
+    targets = problem.target.queries
+    assert (data.target_groups[targets[:, 0]] == data.target_groups[targets[:, 1]]).all()
+    assert ap.agreement(problem.true_item_rewards(), problem.candidates, problem.beta) == pytest.approx(0.95, abs=1e-3)
+
+
+def _toy_data(rng: np.random.Generator) -> SHPData:
+    groups = np.repeat(np.arange(6), [2, 3, 2, 3, 1, 2])
+    return SHPData(
+        source_features=rng.standard_normal((len(groups), 11)),
+        source_groups=groups,
+        source_comments=tuple(f"comment {i}" for i in range(len(groups))),
+        source_posts=tuple(f"post {g}" for g in groups),
+        target_features=rng.standard_normal((7, 11)) + 1.0,
+        target_groups=np.array([0, 0, 1, 1, 1, 2, 2]),
+        feature_names=tuple(f"f{i}" for i in range(11)),
+    )
+
+
+def test_a_problem_is_determined_by_its_seed(rng: np.random.Generator) -> None:
+    data = _toy_data(rng)
+    first, again, other = shp_problem(2, SHPSettings(), data), shp_problem(2, SHPSettings(), data), shp_problem(3, SHPSettings(), data)
+    np.testing.assert_array_equal(first.true_params, again.true_params)
+    assert not np.array_equal(first.true_params, other.true_params)
+    assert first.candidates.shape == (1 + 3 + 1 + 3 + 1, 2)  # the post with one comment gives no query
+    assert first.target.queries.shape == (1 + 3 + 1, 2)
+    assert first.display.texts[0] == "comment 0" and first.display.contexts[2] == "post 1"
+
+
+def test_settings_are_checked() -> None:
+    with pytest.raises(InvalidInputError, match="max_source_posts"):
+        SHPSettings(max_source_posts=-1)
