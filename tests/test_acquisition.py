@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from random_arrays import random_probabilities, random_weights
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from random_arrays import random_probabilities, random_weights
 
 import alignpref as ap
 from alignpref.acquisition import (
@@ -35,7 +35,9 @@ def greedy_objective_slow(P: np.ndarray, F: np.ndarray, weights: np.ndarray) -> 
             if answer_probability == 0:
                 continue
             posterior = weights * P[n, a] / answer_probability
-            pair_average = sum(posterior[i] * posterior[j] * F[i, j] for i in range(len(weights)) for j in range(len(weights)))
+            pair_average = sum(
+                posterior[i] * posterior[j] * F[i, j] for i in range(len(weights)) for j in range(len(weights))
+            )
             scores[n] += answer_probability * pair_average
     return scores
 
@@ -67,7 +69,9 @@ def test_the_pairwise_fast_path_equals_the_general_formula(rng, weighted):
     acquisition = ExpectedAlignment(metric)
     F = acquisition.alignment_matrix(context)
     P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
-    np.testing.assert_allclose(acquisition(context), expected_alignment(P, F, context.belief.weights), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        acquisition(context), expected_alignment(P, F, context.belief.weights), rtol=1e-10, atol=1e-12
+    )
 
 
 def test_pairwise_fast_path_is_accurate_for_nearly_certain_answers(rng):
@@ -164,14 +168,22 @@ def test_scores_do_not_depend_on_the_order_of_items_in_a_query(rng, acquisition)
         acquisition = ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))
     elif acquisition == "loglikelihood":
         acquisition = ExpectedAlignment(LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(12)[::3], 1.5))
-    flipped = QueryContext(context.queries[:, ::-1].copy(), context.item_rewards, context.belief, context.beta, context.rng)
+    flipped = QueryContext(
+        context.queries[:, ::-1].copy(), context.item_rewards, context.belief, context.beta, context.rng
+    )
     np.testing.assert_allclose(acquisition(flipped), acquisition(context), rtol=1e-12, atol=1e-12)
 
 
 def test_scores_of_triples_do_not_depend_on_item_order(rng):
     context, items = _context(rng, n_items=7, k=3)
-    permuted = QueryContext(context.queries[:, [2, 0, 1]].copy(), context.item_rewards, context.belief, context.beta, context.rng)
-    for acquisition in (MutualInformation(), VolumeRemoval(), ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))):
+    permuted = QueryContext(
+        context.queries[:, [2, 0, 1]].copy(), context.item_rewards, context.belief, context.beta, context.rng
+    )
+    for acquisition in (
+        MutualInformation(),
+        VolumeRemoval(),
+        ExpectedAlignment(RhoAlignment(ap.LinearReward(), items)),
+    ):
         np.testing.assert_allclose(acquisition(permuted), acquisition(context), rtol=1e-12, atol=1e-12)
 
 
@@ -221,7 +233,9 @@ def test_max_regret_equals_the_pairwise_definition(rng, grouped):
     rewards = rng.standard_normal((n_samples, n_items))
     log_density = -50.0 * rng.random(n_samples)  # large magnitudes: exp() of these would underflow products
     queries = ap.grouped_queries(np.arange(n_items) // 4) if grouped else ap.all_queries(n_items)
-    np.testing.assert_allclose(max_regret(rewards, queries, log_density), max_regret_slow(rewards, queries, log_density))
+    np.testing.assert_allclose(
+        max_regret(rewards, queries, log_density), max_regret_slow(rewards, queries, log_density)
+    )
 
 
 def test_max_regret_asks_the_favourites_of_two_disagreeing_samples():
@@ -234,8 +248,12 @@ def test_max_regret_asks_the_favourites_of_two_disagreeing_samples():
 
 def test_random_acquisition_is_reproducible_and_uniform(rng):
     context, _ = _context(rng)
-    first = RandomAcquisition()(QueryContext(context.queries, context.item_rewards, context.belief, 1.0, np.random.default_rng(5)))
-    second = RandomAcquisition()(QueryContext(context.queries, context.item_rewards, context.belief, 1.0, np.random.default_rng(5)))
+    first = RandomAcquisition()(
+        QueryContext(context.queries, context.item_rewards, context.belief, 1.0, np.random.default_rng(5))
+    )
+    second = RandomAcquisition()(
+        QueryContext(context.queries, context.item_rewards, context.belief, 1.0, np.random.default_rng(5))
+    )
     np.testing.assert_array_equal(first, second)
     assert 0.4 < first.mean() < 0.6
 

@@ -29,8 +29,15 @@ def problem(rng):
 def _learner(problem, acquisition="mutual_information", seed=0, **settings):
     source, target, _, beta = problem
     return ap.Learner(
-        ap.LinearReward(), source, prior=ap.UnitSpherePrior(D), beta=beta, acquisition=acquisition,
-        target=target, n_samples=settings.pop("n_samples", 200), random_state=seed, **settings,
+        ap.LinearReward(),
+        source,
+        prior=ap.UnitSpherePrior(D),
+        beta=beta,
+        acquisition=acquisition,
+        target=target,
+        n_samples=settings.pop("n_samples", 200),
+        random_state=seed,
+        **settings,
     )
 
 
@@ -57,13 +64,22 @@ def test_epic_policy_on_a_goal_reward(rng):
     next_states = target_paths[:, 1:].reshape(-1, 3)
     actions = next_states - states
     coverage = Transitions(states, actions, next_states)
-    state_reward = lambda params, s: ap.GoalDistanceReward()(params, s[:, None, :])  # noqa: E731
+    state_reward = lambda params, s: ap.GoalDistanceReward()(params, s[:, None, :])
     epic = EPICAlignment(NextStateReward(state_reward), coverage, states[::2], actions[::2], 0.99)
     target = TargetDomain(items=target_paths, queries=ap.all_queries(20)[::7], epic=epic)
     truth = mouth + np.array([0.05, -0.1, 0.08])
     reward = ap.GoalDistanceReward()
     beta = ap.calibrate_beta(reward(truth[None], source)[0], ap.all_queries(20))
-    learner = ap.Learner(reward, source, prior=ap.BoxPrior.around(mouth, 0.3), beta=beta, acquisition="epic", target=target, n_samples=200, random_state=0)
+    learner = ap.Learner(
+        reward,
+        source,
+        prior=ap.BoxPrior.around(mouth, 0.3),
+        beta=beta,
+        acquisition="epic",
+        target=target,
+        n_samples=200,
+        random_state=0,
+    )
     human = ap.SimulatedHuman(reward(truth[None], source)[0], beta, random_state=0)
     start = learner.evaluate(truth, ["epic"])["epic"]
     for _ in range(15):
@@ -179,8 +195,8 @@ def test_policies_that_need_a_target_say_so(problem):
 
 def test_readme_example_runs():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    match = re.search(r"<!-- example -->\s*```python\n(.*?)```", readme, re.S)
+    match = re.search(r"<!-- example -->\s*```python\n(.*?)```", readme, re.DOTALL)
     assert match, "README.md lost its ask/tell example"
     namespace: dict = {}
-    exec(compile(match.group(1), "README example", "exec"), namespace)
+    exec(compile(match.group(1), "README example", "exec"), namespace)  # noqa: S102 - the README's own example
     assert namespace["learner"].answers_.shape[0] == 15

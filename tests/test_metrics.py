@@ -43,7 +43,9 @@ def loglikelihood_slow(a: np.ndarray, b: np.ndarray, queries: np.ndarray, beta: 
 def test_loglikelihood_matrix_matches_its_definition(rng, k):
     a, b = rng.standard_normal((6, 10)), rng.standard_normal((4, 10))
     queries = ap.all_queries(10, k)[:25]
-    np.testing.assert_allclose(loglikelihood_matrix(a, b, queries, 2.0), loglikelihood_slow(a, b, queries, 2.0), rtol=1e-12)
+    np.testing.assert_allclose(
+        loglikelihood_matrix(a, b, queries, 2.0), loglikelihood_slow(a, b, queries, 2.0), rtol=1e-12
+    )
 
 
 def test_loglikelihood_matrix_is_symmetric_and_chunk_free(rng, monkeypatch):
@@ -100,7 +102,9 @@ STATE_DIM, ACTION_DIM = 3, 2
 
 
 def _transitions(rng, n):
-    return Transitions(rng.standard_normal((n, STATE_DIM)), rng.standard_normal((n, ACTION_DIM)), rng.standard_normal((n, STATE_DIM)))
+    return Transitions(
+        rng.standard_normal((n, STATE_DIM)), rng.standard_normal((n, ACTION_DIM)), rng.standard_normal((n, STATE_DIM))
+    )
 
 
 def _nonlinear_reward(params, transitions):
@@ -115,12 +119,18 @@ def _nonlinear_reward(params, transitions):
 
 def _epic(rng, reward, discount=0.9, n=200, m=50):
     coverage = _transitions(rng, n)
-    return EPICAlignment(reward, coverage, rng.standard_normal((m, STATE_DIM)), rng.standard_normal((m, ACTION_DIM)), discount)
+    return EPICAlignment(
+        reward, coverage, rng.standard_normal((m, STATE_DIM)), rng.standard_normal((m, ACTION_DIM)), discount
+    )
 
 
 def _shaped(reward, potential, discount, scale=1.0):
     def shaped(params, transitions):
-        return scale * reward(params, transitions) + discount * potential(transitions.next_states) - potential(transitions.states)
+        return (
+            scale * reward(params, transitions)
+            + discount * potential(transitions.next_states)
+            - potential(transitions.states)
+        )
 
     return shaped
 
@@ -128,10 +138,14 @@ def _shaped(reward, potential, discount, scale=1.0):
 def test_epic_is_invariant_to_potential_shaping_and_positive_scaling(rng):
     params = rng.standard_normal((6, 3))
     metric = _epic(rng, _nonlinear_reward)
-    potential = lambda states: np.cos(states @ np.array([0.7, 1.1, -2.0])) + states[:, 0] ** 3  # noqa: E731
+    potential = lambda states: np.cos(states @ np.array([0.7, 1.1, -2.0])) + states[:, 0] ** 3
     shaped = _shaped(_nonlinear_reward, potential, metric.discount, scale=3.5)
-    canonical = canonically_shaped_rewards(_nonlinear_reward, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount)
-    canonical_shaped = canonically_shaped_rewards(shaped, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount)
+    canonical = canonically_shaped_rewards(
+        _nonlinear_reward, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount
+    )
+    canonical_shaped = canonically_shaped_rewards(
+        shaped, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount
+    )
     np.testing.assert_allclose(canonical_shaped, 3.5 * canonical, rtol=1e-9, atol=1e-9)
     distances = epic_distance_matrix(canonical, canonical_shaped)
     np.testing.assert_allclose(np.diag(distances), 0.0, atol=1e-7)
@@ -156,7 +170,7 @@ def test_epic_is_a_symmetric_pseudometric_in_the_unit_interval(rng):
 
 
 def test_epic_of_a_next_state_reward_is_the_pearson_distance_over_coverage_states(rng):
-    goal_like = lambda params, states: -np.linalg.norm(states[None, :, :] - params[:, None, :], axis=2)  # noqa: E731
+    goal_like = lambda params, states: -np.linalg.norm(states[None, :, :] - params[:, None, :], axis=2)
     coverage = _transitions(rng, 150)
     state_samples, action_samples = rng.standard_normal((40, STATE_DIM)), rng.standard_normal((40, ACTION_DIM))
     reduced = EPICAlignment(NextStateReward(goal_like), coverage, state_samples, action_samples, 0.95)
@@ -209,9 +223,14 @@ def test_metric_objects_evaluate_samples_against_the_truth(rng):
     queries = ap.all_queries(20)[:40]
     samples, truth = rng.standard_normal((7, 4)), rng.standard_normal(4)
     ll = LogLikelihoodAlignment(ap.LinearReward(), items, queries, 2.0)
-    np.testing.assert_allclose(ll.evaluate(samples, truth), loglikelihood_matrix(samples @ items.T, (truth @ items.T)[None], queries, 2.0)[:, 0])
+    np.testing.assert_allclose(
+        ll.evaluate(samples, truth),
+        loglikelihood_matrix(samples @ items.T, (truth @ items.T)[None], queries, 2.0)[:, 0],
+    )
     rho = RhoAlignment(ap.LinearReward(), items, beta=0.5)
-    np.testing.assert_allclose(rho.evaluate(samples, truth), rho_matrix(samples @ items.T, (truth @ items.T)[None], 0.5)[:, 0])
+    np.testing.assert_allclose(
+        rho.evaluate(samples, truth), rho_matrix(samples @ items.T, (truth @ items.T)[None], 0.5)[:, 0]
+    )
     weights = np.full(7, 1 / 7)
     assert rho.expected(samples, weights, truth) == pytest.approx(rho.evaluate(samples, truth).mean())
 

@@ -129,7 +129,9 @@ def test_state_dict_continues_exactly(rng):
     original = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=9).initialize()
     for k in range(1, 7):
         original.update(likelihood(k))
-    copy = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=123).load_state_dict(original.state_dict(), likelihood(6))
+    copy = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=123).load_state_dict(
+        original.state_dict(), likelihood(6)
+    )
     for k in range(7, 13):
         original.update(likelihood(k))
         copy.update(likelihood(k))
@@ -147,7 +149,9 @@ def test_custom_prior_is_used_with_its_support(rng):
     features = rng.standard_normal((15, 2))
     posterior = SMCPosterior(prior, 400, random_state=0).initialize()
     for k in range(1, 21):
-        posterior.update(PreferenceLikelihood(ap.LinearReward(), features, ap.all_queries(15)[:k], np.zeros(k, dtype=int), 4.0))
+        posterior.update(
+            PreferenceLikelihood(ap.LinearReward(), features, ap.all_queries(15)[:k], np.zeros(k, dtype=int), 4.0)
+        )
     assert (posterior.samples_ >= 0).all()
 
 

@@ -52,7 +52,12 @@ def as_index_array(value: Any, name: str, *, n_items: int | None = None, ndim: i
     """Return ``value`` as an integer index array with entries in ``[0, n_items)``."""
     array = np.asarray(value)
     if array.dtype == object or not (array.size == 0 or np.issubdtype(array.dtype, np.integer)):
-        if array.size and np.issubdtype(array.dtype, np.floating) and np.all(np.isfinite(array)) and np.all(array == np.round(array)):
+        if (
+            array.size
+            and np.issubdtype(array.dtype, np.floating)
+            and np.all(np.isfinite(array))
+            and np.all(array == np.round(array))
+        ):
             array = array.astype(np.intp)
         else:
             raise InvalidInputError(name, f"expected integer item indices, got dtype {array.dtype}")

@@ -100,11 +100,14 @@ class Learner:
         expected_dimension = self.reward.parameter_dimension(self.items_)
         if expected_dimension is not None and expected_dimension != self.prior.dimension:
             raise InvalidInputError(
-                "prior", f"has dimension {self.prior.dimension}, but the reward on these items needs {expected_dimension}"
+                "prior",
+                f"has dimension {self.prior.dimension}, but the reward on these items needs {expected_dimension}",
             )
         n_items = len(self.items_)
         self.candidates_ = (
-            all_queries(n_items, 2) if self.candidates is None else as_queries(self.candidates, "candidates", n_items=n_items)
+            all_queries(n_items, 2)
+            if self.candidates is None
+            else as_queries(self.candidates, "candidates", n_items=n_items)
         )
         self.acquisition_ = (
             self.acquisition
@@ -163,11 +166,15 @@ class Learner:
         Any valid query may be told, not only the one :meth:`ask` returned.
         """
         self._ensure_started()
-        checked = as_queries(np.asarray(query)[None, :] if np.ndim(query) == 1 else query, "query", n_items=len(self.items_))
+        checked = as_queries(
+            np.asarray(query)[None, :] if np.ndim(query) == 1 else query, "query", n_items=len(self.items_)
+        )
         if checked.shape[0] != 1:
             raise InvalidInputError("query", f"expected one query of k items, got shape {np.shape(query)}")
         if checked.shape[1] != self.queries_.shape[1]:
-            raise InvalidInputError("query", f"expected {self.queries_.shape[1]} items like the candidates, got {checked.shape[1]}")
+            raise InvalidInputError(
+                "query", f"expected {self.queries_.shape[1]} items like the candidates, got {checked.shape[1]}"
+            )
         if isinstance(answer, bool) or not isinstance(answer, (int, np.integer)):
             raise InvalidInputError("answer", f"expected the chosen item's index (an int), got {answer!r}")
         if int(answer) not in checked[0]:
@@ -204,7 +211,9 @@ class Learner:
             self._metrics[canonical] = build_metric(canonical, self.reward, self.target, self.beta_)
         return self._metrics[canonical]
 
-    def evaluate(self, true_params: Any, metrics: Iterable[str | AlignmentMetric] = ("loglikelihood", "rho")) -> dict[str, float]:
+    def evaluate(
+        self, true_params: Any, metrics: Iterable[str | AlignmentMetric] = ("loglikelihood", "rho")
+    ) -> dict[str, float]:
         """Posterior expectation of each metric against the true parameters: ``E_w f(R_w, R_true)``."""
         belief = self.belief()
         truth = as_float_array(true_params, "true_params", ndim=1)
@@ -254,7 +263,9 @@ class Learner:
         meta["posterior"] = {key: value for key, value in posterior.items() if not isinstance(value, np.ndarray)}
         target = Path(path)
         with target.open("wb") as handle:
-            np.savez(handle, queries=state["queries"], answers=state["answers"], meta=np.array(json.dumps(meta)), **arrays)
+            np.savez(
+                handle, queries=state["queries"], answers=state["answers"], meta=np.array(json.dumps(meta)), **arrays
+            )
         return target
 
     def restore(self, path: str | Path) -> Learner:
@@ -262,7 +273,9 @@ class Learner:
         with np.load(Path(path), allow_pickle=False) as archive:
             meta = json.loads(str(archive["meta"]))
             posterior = dict(meta.pop("posterior"))
-            posterior.update({key.split(".", 1)[1]: archive[key] for key in archive.files if key.startswith("posterior.")})
+            posterior.update(
+                {key.split(".", 1)[1]: archive[key] for key in archive.files if key.startswith("posterior.")}
+            )
             state = dict(meta, queries=archive["queries"], answers=archive["answers"], posterior=posterior)
         return self.load_state_dict(state)
 
@@ -281,6 +294,10 @@ def _spawn_seeds(random_state: RandomState) -> list[np.random.SeedSequence] | li
         return random_state.spawn(2)
     if isinstance(random_state, np.random.SeedSequence):
         return random_state.spawn(2)
-    if random_state is None or (isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool) and random_state >= 0):
+    if random_state is None or (
+        isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool) and random_state >= 0
+    ):
         return np.random.SeedSequence(None if random_state is None else int(random_state)).spawn(2)
-    raise InvalidInputError("random_state", f"expected None, a non-negative int or a numpy Generator, got {random_state!r}")
+    raise InvalidInputError(
+        "random_state", f"expected None, a non-negative int or a numpy Generator, got {random_state!r}"
+    )

@@ -82,7 +82,9 @@ class BoxPrior(Prior):
             raise InvalidInputError("high", f"expected shape {self.low.shape} like low, got {self.high.shape}")
         if not (self.high > self.low).all():
             axis = int(np.flatnonzero(self.high <= self.low)[0])
-            raise InvalidInputError("high", f"must exceed low on every axis; axis {axis}: {self.high[axis]} <= {self.low[axis]}")
+            raise InvalidInputError(
+                "high", f"must exceed low on every axis; axis {axis}: {self.high[axis]} <= {self.low[axis]}"
+            )
         self.dimension = int(self.low.shape[0])
 
     @classmethod
@@ -128,7 +130,9 @@ class CustomPrior(Prior):
     def sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
         draws = as_float_array(self._sampler(n_samples, rng), "sampler output", ndim=2)
         if draws.shape != (n_samples, self.dimension):
-            raise InvalidInputError("sampler output", f"expected shape {(n_samples, self.dimension)}, got {draws.shape}")
+            raise InvalidInputError(
+                "sampler output", f"expected shape {(n_samples, self.dimension)}, got {draws.shape}"
+            )
         return draws
 
     def log_density(self, params: FloatArray) -> FloatArray:

@@ -93,12 +93,17 @@ def candidate_queries(
         ``(N, k)`` item indices.
     """
     if groups is None:
-        if max_queries is not None and comb(positive_int(n_items, "n_items"), positive_int(k, "k", minimum=2)) > 50 * max_queries:
+        if (
+            max_queries is not None
+            and comb(positive_int(n_items, "n_items"), positive_int(k, "k", minimum=2)) > 50 * max_queries
+        ):
             return _random_distinct_subsets(n_items, k, max_queries, as_generator(random_state))
         queries = all_queries(n_items, k)
     else:
         if np.shape(groups) != (n_items,):
-            raise InvalidInputError("groups", f"expected one label per item, shape ({n_items},), got {np.shape(groups)}")
+            raise InvalidInputError(
+                "groups", f"expected one label per item, shape ({n_items},), got {np.shape(groups)}"
+            )
         queries = grouped_queries(groups, k)
     return queries if max_queries is None else subsample_queries(queries, max_queries, random_state)
 

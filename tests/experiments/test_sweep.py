@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -18,9 +17,9 @@ from scipy.stats import wilcoxon
 from alignpref.cli import main
 from alignpref.errors import InvalidInputError
 from alignpref.experiments.plotting import plot_results
+from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.results import load_metrics
 from alignpref.experiments.summary import compare, summary_markdown
-from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.sweep import build_spec, run_single, run_sweep, simulated_person
 
 SMALL = {"n_source": 12, "n_target_items": 12, "n_target_queries": 10}
@@ -35,7 +34,10 @@ def _spec(**overrides):
 def test_policies_of_a_seed_share_the_problem_the_prior_and_the_answer_stream():
     spec = _spec(n_queries=4)
     runs = {policy: run_single(spec, 1, policy) for policy in spec.policies}
-    start = {policy: metrics[metrics["n_queries"] == 0].drop(columns="policy").reset_index(drop=True) for policy, (metrics, _) in runs.items()}
+    start = {
+        policy: metrics[metrics["n_queries"] == 0].drop(columns="policy").reset_index(drop=True)
+        for policy, (metrics, _) in runs.items()
+    }
     pd.testing.assert_frame_equal(start["mutual_information"], start["loglikelihood"])
     pd.testing.assert_frame_equal(start["mutual_information"], start["random"])
     # The person answers from one random stream per seed: replaying each policy's queries through a fresh
@@ -56,7 +58,10 @@ def test_a_run_is_reproducible_and_records_every_query():
     pd.testing.assert_frame_equal(queries, again_queries)
     assert sorted(metrics["n_queries"].unique()) == [0, 1, 2, 3]
     assert set(metrics["metric"]) == {"loglikelihood", "rho", "cosine"}
-    assert len(queries) == 3 and (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
+    assert (
+        len(queries) == 3
+        and (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
+    )
 
 
 def test_sweep_writes_tidy_tables_and_settings(tmp_path):
@@ -82,20 +87,42 @@ def test_local_processes_give_the_same_table_as_one_process(tmp_path):
 
 
 def test_dask_cluster_gives_the_same_table(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     spec = _spec()
     local = run_sweep(spec, tmp_path / "local", workers=1, progress=False)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         remote = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
     pd.testing.assert_frame_equal(local, remote)
 
 
 def test_a_killed_sweep_resumes_to_the_same_table(tmp_path):
-    command = [sys.executable, "-m", "alignpref.cli", "run", "synthetic", "--quick", "--seeds", "6", "--queries", "6",
-               "--workers", "1", "--no-progress", "--out"]
+    command = [
+        sys.executable,
+        "-m",
+        "alignpref.cli",
+        "run",
+        "synthetic",
+        "--quick",
+        "--seeds",
+        "6",
+        "--queries",
+        "6",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+    ]
     environment = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    killed = subprocess.Popen([*command, str(tmp_path / "killed")], env=environment, start_new_session=True,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    killed = subprocess.Popen(
+        [*command, str(tmp_path / "killed")],
+        env=environment,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     runs = tmp_path / "killed" / "runs"
     deadline = time.monotonic() + 120
     while len(list(runs.glob("*/*.metrics.parquet"))) < 3 and killed.poll() is None and time.monotonic() < deadline:
@@ -117,8 +144,16 @@ def _toy_table(rng):
     for seed in range(12):
         base = rng.normal()
         for policy, shift in (("mutual_information", 0.0), ("loglikelihood", 0.5), ("random", -0.2)):
-            for k in range(0, 11):
-                rows.append({"seed": seed, "policy": policy, "n_queries": k, "metric": "loglikelihood", "value": -10 + k * (1 + shift) + base + 0.1 * rng.normal()})
+            for k in range(11):
+                rows.append(
+                    {
+                        "seed": seed,
+                        "policy": policy,
+                        "n_queries": k,
+                        "metric": "loglikelihood",
+                        "value": -10 + k * (1 + shift) + base + 0.1 * rng.normal(),
+                    }
+                )
     return pd.DataFrame(rows)
 
 
@@ -131,7 +166,9 @@ def test_summary_statistics_are_the_paired_ones(rng):
     assert result["loglikelihood"].improvement == pytest.approx(
         (at["loglikelihood"].mean() - at["mutual_information"].mean()) / abs(at["mutual_information"].mean())
     )
-    assert result["loglikelihood"].p_value == pytest.approx(wilcoxon(at["loglikelihood"] - at["mutual_information"]).pvalue)
+    assert result["loglikelihood"].p_value == pytest.approx(
+        wilcoxon(at["loglikelihood"] - at["mutual_information"]).pvalue
+    )
     assert result["mutual_information"].improvement is None
     assert result["loglikelihood"].p_value < 0.01 and result["loglikelihood"].improvement > 0
     text = summary_markdown(table, [5, 10])
@@ -148,14 +185,39 @@ def test_figure_is_written_as_png_and_pdf(rng, tmp_path):
 def test_cli_run_plot_summarize(tmp_path):
     runner = CliRunner()
     out = tmp_path / "results"
-    result = runner.invoke(main, ["run", "synthetic", "--seeds", "2", "--policies", "mi,rho", "--queries", "2", "--samples", "50",
-                                  "--pool-size", "10", "--set", "n_target_items=10", "--set", "n_target_queries=8",
-                                  "--workers", "1", "--no-progress", "--out", str(out)])
+    result = runner.invoke(
+        main,
+        [
+            "run",
+            "synthetic",
+            "--seeds",
+            "2",
+            "--policies",
+            "mi,rho",
+            "--queries",
+            "2",
+            "--samples",
+            "50",
+            "--pool-size",
+            "10",
+            "--set",
+            "n_target_items=10",
+            "--set",
+            "n_target_queries=8",
+            "--workers",
+            "1",
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert runner.invoke(main, ["plot", str(out)]).exit_code == 0 and (out / "figure.png").exists()
     summary = runner.invoke(main, ["summarize", str(out), "--at", "1,2"])
     assert summary.exit_code == 0 and "| rho |" in summary.output and (out / "summary.md").exists()
-    again = runner.invoke(main, ["run", "--config", str(out / "settings.toml"), "synthetic", "--no-progress", "--out", str(out)])
+    again = runner.invoke(
+        main, ["run", "--config", str(out / "settings.toml"), "synthetic", "--no-progress", "--out", str(out)]
+    )
     assert again.exit_code == 0, again.output  # the written settings are a valid config: nothing left to run
 
 

@@ -104,7 +104,7 @@ def max_regret(item_rewards: Any, queries: Any, log_density: Any) -> FloatArray:
 
 
 def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
-    n_samples, n_items = rewards.shape
+    n_items = rewards.shape[1]
     keys = np.sort(queries, axis=1) @ np.array([n_items, 1])
     key_order = np.argsort(keys)
     sorted_keys = keys[key_order]

@@ -55,7 +55,9 @@ class SyntheticSettings:
         positive_scalar(self.rho_beta, "rho_beta")
         fraction(self.agreement, "agreement", low=0.5)
         if not 0 <= self.n_shifted <= self.n_features:
-            raise InvalidInputError("n_shifted", f"must lie in [0, n_features = {self.n_features}], got {self.n_shifted}")
+            raise InvalidInputError(
+                "n_shifted", f"must lie in [0, n_features = {self.n_features}], got {self.n_shifted}"
+            )
 
 
 def source_features(n: int, settings: SyntheticSettings, rng: np.random.Generator) -> FloatArray:
@@ -77,7 +79,9 @@ def synthetic_problem(seed: int, settings: SyntheticSettings | None = None) -> P
     """The instance of seed ``seed``: true weights, source pool, target set and calibrated beta."""
     settings = settings or SyntheticSettings()
     seed = positive_int(seed, "seed", minimum=0)
-    truth_rng, source_rng, target_rng, query_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+    truth_rng, source_rng, target_rng, query_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
+    )
     prior = UnitSpherePrior(settings.n_features)
     truth = prior.sample(1, truth_rng)[0]
     source = source_features(settings.n_source, settings, source_rng)

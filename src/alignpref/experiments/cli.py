@@ -57,7 +57,12 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 
 @click.command()
 @click.argument("experiment", type=click.Choice(sorted(EXPERIMENTS)))
-@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path), help="TOML file with the same settings as the options (a results folder's settings.toml works).")
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="TOML file with the same settings as the options (a results folder's settings.toml works).",
+)
 @click.option("--quick", is_flag=True, help="A small run for smoke tests.")
 @click.option("--seeds", help="Number of seeds (50), a range (0-9) or a list (0,4,9). Default: the paper's.")
 @click.option("--policies", help="Comma-separated policies, e.g. mi,ll,rho,random. Default: all of the experiment's.")
@@ -65,34 +70,66 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 @click.option("--samples", "n_samples", type=int, help="Posterior samples (M).")
 @click.option("--pool-size", type=int, help="Size of the source pool whose pairs are the candidates.")
 @click.option("--set", "settings", multiple=True, metavar="NAME=VALUE", help="Any domain setting (repeatable).")
-@click.option("--out", "results_dir", type=click.Path(file_okay=False, path_type=Path), help="Results folder. Default: results/EXPERIMENT (results/EXPERIMENT-quick with --quick).")
+@click.option(
+    "--out",
+    "results_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Results folder. Default: results/EXPERIMENT (results/EXPERIMENT-quick with --quick).",
+)
 @click.option("--workers", type=int, help="Local worker processes (default: all cores).")
 @click.option("--scheduler", help="Run on a Dask distributed cluster at this address (tcp://host:8786).")
 @click.option("--progress/--no-progress", default=True, help="Progress bar over runs.")
 @friendly_errors
-def run(experiment: str, config_file: Path | None, quick: bool, seeds: str | None, policies: str | None, n_queries: int | None,
-        n_samples: int | None, pool_size: int | None, settings: tuple[str, ...], results_dir: Path | None, workers: int | None,
-        scheduler: str | None, progress: bool) -> None:
+def run(
+    experiment: str,
+    config_file: Path | None,
+    quick: bool,
+    seeds: str | None,
+    policies: str | None,
+    n_queries: int | None,
+    n_samples: int | None,
+    pool_size: int | None,
+    settings: tuple[str, ...],
+    results_dir: Path | None,
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool,
+) -> None:
     """Run EXPERIMENT's sweep over seeds and policies (finished runs are kept and skipped)."""
     from alignpref.experiments.sweep import build_spec, run_sweep
 
     config = tomllib.loads(config_file.read_text()) if config_file else None
     spec = build_spec(
-        experiment, config=config, quick=quick, seeds=_parse_seeds(seeds),
+        experiment,
+        config=config,
+        quick=quick,
+        seeds=_parse_seeds(seeds),
         policies=[p.strip() for p in policies.split(",") if p.strip()] if policies else None,
-        n_queries=n_queries, n_samples=n_samples, pool_size=pool_size, settings=_parse_settings(settings),
+        n_queries=n_queries,
+        n_samples=n_samples,
+        pool_size=pool_size,
+        settings=_parse_settings(settings),
     )
     folder = results_dir or DEFAULT_RESULTS / (f"{experiment}-quick" if quick else experiment)
-    click.echo(f"{experiment}: {len(spec.seeds)} seeds x {len(spec.policies)} policies ({', '.join(spec.policies)}), "
-               f"K = {spec.n_queries} queries, M = {spec.n_samples} samples -> {folder}")
+    click.echo(
+        f"{experiment}: {len(spec.seeds)} seeds x {len(spec.policies)} policies ({', '.join(spec.policies)}), "
+        f"K = {spec.n_queries} queries, M = {spec.n_samples} samples -> {folder}"
+    )
     start = time.perf_counter()
     metrics = run_sweep(spec, folder, workers=workers, scheduler=scheduler, progress=progress)
-    click.echo(f"done in {time.perf_counter() - start:.1f} s: {len(metrics)} metric rows in {folder / 'metrics.parquet'}")
+    click.echo(
+        f"done in {time.perf_counter() - start:.1f} s: {len(metrics)} metric rows in {folder / 'metrics.parquet'}"
+    )
 
 
 @click.command()
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
-@click.option("--out", "output", type=click.Path(dir_okay=False, path_type=Path), help="Figure path (default RESULTS/figure); .png and .pdf are written.")
+@click.option(
+    "--out",
+    "output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Figure path (default RESULTS/figure); .png and .pdf are written.",
+)
 @friendly_errors
 def plot(results: Path, output: Path | None) -> None:
     """Draw the paper's figure for RESULTS: mean +- se over seeds against the number of queries."""
@@ -107,7 +144,12 @@ def plot(results: Path, output: Path | None) -> None:
 @click.command()
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
 @click.option("--at", "query_counts", help="Comma-separated query counts (default K/5, K/2, K).")
-@click.option("--out", "output", type=click.Path(dir_okay=False, path_type=Path), help="Markdown file (default RESULTS/summary.md).")
+@click.option(
+    "--out",
+    "output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Markdown file (default RESULTS/summary.md).",
+)
 @friendly_errors
 def summarize(results: Path, query_counts: str | None, output: Path | None) -> None:
     """Print and write the summary tables of RESULTS (mean +- se, gain over pi^MI, Wilcoxon p)."""

@@ -32,7 +32,9 @@ def curves(metrics: pd.DataFrame) -> pd.DataFrame:
     return table.drop(columns="std")
 
 
-def plot_results(metrics: pd.DataFrame, path: str | Path, *, title: str | None = None, metric_order: Sequence[str] | None = None) -> list[Path]:
+def plot_results(
+    metrics: pd.DataFrame, path: str | Path, *, title: str | None = None, metric_order: Sequence[str] | None = None
+) -> list[Path]:
     """Draw the figure and write it as ``path`` with suffixes ``.png`` and ``.pdf``.
 
     Args:
@@ -52,7 +54,9 @@ def plot_results(metrics: pd.DataFrame, path: str | Path, *, title: str | None =
     summary = curves(metrics)
     present = set(summary["metric"])
     panels = list(metric_order or [m for m in PANEL_ORDER if m in present] + sorted(present - set(PANEL_ORDER)))
-    policies = [p for p in POLICY_ORDER if p in set(summary["policy"])] + sorted(set(summary["policy"]) - set(POLICY_ORDER))
+    policies = [p for p in POLICY_ORDER if p in set(summary["policy"])] + sorted(
+        set(summary["policy"]) - set(POLICY_ORDER)
+    )
     figure, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
     for axis, metric in zip(axes[0], panels, strict=True):
         for policy in policies:
@@ -61,8 +65,17 @@ def plot_results(metrics: pd.DataFrame, path: str | Path, *, title: str | None =
                 continue
             colour = _COLOURS.get(policy)
             width = 2.2 if policy in ("loglikelihood", "rho", "epic", "mutual_information") else 1.2
-            axis.plot(line["n_queries"], line["mean"], color=colour, linewidth=width, label=POLICY_LABELS.get(policy, policy))
-            axis.fill_between(line["n_queries"], line["mean"] - line["se"], line["mean"] + line["se"], color=colour, alpha=0.18, linewidth=0)
+            axis.plot(
+                line["n_queries"], line["mean"], color=colour, linewidth=width, label=POLICY_LABELS.get(policy, policy)
+            )
+            axis.fill_between(
+                line["n_queries"],
+                line["mean"] - line["se"],
+                line["mean"] + line["se"],
+                color=colour,
+                alpha=0.18,
+                linewidth=0,
+            )
         axis.set_xlabel("number of queries")
         axis.set_title(metric_info(metric).label, fontsize=10)
         axis.grid(alpha=0.3)

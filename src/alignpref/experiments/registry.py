@@ -109,7 +109,14 @@ EXPERIMENTS: dict[str, Experiment] = {
         policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
         pool_size_setting="n_source",
         n_seeds=50,
-        quick={"n_seeds": 3, "n_queries": 8, "n_samples": 150, "n_source": 30, "n_target_items": 30, "n_target_queries": 30},
+        quick={
+            "n_seeds": 3,
+            "n_queries": 8,
+            "n_samples": 150,
+            "n_source": 30,
+            "n_target_items": 30,
+            "n_target_queries": 30,
+        },
     ),
     "feeding": Experiment(
         name="feeding",
@@ -118,7 +125,15 @@ EXPERIMENTS: dict[str, Experiment] = {
         policies=("mutual_information", "loglikelihood", "epic", "rho", *ALL_BASELINES),
         pool_size_setting="n_source",
         n_seeds=100,
-        quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "n_source": 20, "n_target": 20, "n_target_queries": 20, "n_epic_samples": 50},
+        quick={
+            "n_seeds": 2,
+            "n_queries": 5,
+            "n_samples": 100,
+            "n_source": 20,
+            "n_target": 20,
+            "n_target_queries": 20,
+            "n_epic_samples": 50,
+        },
     ),
     "shp": Experiment(
         name="shp",

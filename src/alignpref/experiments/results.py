@@ -72,7 +72,9 @@ class ResultStore:
                     raise StateError(f"run seed={seed} policy={policy} has not finished")
                 metrics.append(pd.read_parquet(self._run_path(seed, policy, "metrics")))
                 queries.append(pd.read_parquet(self._run_path(seed, policy, "queries")))
-        metric_table = pd.concat(metrics, ignore_index=True).sort_values(["policy", "seed", "metric", "n_queries"], kind="stable")
+        metric_table = pd.concat(metrics, ignore_index=True).sort_values(
+            ["policy", "seed", "metric", "n_queries"], kind="stable"
+        )
         query_table = pd.concat(queries, ignore_index=True).sort_values(["policy", "seed", "index"], kind="stable")
         metric_table, query_table = metric_table.reset_index(drop=True), query_table.reset_index(drop=True)
         _atomic_write_parquet(metric_table, self.root / METRICS_FILE)

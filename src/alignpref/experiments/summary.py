@@ -66,15 +66,20 @@ def summary_markdown(metrics: pd.DataFrame, query_counts: Sequence[int] | None =
     """One Markdown table per metric: rows are policies, columns are query counts."""
     counts = list(query_counts or default_query_counts(metrics))
     present = set(metrics["metric"])
-    sections = [f"Mean ± standard error over {metrics['seed'].nunique()} seeds; Δ is the relative improvement over "
-                f"π^MI and p the paired two-sided Wilcoxon signed-rank test across seeds."]
+    preamble = (
+        f"Mean ± standard error over {metrics['seed'].nunique()} seeds; Δ is the relative improvement over "
+        "π^MI and p the paired two-sided Wilcoxon signed-rank test across seeds."
+    )
+    sections = [preamble]
     for metric in [m for m in PANEL_ORDER if m in present] + sorted(present - set(PANEL_ORDER)):
         info = metric_info(metric)
         direction = "higher is better" if info.larger_is_better else "lower is better"
         header = "| policy | " + " | ".join(f"K = {k}" for k in counts) + " |"
         lines = [f"### {metric} ({direction})", "", header, "|---|" + "---|" * len(counts)]
         tables = {k: compare(metrics, metric, k, baseline) for k in counts}
-        policies = [p for p in POLICY_ORDER if p in tables[counts[0]]] + sorted(set(tables[counts[0]]) - set(POLICY_ORDER))
+        policies = [p for p in POLICY_ORDER if p in tables[counts[0]]] + sorted(
+            set(tables[counts[0]]) - set(POLICY_ORDER)
+        )
         for policy in policies:
             cells = [_cell(tables[k][policy]) for k in counts]
             lines.append(f"| {policy} | " + " | ".join(cells) + " |")

@@ -31,7 +31,7 @@ from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
 from alignpref.errors import AlignprefError, InvalidInputError
-from alignpref.experiments.registry import Experiment, get_experiment
+from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.results import ResultStore
 from alignpref.metrics.target import METRIC_NAMES
 from alignpref.response import SimulatedHuman
@@ -64,7 +64,12 @@ class SweepSpec:
 
     def fingerprint(self) -> str:
         """Hash of everything a single run depends on besides its seed and policy."""
-        payload = {"experiment": self.experiment, "n_queries": self.n_queries, "n_samples": self.n_samples, "settings": dict(self.settings)}
+        payload = {
+            "experiment": self.experiment,
+            "n_queries": self.n_queries,
+            "n_samples": self.n_samples,
+            "settings": dict(self.settings),
+        }
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
     def to_toml_dict(self) -> dict[str, Any]:
@@ -98,16 +103,24 @@ def build_spec(
     if config.get("experiment", experiment_name) != experiment_name:
         raise InvalidInputError("config", f"is for experiment {config['experiment']!r}, not {experiment_name!r}")
     quick_overrides = dict(experiment.quick) if quick else {}
-    domain: dict[str, Any] = {k: v for k, v in quick_overrides.items() if k not in ("n_seeds", "n_queries", "n_samples")}
+    domain: dict[str, Any] = {
+        k: v for k, v in quick_overrides.items() if k not in ("n_seeds", "n_queries", "n_samples")
+    }
     domain.update(config.get("settings", {}))
     domain.update(settings or {})
     if pool_size is not None:
         domain[experiment.pool_size_setting] = pool_size
     chosen_seeds = _first_given(seeds, config.get("seeds"), quick_overrides.get("n_seeds"), experiment.n_seeds)
-    seed_list = tuple(range(positive_int(chosen_seeds, "seeds"))) if isinstance(chosen_seeds, int) else tuple(int(s) for s in chosen_seeds)
+    seed_list = (
+        tuple(range(positive_int(chosen_seeds, "seeds")))
+        if isinstance(chosen_seeds, int)
+        else tuple(int(s) for s in chosen_seeds)
+    )
     if not seed_list or len(set(seed_list)) != len(seed_list) or min(seed_list) < 0:
         raise InvalidInputError("seeds", f"expected distinct non-negative seeds, got {list(seed_list)}")
-    chosen_policies = tuple(map(canonical_policy_name, _first_given(policies, config.get("policies"), experiment.policies)))
+    chosen_policies = tuple(
+        map(canonical_policy_name, _first_given(policies, config.get("policies"), experiment.policies))
+    )
     if not chosen_policies:
         raise InvalidInputError("policies", "no policy given")
     if len(set(chosen_policies)) != len(chosen_policies):
@@ -118,7 +131,8 @@ def build_spec(
         seeds=seed_list,
         policies=chosen_policies,
         n_queries=positive_int(
-            _first_given(n_queries, config.get("n_queries"), quick_overrides.get("n_queries"), experiment.n_queries), "n_queries"
+            _first_given(n_queries, config.get("n_queries"), quick_overrides.get("n_queries"), experiment.n_queries),
+            "n_queries",
         ),
         n_samples=positive_int(
             _first_given(n_samples, config.get("n_samples"), quick_overrides.get("n_samples"), experiment.n_samples),
@@ -139,12 +153,17 @@ def _evaluate(learner: Any, problem: Problem, n_queries: int, seed: int, policy:
     values = learner.evaluate(problem.true_params, alignment)
     if MEAN_DISTANCE in problem.metrics:
         values[MEAN_DISTANCE] = float(np.linalg.norm(learner.belief().mean() - problem.true_params))
-    return [{"seed": seed, "policy": policy, "n_queries": n_queries, "metric": name, "value": value} for name, value in values.items()]
+    return [
+        {"seed": seed, "policy": policy, "n_queries": n_queries, "metric": name, "value": value}
+        for name, value in values.items()
+    ]
 
 
 def simulated_person(problem: Problem, seed: int) -> SimulatedHuman:
     """The simulated person of seed ``seed``: the same answer stream for every policy."""
-    return SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=np.random.SeedSequence(seed, spawn_key=(HUMAN_STREAM,)))
+    return SimulatedHuman(
+        problem.true_item_rewards(), problem.beta, random_state=np.random.SeedSequence(seed, spawn_key=(HUMAN_STREAM,))
+    )
 
 
 def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -166,7 +185,15 @@ def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) ->
             query = learner.ask()
             answer = human.answer(query)
             learner.tell(query, answer)
-            asked.append({"seed": seed, "policy": policy, "index": index, **{f"item_{i}": int(v) for i, v in enumerate(query)}, "answer": answer})
+            asked.append(
+                {
+                    "seed": seed,
+                    "policy": policy,
+                    "index": index,
+                    **{f"item_{i}": int(v) for i, v in enumerate(query)},
+                    "answer": answer,
+                }
+            )
             rows.extend(_evaluate(learner, problem, index + 1, seed, policy))
     return pd.DataFrame(rows), pd.DataFrame(asked)
 
@@ -245,7 +272,9 @@ def _outcome(function: Callable[..., Any], *args: Any) -> Any:
         return error
 
 
-def _run_on_processes(spec: SweepSpec, pending: Iterable[tuple[int, str]], prepared: Any, workers: int, record: Callable) -> None:
+def _run_on_processes(
+    spec: SweepSpec, pending: Iterable[tuple[int, str]], prepared: Any, workers: int, record: Callable
+) -> None:
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = {pool.submit(run_single, spec, seed, policy, prepared): (seed, policy) for seed, policy in pending}
@@ -254,15 +283,26 @@ def _run_on_processes(spec: SweepSpec, pending: Iterable[tuple[int, str]], prepa
             record(*futures[future], error if error is not None else future.result())
 
 
-def _run_on_dask(spec: SweepSpec, pending: Sequence[tuple[int, str]], prepared: Any, address: str, record: Callable) -> None:
+def _run_on_dask(
+    spec: SweepSpec, pending: Sequence[tuple[int, str]], prepared: Any, address: str, record: Callable
+) -> None:
     try:
-        from distributed import Client, as_completed as dask_completed
+        from distributed import Client
+        from distributed import as_completed as dask_completed
     except ImportError as error:
         raise InvalidInputError("scheduler", "needs Dask distributed: pip install 'alignpref[cluster]'") from error
     with Client(address, timeout="30s") as client:
         shared = client.scatter(prepared, broadcast=True) if prepared is not None else None
         futures = {
-            client.submit(run_single, spec, seed, policy, shared, key=f"alignpref-{spec.fingerprint()}-{seed}-{policy}", pure=False): (seed, policy)
+            client.submit(
+                run_single,
+                spec,
+                seed,
+                policy,
+                shared,
+                key=f"alignpref-{spec.fingerprint()}-{seed}-{policy}",
+                pure=False,
+            ): (seed, policy)
             for seed, policy in pending
         }
         for future in dask_completed(list(futures)):
@@ -273,4 +313,6 @@ def _run_on_dask(spec: SweepSpec, pending: Sequence[tuple[int, str]], prepared: 
 def _progress_bar(total: int, done: int, spec: SweepSpec, *, enabled: bool) -> Any:
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, initial=done, desc=f"{spec.experiment} runs", unit="run", disable=not enabled, dynamic_ncols=True)
+    return tqdm(
+        total=total, initial=done, desc=f"{spec.experiment} runs", unit="run", disable=not enabled, dynamic_ncols=True
+    )

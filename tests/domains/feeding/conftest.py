@@ -28,7 +28,7 @@ def assistive_data_dir() -> Path:
 def assistive_dir() -> Path:
     folder = assistive_data_dir()
     if not (folder / "ag_reset_fixtures.json").is_file():
-        pytest.skip(f"shared Assistive Gym test data not found in {folder} (set ALIGNPREF_SHARED_DATA)")
+        pytest.fail(f"shared Assistive Gym test data not found in {folder} (set ALIGNPREF_SHARED_DATA)")
     return folder
 
 

@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
 import zipfile
 from pathlib import Path
 
@@ -65,12 +64,7 @@ def test_local_wheel_from_the_environment_is_checked_before_caching(tmp_path, mo
 
 @pytest.fixture(scope="module")
 def robosuite_arms() -> dict:
-    """Both arms from the robosuite models, when they are cached or may be fetched; else skip."""
-    folder = models.cache_dir("models", f"robosuite-{models.ROBOSUITE_VERSION}")
-    cached = all((folder / arm / "robot.xml").is_file() for arm in ARMS)
-    allowed = bool(os.environ.get(models.WHEEL_ENV_VAR)) or os.environ.get("ALIGNPREF_TEST_DOWNLOAD_MODELS") == "1"
-    if not (cached or allowed):
-        pytest.skip("robosuite models not cached (set ALIGNPREF_TEST_DOWNLOAD_MODELS=1 or ALIGNPREF_ROBOSUITE_WHEEL)")
+    """Both arms from the robosuite models (fetched from PyPI into the cache on first use, as for a user)."""
     return {arm: load_arm(arm) for arm in ARMS}
 
 

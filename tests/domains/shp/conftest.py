@@ -29,7 +29,7 @@ def shared_data() -> Path:
     """``<repo root>/../shared/data``, or ``$ALIGNPREF_SHARED_DATA``."""
     path = _shared_data()
     if not (path / "stackexchange").is_dir() or not (path / "tweeteval").is_dir():
-        pytest.skip(f"shared data not found at {path} (set ALIGNPREF_SHARED_DATA)")
+        pytest.fail(f"shared data not found at {path} (set ALIGNPREF_SHARED_DATA)")
     return path
 
 

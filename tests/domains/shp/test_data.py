@@ -143,7 +143,8 @@ def test_hub_without_the_datasets_package(monkeypatch: pytest.MonkeyPatch) -> No
 
 
 def test_hub_offline_gives_a_clear_error() -> None:
-    pytest.importorskip("datasets")
+    import datasets  # noqa: F401  (part of the nlp-hub extra: its absence is a failure, not a skip)
+
     with pytest.raises(ResourceUnavailableError, match="local folder"):
         load_shp(SHP_HUB_DATASET, subreddit="askvet")  # conftest sets HF_HUB_OFFLINE=1
 

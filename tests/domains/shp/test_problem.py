@@ -60,7 +60,11 @@ def _toy_data(rng: np.random.Generator) -> SHPData:
 
 def test_a_problem_is_determined_by_its_seed(rng: np.random.Generator) -> None:
     data = _toy_data(rng)
-    first, again, other = shp_problem(2, SHPSettings(), data), shp_problem(2, SHPSettings(), data), shp_problem(3, SHPSettings(), data)
+    first, again, other = (
+        shp_problem(2, SHPSettings(), data),
+        shp_problem(2, SHPSettings(), data),
+        shp_problem(3, SHPSettings(), data),
+    )
     np.testing.assert_array_equal(first.true_params, again.true_params)
     assert not np.array_equal(first.true_params, other.true_params)
     assert first.candidates.shape == (1 + 3 + 1 + 3 + 1, 2)  # the post with one comment gives no query

@@ -150,7 +150,8 @@ def test_repository_root_is_accepted(tweeteval_dir: Path, tmp_path: Path) -> Non
 
 
 def test_roberta_offline_gives_a_clear_error() -> None:
-    pytest.importorskip("transformers")
+    import transformers  # noqa: F401  (part of the nlp extra: its absence is a failure, not a skip)
+
     scorer = RobertaTweetEvalScorer(["irony"])
     assert scorer.key == "tweeteval-roberta/cardiffnlp/twitter-roberta-base-irony"
     with pytest.raises(ResourceUnavailableError, match="cardiffnlp/twitter-roberta-base-irony"):

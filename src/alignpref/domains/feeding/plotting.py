@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from alignpref._validation import positive_int
+from alignpref._validation import as_float_array, positive_int
 from alignpref.domains.feeding.scene import GOAL_BOX, MOUTH, Box
 from alignpref.domains.feeding.trajectories import FeedingTrajectories
 from alignpref.errors import InvalidInputError
@@ -24,6 +24,7 @@ def plot_spoon_paths(
     max_paths: int = 40,
     goal_box: Box = GOAL_BOX,
     mouth: Sequence[float] = tuple(MOUTH),
+    goals: Sequence[Sequence[float]] | None = None,
     title: str | None = "Spoon paths: Sawyer (source) vs Jaco (target)",
     dpi: int = 120,
 ) -> Path:
@@ -38,6 +39,7 @@ def plot_spoon_paths(
         max_paths: paths drawn per set (the first ones).
         goal_box: box drawn as the goal region.
         mouth: (3,) mouth position drawn as a star.
+        goals: optional (n_goals, 3) true goals, drawn as diamonds.
         title: figure title, or ``None``.
         dpi: resolution.
 
@@ -57,6 +59,9 @@ def plot_spoon_paths(
     mouth_array = np.asarray(mouth, dtype=np.float64)
     if mouth_array.shape != (3,):
         raise InvalidInputError("mouth", f"expected shape (3,), got {mouth_array.shape}")
+    goal_array = None if goals is None else as_float_array(goals, "goals", ndim=2)
+    if goal_array is not None and goal_array.shape[1] != 3:
+        raise InvalidInputError("goals", f"expected shape (n_goals, 3), got {goal_array.shape}")
     output = Path(path)
     if output.suffix.lower() != ".png":
         raise InvalidInputError("path", f"expected a .png file, got {output}")
@@ -102,6 +107,16 @@ def plot_spoon_paths(
             zorder=5,
             label="mouth",
         )
+        if goal_array is not None:
+            axis.scatter(
+                goal_array[:, first],
+                goal_array[:, second],
+                color="black",
+                s=22,
+                marker="D",
+                zorder=4,
+                label="true goals",
+            )
         axis.set_xlabel(_AXIS_LABELS[first])
         axis.set_ylabel(_AXIS_LABELS[second])
         axis.set_title(view)

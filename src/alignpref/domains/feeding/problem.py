@@ -83,7 +83,9 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
     """The feeding instance of seed ``seed``."""
     settings = settings or FeedingSettings()
     seed = positive_int(seed, "seed", minimum=0)
-    sawyer_rng, jaco_rng, query_rng, epic_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+    sawyer_rng, jaco_rng, query_rng, epic_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
+    )
     truth = true_goals(settings)[seed % settings.n_goals]
     sawyer = generate_trajectories("sawyer", settings.n_source, sawyer_rng, n_steps=settings.n_steps)
     jaco = generate_trajectories("jaco", settings.n_target, jaco_rng, n_steps=settings.n_steps)

@@ -127,7 +127,9 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
         prior=prior,
         source_items=data.source_features,
         candidates=candidates,
-        target=TargetDomain(items=data.target_features, queries=grouped_queries(data.target_groups), rho_beta=settings.rho_beta),
+        target=TargetDomain(
+            items=data.target_features, queries=grouped_queries(data.target_groups), rho_beta=settings.rho_beta
+        ),
         beta=beta,
         true_params=truth,
         metrics=("loglikelihood", "rho", "cosine"),
