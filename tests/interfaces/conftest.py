@@ -1,0 +1,99 @@
+"""Fixtures of the labeling tests: databases (SQLite and PostgreSQL), tiny problems, reference learners.
+
+The PostgreSQL tests need ``$ALIGNPREF_TEST_POSTGRES_URL`` (``.ci/run`` starts a server and sets
+it) and the browser tests need Debian's ``chromium``. Without them the tests are skipped on a
+developer's machine and FAIL under CI (``$CI`` set), so a CI run can never pass without them.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve().parent
+POSTGRES_ENV_VAR = "ALIGNPREF_TEST_POSTGRES_URL"
+CHROMIUM = "/usr/bin/chromium"
+
+
+def in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def require(condition: object, reason: str) -> None:
+    """Skip the test when ``condition`` is false, or fail it under CI."""
+    if not condition:
+        if in_ci():
+            pytest.fail(f"{reason} (CI must run this test)")
+        pytest.skip(reason)
+
+
+def subprocess_env(**extra: str) -> dict[str, str]:
+    """The environment for an ``alignpref`` subprocess that can import ``tiny_problems``."""
+    env = {key: value for key, value in os.environ.items() if key not in ("ALIGNPREF_DATABASE", "ALIGNPREF_OPERATOR_TOKEN")}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")]))
+    env.update(extra)
+    return env
+
+
+def alignpref_executable() -> str:
+    """The ``alignpref`` script of the Python running the tests."""
+    return str(Path(sys.executable).with_name("alignpref"))
+
+
+def postgres_url() -> str:
+    url = os.environ.get(POSTGRES_ENV_VAR)
+    require(url, f"${POSTGRES_ENV_VAR} is not set: no PostgreSQL server to test against")
+    assert url is not None
+    return url
+
+
+def fresh_postgres(url: str) -> str:
+    """Drop the labeling tables so the test starts from an empty database."""
+    from sqlalchemy import create_engine
+
+    from alignpref.interfaces.store import metadata
+
+    engine = create_engine(url)
+    metadata.drop_all(engine)
+    engine.dispose()
+    return url
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A URL of an empty labeling database, SQLite file or PostgreSQL."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'labels.sqlite'}"
+    return fresh_postgres(postgres_url())
+
+
+@pytest.fixture
+def sqlite_database(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path / 'labels.sqlite'}"
+
+
+@pytest.fixture
+def store(database: str) -> Iterator[object]:
+    from alignpref.interfaces.store import Store
+
+    opened = Store(database)
+    yield opened
+    opened.close()
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    require(shutil.which(CHROMIUM) or Path(CHROMIUM).exists(), f"{CHROMIUM} not found (apt-get install chromium)")
+    return CHROMIUM
+
+
+def preferred(problem: object, query: np.ndarray, weights: np.ndarray) -> int:
+    """The item of ``query`` a person with linear weights ``weights`` prefers."""
+    features = np.asarray(problem.source_items)[np.asarray(query)]  # type: ignore[attr-defined]
+    return int(np.asarray(query)[np.argmax(features @ weights)])

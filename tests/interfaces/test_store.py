@@ -1,0 +1,236 @@
+"""The labeling database on SQLite and PostgreSQL: constraints, locking, undo as an event, exports."""
+
+from __future__ import annotations
+
+import multiprocessing
+from datetime import UTC, datetime
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select, text, update
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import IntegrityError
+
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces.store import (
+    ConflictError,
+    StaleQueryError,
+    Store,
+    answers,
+    database_url,
+    queries,
+    sessions,
+    store_info,
+    undos,
+)
+
+
+def store_now() -> datetime:
+    return datetime.now(UTC)
+
+
+def new_session(store: Store, name: str = "s") -> int:
+    record = store.create_session(
+        name=name, domain="tiny", policy="random", budget=5, problem_seed=0, learner_seed=1, n_samples=10,
+        learner_fingerprint="f" * 64,
+    )
+    return record.id
+
+
+def test_database_url_takes_paths_and_urls(tmp_path: Path) -> None:
+    assert database_url(tmp_path / "a.sqlite") == f"sqlite:///{tmp_path / 'a.sqlite'}"
+    assert database_url("postgresql+psycopg://u:p@127.0.0.1/db") == "postgresql+psycopg://u:p@127.0.0.1/db"
+    with pytest.raises(InvalidInputError, match="database"):
+        database_url("not a url://x")
+    with pytest.raises(InvalidInputError, match="in-memory"):
+        Store("sqlite://")
+
+
+def test_sqlite_uses_wal_foreign_keys_and_full_sync(sqlite_database: str) -> None:
+    store = Store(sqlite_database)
+    with store.engine.connect() as conn:
+        assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+        assert conn.execute(text("PRAGMA foreign_keys")).scalar() == 1
+        assert conn.execute(text("PRAGMA synchronous")).scalar() == 2
+    with pytest.raises(IntegrityError), store.engine.begin() as conn:
+        conn.execute(answers.insert().values(query_id=999, annotator_id=999, choice=0, answered_at=store_now()))
+
+
+def test_password_is_hidden_from_messages(store: Store) -> None:
+    password = make_url(store.url).password
+    assert password is None or f":{password}@" not in store.display_url
+
+
+def test_schema_version_is_checked(sqlite_database: str) -> None:
+    store = Store(sqlite_database)
+    with store.engine.begin() as conn:
+        conn.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="999"))
+    with pytest.raises(StateError, match="schema version 999"):
+        Store(sqlite_database)
+
+
+def test_session_names_are_unique(store: Store) -> None:
+    new_session(store, "same")
+    with pytest.raises(InvalidInputError, match="'same' already exists"):
+        new_session(store, "same")
+
+
+def test_answer_must_be_in_the_shown_query_and_only_once(store: Store) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", "a" * 64)
+    query = store.record_query(session_id, store.state(session_id).revision, step=0, items=[3, 7])
+    with pytest.raises(InvalidInputError, match="item 5 is not in the shown query"):
+        store.record_answer(session_id, alice.id, query.id, 5)
+    store.record_answer(session_id, alice.id, query.id, 7)
+    with pytest.raises(StaleQueryError):
+        store.record_answer(session_id, alice.id, query.id, 3)
+    state = store.state(session_id)
+    assert [(a.query.items, a.choice) for a in state.answers] == [((3, 7), 7)]
+    assert state.pending is None and state.latest_answer is not None
+
+
+def test_database_itself_refuses_a_second_answer_or_undo(store: Store) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", None)
+    query = store.record_query(session_id, 0, step=0, items=[0, 1])
+    answer = store.record_answer(session_id, alice.id, query.id, 0)
+    with pytest.raises(IntegrityError), store.engine.begin() as conn:  # bypassing the store's checks
+        conn.execute(answers.insert().values(query_id=query.id, annotator_id=alice.id, choice=1, answered_at=store_now()))
+    store.record_undo(session_id, alice.id)
+    with pytest.raises(IntegrityError), store.engine.begin() as conn:
+        conn.execute(undos.insert().values(answer_id=answer.id, annotator_id=alice.id, undone_at=store_now()))
+    with pytest.raises(IntegrityError), store.engine.begin() as conn:
+        conn.execute(queries.insert().values(session_id=session_id, position=0, step=0, shown_items=[0, 1], shown_at=store_now()))
+
+
+def test_a_query_is_stored_only_on_the_state_it_was_computed_from(store: Store) -> None:
+    session_id = new_session(store)
+    revision = store.state(session_id).revision
+    store.record_query(session_id, revision, step=0, items=[0, 1])
+    with pytest.raises(ConflictError):
+        store.record_query(session_id, revision, step=0, items=[0, 2])
+    with pytest.raises(ConflictError, match="already shows"):
+        store.record_query(session_id, store.state(session_id).revision, step=0, items=[0, 2])
+
+
+def test_undo_is_an_event_and_shows_the_query_again(store: Store) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", None)
+    bob = store.add_annotator(session_id, "bob", None)
+    with pytest.raises(StateError, match="no answer to undo"):
+        store.record_undo(session_id, alice.id)
+    first = store.record_query(session_id, 0, step=0, items=[0, 1])
+    store.record_answer(session_id, alice.id, first.id, 1)
+    second = store.record_query(session_id, store.state(session_id).revision, step=1, items=[2, 3])
+    with pytest.raises(StateError, match="another annotator"):
+        store.record_undo(session_id, bob.id)
+    again = store.record_undo(session_id, alice.id)
+    assert again.items == first.items and again.step == 0 and again.position == second.position + 1
+    state = store.state(session_id)
+    assert state.answers == () and state.pending == again
+    store.record_answer(session_id, bob.id, again.id, 0)
+    log = store.answer_log(session_id)
+    assert [(row.choice, row.annotator, row.undone_at is not None) for row in log] == [(1, "alice", True), (0, "bob", False)]
+    assert log[0].as_json()["undone"] is True and log[0].as_json()["items"] == [0, 1]
+    with store.engine.connect() as conn:  # nothing was deleted
+        assert conn.scalar(select(func.count()).select_from(answers)) == 2
+    summary = store.summaries()[0]
+    assert (summary.n_answers, summary.n_annotators) == (1, 2)
+
+
+def test_settings_round_trip(store: Store) -> None:
+    assert store.get_setting("operator_token_sha256") is None
+    store.set_setting("operator_token_sha256", "x")
+    store.set_setting("operator_token_sha256", "y")
+    assert store.get_setting("operator_token_sha256") == "y"
+
+
+def test_snapshots_latest_in_force(store: Store) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", None)
+    ids = []
+    for step in range(3):
+        query = store.record_query(session_id, store.state(session_id).revision, step=step, items=[step, step + 1])
+        ids.append(store.record_answer(session_id, alice.id, query.id, step).id)
+    store.save_snapshots([(ids[0], b"zero"), (ids[1], b"one")])
+    store.save_snapshots([(ids[1], b"kept: first one wins")])
+    assert store.latest_snapshot(ids) == (1, b"one")
+    assert store.latest_snapshot(ids[:1]) == (0, b"zero")
+    assert store.latest_snapshot([]) is None
+
+
+# ------------------------------------------------------------ across processes
+def _race_answer(url: str, session_id: int, annotator_id: int, query_id: int, choice: int, barrier, results) -> None:
+    store = Store(url)
+    barrier.wait()
+    try:
+        store.record_answer(session_id, annotator_id, query_id, choice)
+        results.put("answered")
+    except StaleQueryError:
+        results.put("refused")
+
+
+def _race_undo(url: str, session_id: int, annotator_id: int, barrier, results) -> None:
+    store = Store(url)
+    barrier.wait()
+    try:
+        store.record_undo(session_id, annotator_id)
+        results.put("undone")
+    except StateError:
+        results.put("refused")
+
+
+def test_processes_racing_to_answer_one_query_give_one_answer(store: Store, database: str) -> None:
+    session_id = new_session(store)
+    people = [store.add_annotator(session_id, f"p{i}", None) for i in range(4)]
+    query = store.record_query(session_id, 0, step=0, items=[0, 1])
+    context = multiprocessing.get_context("fork")
+    barrier, results = context.Barrier(len(people)), context.Queue()
+    workers = [
+        context.Process(target=_race_answer, args=(database, session_id, p.id, query.id, i % 2, barrier, results))
+        for i, p in enumerate(people)
+    ]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join(60)
+    outcomes = sorted(results.get(timeout=5) for _ in workers)
+    assert outcomes == ["answered", "refused", "refused", "refused"]
+    assert len(store.state(session_id).answers) == 1
+
+
+def test_undo_racing_an_answer_leaves_a_consistent_history(store: Store, database: str) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", None)
+    bob = store.add_annotator(session_id, "bob", None)
+    first = store.record_query(session_id, 0, step=0, items=[0, 1])
+    store.record_answer(session_id, alice.id, first.id, 0)
+    second = store.record_query(session_id, store.state(session_id).revision, step=1, items=[2, 3])
+    context = multiprocessing.get_context("fork")
+    barrier, results = context.Barrier(2), context.Queue()
+    workers = [
+        context.Process(target=_race_undo, args=(database, session_id, alice.id, barrier, results)),
+        context.Process(target=_race_answer, args=(database, session_id, bob.id, second.id, 2, barrier, results)),
+    ]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join(60)
+    outcomes = sorted(results.get(timeout=5) for _ in workers)
+    state = store.state(session_id)
+    if outcomes == ["answered", "refused"]:  # bob first: alice's answer is no longer the last
+        assert [a.choice for a in state.answers] == [0, 2]
+    else:  # alice first: bob's query was withdrawn
+        assert outcomes == ["refused", "undone"]
+        assert state.answers == () and state.pending is not None and state.pending.items == (0, 1)
+
+
+def test_revision_counts_every_write(store: Store) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", None)
+    query = store.record_query(session_id, 0, step=0, items=[0, 1])
+    store.record_answer(session_id, alice.id, query.id, 0)
+    store.record_undo(session_id, alice.id)
+    with store.engine.connect() as conn:
+        assert conn.scalar(select(sessions.c.revision).where(sessions.c.id == session_id)) == 3
+    assert store.state(session_id).revision == 3
