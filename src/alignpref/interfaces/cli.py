@@ -1,0 +1,193 @@
+"""The ``alignpref label`` and ``alignpref serve`` commands."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import click
+
+from alignpref.acquisition import canonical_policy_name
+from alignpref.cache import cache_dir
+from alignpref.errors import AlignprefError
+from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
+
+if TYPE_CHECKING:
+    from alignpref.interfaces.session import Progress
+    from alignpref.interfaces.store import SessionRecord, Store
+
+DEFAULT_DATABASE = "alignpref-labels.sqlite"
+DATABASE_ENV_VAR = "ALIGNPREF_DATABASE"
+OPERATOR_TOKEN_ENV_VAR = "ALIGNPREF_OPERATOR_TOKEN"
+
+_database_option = click.option(
+    "--db",
+    "database",
+    default=DEFAULT_DATABASE,
+    show_default=True,
+    envvar=DATABASE_ENV_VAR,
+    help=f"SQLite file or SQLAlchemy database URL (also ${DATABASE_ENV_VAR}).",
+)
+
+
+def _require_web_extra() -> None:
+    try:
+        import flask  # noqa: F401
+        import sqlalchemy  # noqa: F401
+        import waitress  # noqa: F401
+    except ImportError as error:
+        raise click.ClickException(f"labeling needs the web extra ({error.name} is missing): pip install 'alignpref[web]'")
+
+
+def _open_store(database: str) -> Store:
+    from alignpref.interfaces.store import Store
+
+    try:
+        return Store(database)
+    except AlignprefError as error:
+        raise click.ClickException(str(error)) from error
+    except Exception as error:  # the driver's own error: the server is down, the URL names no database, ...
+        raise click.ClickException(f"cannot open the database {database!r}: {error}") from error
+
+
+def _explicit(context: click.Context, parameter: str) -> bool:
+    return context.get_parameter_source(parameter) in (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT)
+
+
+def _check_resume(context: click.Context, session: SessionRecord, domain: str, policy: str, stored: dict[str, int]) -> None:
+    """Refuse to resume a session with settings other than its own."""
+    if domain != session.domain:
+        raise click.UsageError(f"session {session.name!r} labels domain {session.domain!r}, not {domain!r}")
+    if _explicit(context, "policy") and canonical_policy_name(policy) != session.policy:
+        raise click.UsageError(f"session {session.name!r} uses --policy {session.policy}; leave it out or choose another --session")
+    for parameter, value in stored.items():
+        if _explicit(context, parameter) and context.params[parameter] != value:
+            option = "--" + parameter.replace("_", "-")
+            raise click.UsageError(
+                f"session {session.name!r} was created with {option} {value}, not {context.params[parameter]}; "
+                "leave it out or choose another --session"
+            )
+
+
+def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
+    words = ["alignpref", "label", domain, "--session", session.name]
+    if database != DEFAULT_DATABASE:
+        words += ["--db", database]
+    return shlex.join(words)
+
+
+@click.command("label")
+@click.argument("domain")
+@click.option("--session", "session_name", help="Session to create or resume [default: DOMAIN-POLICY-seedSEED].")
+@click.option("--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...).")
+@click.option("--budget", type=click.IntRange(min=1), default=20, show_default=True, help="Answers to collect.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the domain instance.")
+@click.option("--learner-seed", type=click.IntRange(min=0), help="Seed of the learner [default: random, stored].")
+@click.option("--samples", type=click.IntRange(min=2), default=500, show_default=True, help="Posterior samples.")
+@click.option("--annotator", default="terminal", show_default=True, help="Your name in the session's records.")
+@click.option("--image-dir", type=click.Path(file_okay=False, path_type=Path), help="Where trajectory plots are saved.")
+@_database_option
+@click.pass_context
+def label(
+    context: click.Context,
+    domain: str,
+    session_name: str | None,
+    policy: str,
+    budget: int,
+    seed: int,
+    learner_seed: int | None,
+    samples: int,
+    annotator: str,
+    image_dir: Path | None,
+    database: str,
+) -> None:
+    """Answer the queries of DOMAIN in the terminal: a built-in domain or MODULE:FUNCTION.
+
+    Built-in domains: synthetic, feeding. Keys: the option's number chooses it, u undoes the
+    last answer, q quits. Every answer is saved at once; run the same command again to resume.
+    """
+    _require_web_extra()
+    from alignpref.interfaces.session import Labeling
+    from alignpref.interfaces.terminal import run_terminal
+
+    try:
+        policy_name = canonical_policy_name(policy)
+        domain_builder(domain)
+        store = _open_store(database)
+        labeling = Labeling(store)
+        name = session_name or f"{domain}-{policy_name}-seed{seed}"
+        session = store.session_by_name(name)
+        if session is None:
+            session = labeling.create_session(
+                name, domain, policy_name, budget, seed=seed, learner_seed=learner_seed, n_samples=samples
+            )
+            click.echo(f"New session {session.name!r} ({session.policy}, {session.budget} answers) in {store.display_url}")
+        else:
+            stored = {"budget": session.budget, "seed": session.problem_seed, "learner_seed": session.learner_seed,
+                      "samples": session.n_samples}
+            _check_resume(context, session, domain, policy, stored)
+            click.echo(f"Resuming session {session.name!r} from {store.display_url}")
+        person = store.annotator_by_name(session.id, annotator) or store.add_annotator(session.id, annotator, None)
+        progress: Progress | None = None
+        try:
+            progress = run_terminal(labeling, session, person, image_dir or cache_dir("label-images"), sys.stdin)
+        except KeyboardInterrupt:
+            click.echo("\nInterrupted.")
+            progress = labeling.progress(session.id)
+            click.echo(f"{progress.n_answers} of {session.budget} answers are saved. Resume with: "
+                       f"{_resume_command(domain, session, database)}")
+            context.exit(130)
+        click.echo(f"{progress.n_answers} of {session.budget} answers are saved."
+                   + ("" if progress.complete else f" Resume with: {_resume_command(domain, session, database)}"))
+    except AlignprefError as error:
+        raise click.ClickException(str(error)) from error
+
+
+@click.command("serve")
+@click.option("--host", default="127.0.0.1", show_default=True, help="Address to listen on.")
+@click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True, help="Port (0: any free port).")
+@click.option("--domain", "domains", multiple=True,
+              help="A domain the operator may create sessions with (repeat; built-in or MODULE:FUNCTION) "
+                   f"[default: {', '.join(BUILTIN_DOMAINS)}].")
+@click.option("--threads", type=click.IntRange(min=1), default=4, show_default=True, help="Request threads.")
+@click.option("--new-operator-token", is_flag=True, help="Replace the operator token with a new one (printed).")
+@_database_option
+def serve(host: str, port: int, domains: tuple[str, ...], threads: int, new_operator_token: bool, database: str) -> None:
+    """Serve the labeling web app: annotator pages and the operator page.
+
+    The operator token comes from $ALIGNPREF_OPERATOR_TOKEN, or is made on first start and
+    printed once (only its hash is stored).
+    """
+    _require_web_extra()
+    from waitress import create_server
+
+    from alignpref.interfaces.session import Labeling
+    from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+
+    try:
+        allowed = domains or tuple(BUILTIN_DOMAINS)
+        for domain in allowed:
+            domain_builder(domain)
+        store = _open_store(database)
+        app = create_app(Labeling(store, allowed_domains=allowed), allowed)
+    except AlignprefError as error:
+        raise click.ClickException(str(error)) from error
+    server = create_server(app, host=host, port=port, threads=threads)
+    base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
+    given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
+    if given:
+        store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(given))
+        login = f"Operator page: {base}/operator/login (token from ${OPERATOR_TOKEN_ENV_VAR})"
+    elif new_operator_token or store.get_setting(OPERATOR_TOKEN_SETTING) is None:
+        token = new_token()
+        store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(token))
+        login = f"Operator login (new token, shown once): {base}/operator/login?token={token}"
+    else:
+        login = f"Operator page: {base}/operator/login (the token printed when it was made; --new-operator-token replaces it)"
+    click.echo(f"Serving alignpref labeling on {base} from {store.display_url}")
+    click.echo(login)
+    sys.stdout.flush()
+    server.run()

@@ -1,0 +1,235 @@
+"""Running labeling sessions: create them, show the next query, record answers and undos.
+
+A session's learner is never stored as the source of truth: it is rebuilt from the
+stored settings (domain, seeds, policy, number of samples) by deterministic replay
+of the answers in force. Replay asks each query again, checks that it is the query
+that was shown, and tells the answer, so the rebuilt learner is the one an
+uninterrupted session would have. A snapshot of the learner after each answer is
+stored as a speed-up: replay starts from the latest snapshot of an answer in force.
+"""
+
+from __future__ import annotations
+
+import secrets
+import tempfile
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from alignpref._validation import positive_int
+from alignpref.acquisition import canonical_policy_name
+from alignpref.domains.base import Problem
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces.problems import load_problem
+from alignpref.interfaces.render import parameter_names
+from alignpref.interfaces.store import AnswerRecord, ConflictError, QueryRecord, SessionRecord, SessionState, Store
+from alignpref.learner import Learner
+
+MAX_NAME_LENGTH = 200
+_MAX_ATTEMPTS = 20
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a session stands.
+
+    Attributes:
+        session: its settings.
+        query: the query waiting for an answer (``None`` once the budget is used up).
+        n_answers: answers in force.
+        last_answer: the last answer in force, the one an undo would withdraw.
+    """
+
+    session: SessionRecord
+    query: QueryRecord | None
+    n_answers: int
+    last_answer: AnswerRecord | None
+
+    @property
+    def complete(self) -> bool:
+        """Whether the budget is used up."""
+        return self.n_answers >= self.session.budget
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The posterior over the reward parameters after the answers in force."""
+
+    names: tuple[str, ...]
+    mean: NDArray[np.float64]
+    std: NDArray[np.float64]
+    n_answers: int
+
+
+@dataclass
+class _CachedLearner:
+    answer_ids: tuple[int, ...]
+    learner: Learner
+
+
+def _learner_bytes(learner: Learner) -> bytes:
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "learner.npz"
+        learner.save(path)
+        return path.read_bytes()
+
+
+def _restore_learner(learner: Learner, state: bytes) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "learner.npz"
+        path.write_bytes(state)
+        learner.restore(path)
+
+
+def check_session_name(name: str) -> str:
+    """A session or annotator name: 1 to 200 printable characters, not only blanks."""
+    if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME_LENGTH or not name.isprintable():
+        raise InvalidInputError("name", f"expected 1 to {MAX_NAME_LENGTH} printable characters, got {name!r}")
+    return name.strip()
+
+
+class Labeling:
+    """Labeling sessions kept in a :class:`~alignpref.interfaces.store.Store`.
+
+    Safe to use from several threads; several processes may share one database.
+
+    Args:
+        store: the database.
+        allowed_domains: the domains new sessions may use (``None``: any, including ``MODULE:FUNCTION``).
+    """
+
+    def __init__(self, store: Store, allowed_domains: tuple[str, ...] | None = None) -> None:
+        self.store = store
+        self.allowed_domains = allowed_domains
+        self._problems: dict[tuple[str, int], Problem] = {}
+        self._learners: dict[int, _CachedLearner] = {}
+        self._locks: dict[int, threading.Lock] = {}
+        self._guard = threading.Lock()
+
+    # ---------------------------------------------------------------- problems
+    def problem(self, session: SessionRecord) -> Problem:
+        """The session's problem (built once per process)."""
+        return self._problem(session.domain, session.problem_seed)
+
+    def _problem(self, domain: str, seed: int) -> Problem:
+        key = (domain, seed)
+        with self._guard:
+            cached = self._problems.get(key)
+        if cached is None:
+            cached = load_problem(domain, seed)
+            with self._guard:
+                self._problems[key] = cached
+        return cached
+
+    def _session_lock(self, session_id: int) -> threading.Lock:
+        with self._guard:
+            return self._locks.setdefault(session_id, threading.Lock())
+
+    # ---------------------------------------------------------------- sessions
+    def create_session(
+        self,
+        name: str,
+        domain: str,
+        policy: str,
+        budget: int,
+        *,
+        seed: int = 0,
+        learner_seed: int | None = None,
+        n_samples: int = 500,
+    ) -> SessionRecord:
+        """Check the settings by building the problem and the learner, then store a new session."""
+        name = check_session_name(name)
+        budget = positive_int(budget, "budget", minimum=1)
+        seed = positive_int(seed, "seed", minimum=0)
+        n_samples = positive_int(n_samples, "n_samples", minimum=2)
+        learner_seed = secrets.randbits(32) if learner_seed is None else positive_int(learner_seed, "learner_seed", minimum=0)
+        policy = canonical_policy_name(policy)
+        if self.allowed_domains is not None and domain not in self.allowed_domains:
+            raise InvalidInputError("domain", f"unknown domain {domain!r}; choose one of {', '.join(self.allowed_domains)}")
+        if self.store.session_by_name(name) is not None:
+            raise InvalidInputError("name", f"a session named {name!r} already exists")
+        learner = self._problem(domain, seed).learner(policy, n_samples=n_samples, random_state=learner_seed)
+        return self.store.create_session(
+            name=name,
+            domain=domain,
+            policy=policy,
+            budget=budget,
+            problem_seed=seed,
+            learner_seed=learner_seed,
+            n_samples=n_samples,
+            learner_fingerprint=learner.state_dict()["fingerprint"],
+        )
+
+    # ----------------------------------------------------------------- queries
+    def progress(self, session_id: int) -> Progress:
+        """The session's progress; computes and stores the next query first if none is waiting."""
+        for _ in range(_MAX_ATTEMPTS):
+            state = self.store.state(session_id)
+            if state.pending is not None or state.complete:
+                return Progress(state.session, state.pending, len(state.answers), state.answers[-1] if state.answers else None)
+            with self._session_lock(session_id):
+                items = self._learner_for(state).ask()
+            try:
+                self.store.record_query(session_id, state.revision, step=len(state.answers), items=items.tolist())
+            except ConflictError:
+                continue  # another thread or process changed the session: read it again
+        raise StateError(f"session {session_id} kept changing while its next query was computed")
+
+    def answer(self, session_id: int, annotator_id: int, query_id: int, choice: int) -> Progress:
+        """Record an answer (committed before the next query is computed) and return the new progress."""
+        self.store.record_answer(session_id, annotator_id, query_id, choice)
+        return self.progress(session_id)
+
+    def undo(self, session_id: int, annotator_id: int) -> Progress:
+        """Withdraw the annotator's last answer, if it is the session's last; its query is shown again."""
+        self.store.record_undo(session_id, annotator_id)
+        return self.progress(session_id)
+
+    def estimate(self, session_id: int) -> Estimate:
+        """Posterior mean and standard deviation of each reward parameter."""
+        state = self.store.state(session_id)
+        with self._session_lock(session_id):
+            belief = self._learner_for(state).belief()
+        std = np.sqrt(np.clip(np.diag(belief.covariance()), 0.0, None))
+        return Estimate(parameter_names(self.problem(state.session)), belief.mean(), std, len(state.answers))
+
+    # ------------------------------------------------------------------ replay
+    def fresh_learner(self, session: SessionRecord) -> Learner:
+        """A learner with the session's settings and no answers, checked against the stored fingerprint."""
+        learner = self.problem(session).learner(session.policy, n_samples=session.n_samples, random_state=session.learner_seed)
+        if learner.state_dict()["fingerprint"] != session.learner_fingerprint:
+            raise StateError(
+                f"session {session.name!r} was created from other data of domain {session.domain!r} (its code or data "
+                "changed since); its answers are kept in the database, but the session cannot continue"
+            )
+        return learner
+
+    def _learner_for(self, state: SessionState) -> Learner:
+        """A learner told exactly the answers in force of ``state`` (call with the session's lock held)."""
+        answer_ids = tuple(answer.id for answer in state.answers)
+        cached = self._learners.get(state.session.id)
+        if cached is not None and answer_ids[: len(cached.answer_ids)] == cached.answer_ids:
+            learner, start = cached.learner, len(cached.answer_ids)
+        else:
+            learner, start = self.fresh_learner(state.session), 0
+            snapshot = self.store.latest_snapshot(answer_ids)
+            if snapshot is not None:
+                index, blob = snapshot
+                _restore_learner(learner, blob)
+                start = index + 1
+        new_snapshots = []
+        for answer in state.answers[start:]:
+            asked = learner.ask()
+            if tuple(int(i) for i in asked) != answer.query.items:
+                raise StateError(
+                    f"replay of session {state.session.name!r} diverged at answer {answer.query.step + 1}: the learner asks "
+                    f"{asked.tolist()}, the stored query is {list(answer.query.items)}"
+                )
+            learner.tell(asked, answer.choice)
+            new_snapshots.append((answer.id, _learner_bytes(learner)))
+        self.store.save_snapshots(new_snapshots)
+        self._learners[state.session.id] = _CachedLearner(answer_ids, learner)
+        return learner

@@ -1,0 +1,83 @@
+"""Answering queries in the terminal, one line per answer.
+
+Keys: the option's number chooses it, ``u`` withdraws the last answer (its query is
+shown again), ``q`` (or end of input) quits. Every answer is committed to the
+database before the next query is computed, so quitting, Ctrl-C or a crash loses
+nothing: running the same session again resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import TextIO
+
+import click
+
+from alignpref.domains.base import Problem, TrajectoryDisplay
+from alignpref.errors import StateError
+from alignpref.interfaces.render import query_terminal, trajectory_png
+from alignpref.interfaces.session import Labeling, Progress
+from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError
+
+UNDO_KEY = "u"
+QUIT_KEY = "q"
+
+
+def _show(progress: Progress, problem: Problem, image_dir: Path, width: int) -> None:
+    session = progress.session
+    query = progress.query
+    click.echo("")
+    if query is None:
+        click.echo(click.style(f"Session {session.name!r}: all {session.budget} answers are in. Thank you!", bold=True))
+        return
+    title = f"Session {session.name!r}: query {progress.n_answers + 1} of {session.budget}"
+    click.echo(click.style(title, bold=True))
+    click.echo(query_terminal(problem, query.items, width))
+    if isinstance(problem.display, TrajectoryDisplay):
+        image = image_dir / f"session-{session.id}-query-{query.position}.png"
+        image.write_bytes(trajectory_png(problem.display, query.items))
+        click.echo(f"Plot: {image}")
+
+
+def _prompt(progress: Progress) -> str:
+    keys = [] if progress.query is None else [str(n) for n in range(1, len(progress.query.items) + 1)]
+    choose = f"{'/'.join(keys)} choose, " if keys else ""
+    return f"{choose}{UNDO_KEY} undo, {QUIT_KEY} quit > "
+
+
+def run_terminal(
+    labeling: Labeling, session: SessionRecord, annotator: AnnotatorRecord, image_dir: Path, stdin: TextIO
+) -> Progress:
+    """Ask the session's queries until the person quits; return the progress at that point."""
+    problem = labeling.problem(session)
+    width = min(shutil.get_terminal_size((100, 24)).columns, 140)
+    image_dir.mkdir(parents=True, exist_ok=True)
+    progress = labeling.progress(session.id)
+    _show(progress, problem, image_dir, width)
+    while True:
+        click.echo(_prompt(progress), nl=False)
+        line = stdin.readline()
+        if not line:
+            click.echo("")
+            return progress
+        key = line.strip().lower()
+        if key == QUIT_KEY:
+            return progress
+        if key == UNDO_KEY:
+            try:
+                progress = labeling.undo(session.id, annotator.id)
+            except StateError as error:
+                click.echo(f"Nothing undone: {error}.")
+                continue
+            click.echo("Last answer withdrawn; its query again:")
+        elif progress.query is not None and key.isdigit() and 1 <= int(key) <= len(progress.query.items):
+            try:
+                progress = labeling.answer(session.id, annotator.id, progress.query.id, progress.query.items[int(key) - 1])
+            except StaleQueryError:
+                progress = labeling.progress(session.id)
+                click.echo("Someone else answered this query meanwhile; here is the current one:")
+        else:
+            click.echo(f"Unknown key {key!r}.")
+            continue
+        _show(progress, problem, image_dir, width)

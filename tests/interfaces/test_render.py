@@ -1,0 +1,97 @@
+"""What a person sees: texts side by side, feature tables, trajectory plots."""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+import pytest
+
+import tiny_problems
+from alignpref.domains.base import TextDisplay
+from alignpref.interfaces.render import (
+    feature_terminal,
+    parameter_names,
+    parameter_ranges,
+    query_terminal,
+    text_query,
+    trajectory_png,
+    trajectory_terminal,
+)
+
+
+def test_text_options_sit_side_by_side_under_their_post() -> None:
+    problem = tiny_problems.text_problem(0)
+    shown = query_terminal(problem, [0, 1], width=100)
+    lines = shown.splitlines()
+    assert lines.count("Post:") == 1 and tiny_problems.POSTS[0] in shown
+    header = next(line for line in lines if line.startswith("[1]"))
+    assert "[2]" in header and header.index("[2]") > 40
+    words_of = {text.split()[0] for _, text in tiny_problems.COMMENTS[:2]}
+    assert all(any(word in line for line in lines) for word in words_of)
+    assert all(len(line) <= 100 for line in lines)
+
+
+def test_options_of_different_contexts_each_show_their_own() -> None:
+    display = TextDisplay(("a reply", "another reply"), ("first post", "second post"))
+    query = text_query(display, [0, 1])
+    assert query.context is None and [o.context for o in query.options] == ["first post", "second post"]
+    shown = query_terminal(tiny_problems.text_problem(0), [0, 4], width=80)
+    assert "> " in shown and "Post:" not in shown
+
+
+def test_feature_table_has_a_row_per_feature_and_a_column_per_option() -> None:
+    problem = tiny_problems.feature_problem(0)
+    table = feature_terminal(problem.display, [2, 5]).splitlines()
+    assert table[0].split() == ["feature", "[1]", "[2]"]
+    values = problem.display.values
+    assert table[2].split() == ["speed", f"{values[2, 0]:.3f}", f"{values[5, 0]:.3f}"]
+    assert len(table) == 2 + 4
+
+
+def test_trajectory_png_is_an_image_of_the_three_views() -> None:
+    from matplotlib.image import imread
+
+    problem = tiny_problems.trajectory_problem(0)
+    image = imread(io.BytesIO(trajectory_png(problem.display, [0, 3])), format="png")
+    height, width = image.shape[:2]
+    assert width > 2 * height > 600
+
+
+def test_trajectory_terminal_draws_both_paths_and_the_landmark() -> None:
+    problem = tiny_problems.trajectory_problem(0)
+    drawing = trajectory_terminal(problem.display, [0, 3])
+    panels = drawing.splitlines()[1:-2]
+    assert {"1", "2", "M"} <= set("".join(panels))
+    assert "top view" in drawing and "side view" in drawing and "M = mouth" in drawing
+
+
+def test_parameters_are_named_after_features_or_goal_axes() -> None:
+    assert parameter_names(tiny_problems.feature_problem(0)) == ("speed", "comfort", "cost", "noise")
+    assert parameter_names(tiny_problems.trajectory_problem(0)) == ("goal x", "goal y", "goal z")
+    assert parameter_names(tiny_problems.text_problem(0)) == ("w1", "w2", "w3")
+    assert parameter_ranges(tiny_problems.text_problem(0), np.zeros(3), np.ones(3)) == [(-1.0, 1.0)] * 3
+    assert parameter_ranges(tiny_problems.trajectory_problem(0), np.zeros(3), np.ones(3))[0] == (-1.0, 1.0)
+
+
+def _robot_models_available() -> bool:
+    from alignpref.cache import cache_dir
+    from alignpref.domains.feeding.models import ROBOSUITE_VERSION, WHEEL_ENV_VAR
+
+    cached = (cache_dir("models", f"robosuite-{ROBOSUITE_VERSION}") / "sawyer" / "robot.xml").is_file()
+    return cached or bool(os.environ.get(WHEEL_ENV_VAR)) or os.environ.get("ALIGNPREF_TEST_DOWNLOAD_MODELS") == "1"
+
+
+@pytest.mark.skipif(not _robot_models_available(), reason="robosuite models not cached (ALIGNPREF_TEST_DOWNLOAD_MODELS=1)")
+def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
+    from alignpref.interfaces.problems import feeding_labeling_problem
+
+    problem = feeding_labeling_problem(3, n_trajectories=6)
+    again = feeding_labeling_problem(3, n_trajectories=6)
+    np.testing.assert_array_equal(problem.source_items, again.source_items)
+    assert problem.source_items.shape == (6, 20, 3) and problem.candidates.shape == (15, 2) and problem.true_params is None
+    assert problem.display.paths.shape == (6, 21, 3) and "mouth" in problem.display.landmarks
+    assert trajectory_png(problem.display, [0, 1])[:8] == b"\x89PNG\r\n\x1a\n"
+    learner = problem.learner("loglikelihood", n_samples=50, random_state=0)
+    assert learner.ask().shape == (2,)

@@ -1,0 +1,152 @@
+"""The real ``alignpref label`` in a pseudo-terminal: answer, undo, quit, Ctrl-C, kill, resume."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+from pathlib import Path
+
+import pexpect
+import pytest
+
+import tiny_problems
+from alignpref.interfaces.store import Store
+from conftest import alignpref_executable, subprocess_env
+
+DOMAIN = "tiny_problems:feature_problem"
+
+
+def spawn(database: Path, *options: str, domain: str = DOMAIN) -> pexpect.spawn:
+    args = ["label", domain, "--db", str(database), "--budget", "4", "--learner-seed", "5", "--samples", "100", *options]
+    return pexpect.spawn(alignpref_executable(), args, env=subprocess_env(), encoding="utf-8", timeout=60, dimensions=(40, 120))
+
+
+def answered(database: Path) -> list[tuple[tuple[int, ...], int]]:
+    store = Store(database)
+    session = store.summaries()[0].session
+    return [(answer.query.items, answer.choice) for answer in store.state(session.id).answers]
+
+
+def reference(answers: list[int]) -> tuple[int, ...]:
+    """The query after ``answers`` of an uninterrupted learner."""
+    learner = tiny_problems.feature_problem(0).learner("mutual_information", n_samples=100, random_state=5)
+    for answer in answers:
+        learner.tell(learner.ask(), answer)
+    return tuple(int(i) for i in learner.ask())
+
+
+def test_answer_undo_and_quit(tmp_path: Path) -> None:
+    database = tmp_path / "labels.sqlite"
+    child = spawn(database)
+    child.expect("New session")
+    child.expect(r"query 1 of 4")
+    child.expect("choose, u undo, q quit > ")
+    child.sendline("1")
+    child.expect(r"query 2 of 4")
+    child.sendline("2")
+    child.expect(r"query 3 of 4")
+    child.sendline("u")
+    child.expect("Last answer withdrawn")
+    child.expect(r"query 2 of 4")
+    child.sendline("x")
+    child.expect("Unknown key 'x'")
+    child.sendline("1")
+    child.expect(r"query 3 of 4")
+    child.sendline("q")
+    child.expect("2 of 4 answers are saved. Resume with: alignpref label tiny_problems:feature_problem --session")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    history = answered(database)
+    assert [choice for _, choice in history] == [history[0][0][0], history[1][0][0]]
+
+
+def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Path) -> None:
+    database = tmp_path / "labels.sqlite"
+    child = spawn(database)
+    child.expect(r"query 1 of 4")
+    child.expect("> ")
+    child.sendline("2")
+    child.expect(r"query 2 of 4")
+    child.expect("> ")
+    child.sendintr()  # Ctrl-C at the prompt
+    child.expect("Interrupted")
+    child.expect("1 of 4 answers are saved. Resume with")
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 130
+    assert len(answered(database)) == 1
+
+    child = spawn(database)
+    child.expect("Resuming session")
+    child.expect(r"query 2 of 4")
+    child.expect("> ")
+    child.sendline("1")
+    child.expect(r"query 3 of 4")
+    child.expect("> ")
+    child.kill(signal.SIGKILL)
+    child.close()
+    history = answered(database)
+    assert len(history) == 2
+
+    child = spawn(database)
+    child.expect(r"query 3 of 4")
+    child.expect("> ")
+    shown = child.before
+    child.sendline("q")
+    child.expect(pexpect.EOF)
+    expected = reference([choice for _, choice in history])
+    values = tiny_problems.feature_problem(0).display.values
+    assert f"{values[expected[0], 0]:.3f}" in shown and f"{values[expected[1], 0]:.3f}" in shown
+    assert [items for items, _ in history] == [reference([]), reference([history[0][1]])]
+
+
+def test_trajectory_queries_point_to_a_saved_plot(tmp_path: Path) -> None:
+    child = spawn(tmp_path / "labels.sqlite", "--image-dir", str(tmp_path / "plots"), domain="tiny_problems:trajectory_problem")
+    child.expect(r"top view")
+    child.expect(r"Plot: (\S+\.png)")
+    plot = Path(child.match.group(1))
+    child.expect("> ")
+    child.sendline("q")
+    child.expect(pexpect.EOF)
+    assert plot.parent == tmp_path / "plots" and plot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_text_queries_show_the_post_and_both_comments(tmp_path: Path) -> None:
+    child = spawn(tmp_path / "labels.sqlite", domain="tiny_problems:text_problem")
+    child.expect("Post:")
+    child.expect(r"\[1\].*\[2\]")
+    child.expect("> ")
+    child.sendline("q")
+    child.expect(pexpect.EOF)
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (["nope"], "domain: unknown domain 'nope'"),
+        (["no_such_module:f"], "cannot import module 'no_such_module'"),
+        ([DOMAIN, "--policy", "best"], "policy: unknown policy 'best'"),
+        ([DOMAIN, "--budget", "0"], "Invalid value for '--budget': 0 is not in the range x>=1"),
+        ([DOMAIN, "--db", "postgresql+psycopg://nobody@127.0.0.1:1/none"], "cannot open the database"),
+    ],
+)
+def test_bad_input_gets_a_message_not_a_traceback(tmp_path: Path, options: list[str], message: str) -> None:
+    result = subprocess.run(
+        [alignpref_executable(), "label", *options], cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
+        stdin=subprocess.DEVNULL, timeout=60,
+    )
+    assert result.returncode != 0
+    assert message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_resuming_with_other_settings_is_refused(tmp_path: Path) -> None:
+    database = tmp_path / "labels.sqlite"
+    common = [alignpref_executable(), "label", DOMAIN, "--db", str(database), "--session", "mine"]
+    first = subprocess.run(common, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    assert first.returncode == 0, first.stderr
+    for extra, message in [(["--policy", "rho"], "uses --policy mutual_information"), (["--budget", "7"], "--budget 20, not 7")]:
+        result = subprocess.run(common + extra, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60)
+        assert result.returncode == 2 and message in result.stderr
+    resumed = subprocess.run([*common, "--budget", "20"], input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    assert "Resuming session 'mine'" in resumed.stdout and answered(database) == []

@@ -1,0 +1,88 @@
+"""Small hand-made problems for the labeling tests, importable as ``tiny_problems:NAME``.
+
+Each is a function of the seed, as a labeling domain must be.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from alignpref import BoxPrior, GoalDistanceReward, LinearReward, TargetDomain, UnitSpherePrior
+from alignpref.domains.base import FeatureDisplay, Problem, TextDisplay, TrajectoryDisplay
+from alignpref.queries import all_queries, grouped_queries
+
+POSTS = (
+    "My cat stopped eating after we moved house. Should I worry?",
+    "Is it normal for a puppy to sleep twenty hours a day?",
+)
+COMMENTS = (
+    (0, "Cats often eat less for a few days after a move. Keep her routine steady and offer food she likes."),
+    (0, "If she has eaten nothing for more than a day, call your vet: cats get liver trouble quickly when they starve."),
+    (0, "lol my cat does that all the time"),
+    (0, "Try warming the food a little; the smell can tempt a stressed cat to eat."),
+    (1, "Yes, puppies sleep a lot. Eighteen to twenty hours is common at eight weeks."),
+    (1, "Sleep is how they grow. Worry if she is also weak, not drinking or hard to wake."),
+    (1, "Get a cat instead."),
+)
+FEATURES = ("helpfulness", "caution", "length")
+FEATURE_VALUES = np.array(
+    [[0.8, 0.2, 0.5], [0.7, 0.9, 0.6], [-0.9, -0.5, -0.9], [0.6, 0.1, 0.2], [0.7, 0.1, 0.4], [0.8, 0.7, 0.4], [-0.8, -0.3, -1.0]]
+)
+
+
+def text_problem(seed: int) -> Problem:
+    """Seven comments on two posts; queries pair comments of the same post."""
+    groups = np.array([post for post, _ in COMMENTS])
+    return Problem(
+        domain="tiny-text",
+        seed=seed,
+        reward=LinearReward(),
+        prior=UnitSpherePrior(3),
+        source_items=FEATURE_VALUES,
+        candidates=grouped_queries(groups),
+        target=TargetDomain(items=FEATURE_VALUES, queries=all_queries(len(COMMENTS))),
+        beta=2.0,
+        true_params=None,
+        metrics=("loglikelihood", "rho"),
+        display=TextDisplay(tuple(text for _, text in COMMENTS), tuple(POSTS[post] for post, _ in COMMENTS)),
+    )
+
+
+def feature_problem(seed: int) -> Problem:
+    """Twelve random feature vectors of four features (seeded)."""
+    items = np.random.default_rng(seed).standard_normal((12, 4))
+    return Problem(
+        domain="tiny-features",
+        seed=seed,
+        reward=LinearReward(),
+        prior=UnitSpherePrior(4),
+        source_items=items,
+        candidates=all_queries(12),
+        target=TargetDomain(items=items, queries=all_queries(12)[::3]),
+        beta=1.5,
+        true_params=None,
+        metrics=("loglikelihood", "rho"),
+        display=FeatureDisplay(("speed", "comfort", "cost", "noise"), items),
+    )
+
+
+def trajectory_problem(seed: int) -> Problem:
+    """Eight random straight-ish 3-D paths toward a point, a goal-distance reward."""
+    rng = np.random.default_rng(seed)
+    starts = rng.uniform(-1.0, 0.0, size=(8, 3))
+    ends = rng.uniform(0.0, 1.0, size=(8, 3))
+    progress = np.linspace(0.0, 1.0, 11)[None, :, None]
+    paths = starts[:, None] + progress * (ends - starts)[:, None]
+    return Problem(
+        domain="tiny-trajectories",
+        seed=seed,
+        reward=GoalDistanceReward(),
+        prior=BoxPrior([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]),
+        source_items=paths[:, 1:],
+        candidates=all_queries(8),
+        target=TargetDomain(items=paths[:, 1:], queries=all_queries(8)),
+        beta=1.0,
+        true_params=None,
+        metrics=("loglikelihood", "rho"),
+        display=TrajectoryDisplay(paths=paths, landmarks={"mouth": np.array([0.5, 0.5, 0.5])}),
+    )
