@@ -1,0 +1,391 @@
+"""The browser app: annotator pages behind per-annotator links, an operator page behind the operator token.
+
+Server-rendered Flask pages; one small script adds keyboard shortcuts. Tokens come
+from :func:`secrets.token_urlsafe`, are stored as SHA-256 hashes only and compared
+in constant time. Any request without a valid token, or touching a query of
+another session, gets the same bare 403 page.
+
+Annotator (``/label/<token>``): the query waiting for an answer, progress, answer
+with a click or a number key, undo with ``u``. Operator (``/operator``, after
+``/operator/login?token=...``): the sessions, a form to create one with annotator
+links, each session's answers and current estimate, CSV and JSON-lines exports.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import hmac
+import io
+import json
+import secrets
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from flask import Flask, Response, abort, make_response, redirect, render_template, request, url_for
+from werkzeug.wrappers.response import Response as BaseResponse
+
+from alignpref.acquisition import POLICY_NAMES
+from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
+from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
+from alignpref.interfaces.session import Estimate, Labeling, Progress, check_session_name
+from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, items_json
+
+OPERATOR_COOKIE = "alignpref_operator"
+OPERATOR_TOKEN_SETTING = "operator_token_sha256"
+_IMAGE_CACHE_SIZE = 64
+
+
+def new_token() -> str:
+    """An unguessable link token (256 bits)."""
+    return secrets.token_urlsafe(32)
+
+
+def token_hash(token: str) -> str:
+    """The SHA-256 hex digest stored in place of a token."""
+    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True)
+class AnnotatorLink:
+    """A new annotator and the link to give them (its token is not stored, so it is shown once)."""
+
+    annotator: AnnotatorRecord
+    url: str
+
+
+@dataclass(frozen=True)
+class ChartRow:
+    """One parameter of the estimate chart, in SVG coordinates of a 0..1 scale."""
+
+    name: str
+    mean: float
+    std: float
+    low: float
+    high: float
+    x_mean: float
+    x_low: float
+    x_high: float
+    x_zero: float | None
+
+
+def chart_rows(estimate: Estimate, ranges: list[tuple[float, float]]) -> list[ChartRow]:
+    """Place each parameter's mean and mean +- sd on its own range, as fractions of the chart width."""
+    rows = []
+    for name, mean, std, (low, high) in zip(estimate.names, estimate.mean, estimate.std, ranges, strict=True):
+
+        def place(value: float, low: float = low, high: float = high) -> float:
+            return min(max((value - low) / (high - low), 0.0), 1.0)
+
+        rows.append(
+            ChartRow(
+                name, float(mean), float(std), low, high, place(mean), place(mean - std), place(mean + std),
+                place(0.0) if low < 0.0 < high else None,
+            )
+        )
+    return rows
+
+
+class _ImageCache:
+    """PNG bytes of recently shown trajectory queries."""
+
+    def __init__(self, render: Callable[[SessionRecord, tuple[int, ...]], bytes]) -> None:
+        self._render = render
+        self._images: dict[tuple[int, tuple[int, ...]], bytes] = {}
+        self._lock = threading.Lock()
+
+    def get(self, session: SessionRecord, items: tuple[int, ...]) -> bytes:
+        key = (session.id, items)
+        with self._lock:
+            image = self._images.get(key)
+        if image is None:
+            image = self._render(session, items)
+            with self._lock:
+                if len(self._images) >= _IMAGE_CACHE_SIZE:
+                    self._images.pop(next(iter(self._images)))
+                self._images[key] = image
+        return image
+
+
+def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
+    """The Flask app over ``labeling``; the operator token's hash must be in the store's settings.
+
+    Args:
+        labeling: the sessions.
+        domains: the domains the operator may create sessions with.
+    """
+    app = Flask(__name__)
+    store = labeling.store
+
+    def render_image(session: SessionRecord, items: tuple[int, ...]) -> bytes:
+        display = labeling.problem(session).display
+        assert isinstance(display, TrajectoryDisplay)
+        return trajectory_png(display, items)
+
+    images = _ImageCache(render_image)
+
+    @app.after_request
+    def _headers(response: Response) -> Response:
+        response.headers["Referrer-Policy"] = "no-referrer"
+        response.headers["X-Frame-Options"] = "DENY"
+        response.headers["X-Content-Type-Options"] = "nosniff"
+        response.headers["Content-Security-Policy"] = (
+            "default-src 'self'; style-src 'self' 'unsafe-inline'; frame-ancestors 'none'; form-action 'self'"
+        )
+        response.headers.setdefault("Cache-Control", "no-store")
+        return response
+
+    @app.errorhandler(403)
+    def _forbidden(_error: Exception) -> tuple[str, int]:
+        return render_template("forbidden.html"), 403
+
+    @app.errorhandler(404)
+    def _not_found(_error: Exception) -> tuple[str, int]:
+        return render_template("message.html", title="Not found", message="There is nothing here."), 404
+
+    # --------------------------------------------------------------- annotator
+    def annotator_for(token: str) -> AnnotatorRecord:
+        digest = token_hash(token)
+        found = store.annotator_by_token_hash(digest)
+        if found is None or not hmac.compare_digest(found[1], digest):
+            abort(403)
+        return found[0]
+
+    def annotator_page(token: str, annotator: AnnotatorRecord, notice: str | None = None, status: int = 200) -> tuple[str, int]:
+        progress = labeling.progress(annotator.session_id)
+        return render_template("annotator.html", **query_context(token, annotator, progress), notice=notice), status
+
+    def query_context(token: str, annotator: AnnotatorRecord, progress: Progress) -> dict[str, Any]:
+        problem = labeling.problem(progress.session)
+        display = problem.display
+        context: dict[str, Any] = {
+            "token": token,
+            "annotator": annotator,
+            "progress": progress,
+            "can_undo": progress.last_answer is not None and progress.last_answer.annotator_id == annotator.id,
+            "kind": None,
+        }
+        if progress.query is None:
+            return context
+        items = progress.query.items
+        context["options"] = [{"number": n + 1, "item": item, "color": option_color(n)} for n, item in enumerate(items)]
+        if isinstance(display, TextDisplay):
+            context.update(kind="text", text=text_query(display, items))
+        elif isinstance(display, FeatureDisplay):
+            context.update(kind="features", rows=feature_rows(display, items))
+        else:
+            context.update(kind="trajectory")
+        return context
+
+    @app.get("/label/<token>")
+    def annotator_home(token: str) -> tuple[str, int]:
+        return annotator_page(token, annotator_for(token))
+
+    @app.post("/label/<token>/answer")
+    def annotator_answer(token: str) -> BaseResponse | tuple[str, int]:
+        annotator = annotator_for(token)
+        query_id = _form_int("query_id")
+        choice = _form_int("choice")
+        if query_id is None or choice is None:
+            return annotator_page(token, annotator, "The answer was not understood; choose again.", 400)
+        query = store.query(query_id)
+        if query is None or query.session_id != annotator.session_id:
+            abort(403)
+        try:
+            labeling.answer(annotator.session_id, annotator.id, query_id, choice)
+        except StaleQueryError:
+            return annotator_page(token, annotator, "That query was already answered; here is the current one.", 409)
+        except InvalidInputError:
+            return annotator_page(token, annotator, f"Item {choice} is not one of the options shown; choose again.", 400)
+        return redirect(url_for("annotator_home", token=token), code=303)
+
+    @app.post("/label/<token>/undo")
+    def annotator_undo(token: str) -> BaseResponse | tuple[str, int]:
+        annotator = annotator_for(token)
+        try:
+            labeling.undo(annotator.session_id, annotator.id)
+        except StateError as error:
+            return annotator_page(token, annotator, f"Nothing undone: {error}.", 409)
+        return redirect(url_for("annotator_home", token=token), code=303)
+
+    @app.get("/label/<token>/queries/<int:query_id>.png")
+    def annotator_image(token: str, query_id: int) -> Response:
+        annotator = annotator_for(token)
+        query = store.query(query_id)
+        if query is None or query.session_id != annotator.session_id:
+            abort(403)
+        session = store.session(annotator.session_id)
+        assert session is not None
+        if not isinstance(labeling.problem(session).display, TrajectoryDisplay):
+            abort(404)
+        response = make_response(images.get(session, query.items))
+        response.headers["Content-Type"] = "image/png"
+        response.headers["Cache-Control"] = "private, max-age=3600"
+        return response
+
+    # ---------------------------------------------------------------- operator
+    def require_operator() -> None:
+        stored = store.get_setting(OPERATOR_TOKEN_SETTING)
+        token = request.cookies.get(OPERATOR_COOKIE, "")
+        if not stored or not token or not hmac.compare_digest(token_hash(token), stored):
+            abort(403)
+
+    def session_or_404(session_id: int) -> SessionRecord:
+        session = store.session(session_id)
+        if session is None:
+            abort(404)
+        return session
+
+    def new_links(session: SessionRecord, names: list[str]) -> list[AnnotatorLink]:
+        links = []
+        for name in names:
+            token = new_token()
+            annotator = store.add_annotator(session.id, name, token_hash(token))
+            links.append(AnnotatorLink(annotator, url_for("annotator_home", token=token, _external=True)))
+        return links
+
+    def sessions_page(error: str | None = None, status: int = 200, form: dict[str, str] | None = None) -> tuple[str, int]:
+        return (
+            render_template(
+                "operator_sessions.html",
+                summaries=store.summaries(),
+                domains=domains,
+                policies=POLICY_NAMES,
+                error=error,
+                form=form or {},
+            ),
+            status,
+        )
+
+    @app.route("/operator/login", methods=["GET", "POST"])
+    def operator_login() -> BaseResponse | tuple[str, int]:
+        token = request.values.get("token", "")
+        stored = store.get_setting(OPERATOR_TOKEN_SETTING)
+        if not token:
+            return render_template("operator_login.html"), 200
+        if not stored or not hmac.compare_digest(token_hash(token), stored):
+            abort(403)
+        response = redirect(url_for("operator_home"), code=303)
+        response.set_cookie(OPERATOR_COOKIE, token, httponly=True, samesite="Strict", path="/operator")
+        return response
+
+    @app.post("/operator/logout")
+    def operator_logout() -> BaseResponse:
+        response = redirect(url_for("operator_login"), code=303)
+        response.delete_cookie(OPERATOR_COOKIE, path="/operator")
+        return response
+
+    @app.get("/operator")
+    def operator_home() -> tuple[str, int]:
+        require_operator()
+        return sessions_page()
+
+    @app.post("/operator/sessions")
+    def operator_create() -> tuple[str, int]:
+        require_operator()
+        form = {key: request.form.get(key, "") for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")}
+        try:
+            names = [check_session_name(name) for name in form["annotators"].replace(",", "\n").splitlines() if name.strip()]
+            if not names:
+                raise InvalidInputError("annotators", "give at least one annotator name")
+            if len(set(names)) != len(names):
+                raise InvalidInputError("annotators", "annotator names must differ")
+            session = labeling.create_session(
+                form["name"],
+                form["domain"],
+                form["policy"],
+                _parse_int(form["budget"], "budget"),
+                seed=_parse_int(form["seed"] or "0", "seed"),
+                n_samples=_parse_int(form["samples"] or "500", "samples"),
+            )
+        except AlignprefError as error:
+            return sessions_page(str(error), 400, form)
+        return render_template("operator_links.html", session=session, links=new_links(session, names)), 201
+
+    @app.get("/operator/sessions/<int:session_id>")
+    def operator_session(session_id: int) -> tuple[str, int]:
+        require_operator()
+        session = session_or_404(session_id)
+        try:
+            estimate = labeling.estimate(session_id)
+            rows = chart_rows(estimate, parameter_ranges(labeling.problem(session), estimate.mean, estimate.std))
+            estimate_error = None
+        except AlignprefError as error:
+            estimate, rows, estimate_error = None, [], str(error)
+        return (
+            render_template(
+                "operator_session.html",
+                session=session,
+                state=store.state(session_id),
+                annotators=store.annotators_of(session_id),
+                log=store.answer_log(session_id),
+                estimate=estimate,
+                chart=rows,
+                estimate_error=estimate_error,
+            ),
+            200,
+        )
+
+    @app.post("/operator/sessions/<int:session_id>/annotators")
+    def operator_add_annotator(session_id: int) -> tuple[str, int]:
+        require_operator()
+        session = session_or_404(session_id)
+        try:
+            links = new_links(session, [check_session_name(request.form.get("name", ""))])
+        except AlignprefError as error:
+            return render_template("message.html", title="Annotator not added", message=str(error)), 400
+        return render_template("operator_links.html", session=session, links=links), 201
+
+    @app.get("/operator/sessions/<int:session_id>/answers.csv")
+    def operator_export_csv(session_id: int) -> Response:
+        require_operator()
+        session = session_or_404(session_id)
+        buffer = io.StringIO()
+        writer = csv.writer(buffer)
+        fields = ["answer_id", "session", "query_id", "position", "step", "items", "choice", "annotator", "shown_at",
+                  "answered_at", "undone", "undone_at"]
+        writer.writerow(fields)
+        for row in store.answer_log(session_id):
+            record = row.as_json()
+            record["items"] = items_json(row.items)
+            writer.writerow(["" if record[field] is None else record[field] for field in fields])
+        return _download(buffer.getvalue(), f"{_file_stem(session)}-answers.csv", "text/csv")
+
+    @app.get("/operator/sessions/<int:session_id>/answers.jsonl")
+    def operator_export_jsonl(session_id: int) -> Response:
+        require_operator()
+        session = session_or_404(session_id)
+        lines = "".join(json.dumps(row.as_json()) + "\n" for row in store.answer_log(session_id))
+        return _download(lines, f"{_file_stem(session)}-answers.jsonl", "application/jsonl")
+
+    @app.get("/")
+    def index() -> tuple[str, int]:
+        return render_template("message.html", title="alignpref labeling", message="Open the link you were given."), 200
+
+    return app
+
+
+def _form_int(key: str) -> int | None:
+    value = request.form.get(key, "")
+    return int(value) if value.isdigit() else None
+
+
+def _parse_int(text: str, argument: str) -> int:
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise InvalidInputError(argument, f"expected a whole number, got {text!r}") from None
+
+
+def _file_stem(session: SessionRecord) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in session.name) or f"session-{session.id}"
+
+
+def _download(body: str, filename: str, mimetype: str) -> Response:
+    response = make_response(body)
+    response.headers["Content-Type"] = f"{mimetype}; charset=utf-8"
+    response.headers["Content-Disposition"] = f'attachment; filename="{filename}"'
+    return response

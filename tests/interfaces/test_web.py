@@ -1,0 +1,215 @@
+"""The browser app through Flask's test client: tokens, 403s, answer validation, races, operator pages."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+import threading
+
+import pytest
+from flask.testing import FlaskClient
+
+from alignpref.interfaces.session import Labeling
+from alignpref.interfaces.store import Store
+from alignpref.interfaces.web import OPERATOR_COOKIE, OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+
+TEXT = "tiny_problems:text_problem"
+FEATURES = "tiny_problems:feature_problem"
+TRAJECTORIES = "tiny_problems:trajectory_problem"
+OPERATOR_TOKEN = "operator-token-for-tests"
+
+
+class Site:
+    """An app over a fresh database, with one session per tiny domain and a link per annotator."""
+
+    def __init__(self, database: str) -> None:
+        self.store = Store(database)
+        self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
+        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES))
+        self.app = create_app(self.labeling, (TEXT, FEATURES, TRAJECTORIES))
+        self.tokens: dict[str, str] = {}
+        self.sessions: dict[str, int] = {}
+        for domain, people in ((TEXT, ["ann", "ben"]), (FEATURES, ["cat"]), (TRAJECTORIES, ["dan"])):
+            session = self.labeling.create_session(domain, domain, "mutual_information", 3, learner_seed=1, n_samples=100)
+            self.sessions[domain] = session.id
+            for person in people:
+                self.tokens[person] = new_token()
+                self.store.add_annotator(session.id, person, token_hash(self.tokens[person]))
+
+    def client(self) -> FlaskClient:
+        return self.app.test_client()
+
+    def pending(self, domain: str):  # noqa: ANN201 - a QueryRecord
+        return self.labeling.progress(self.sessions[domain]).query
+
+    def operator(self) -> FlaskClient:
+        client = self.client()
+        client.set_cookie(OPERATOR_COOKIE, OPERATOR_TOKEN, path="/operator")
+        return client
+
+
+@pytest.fixture
+def site(sqlite_database: str) -> Site:
+    return Site(sqlite_database)
+
+
+def answer(client: FlaskClient, token: str, query_id: int, choice: int | str):  # noqa: ANN201 - a test response
+    return client.post(f"/label/{token}/answer", data={"query_id": str(query_id), "choice": str(choice)})
+
+
+def test_annotator_page_shows_the_query_the_way_the_terminal_does(site: Site) -> None:
+    page = site.client().get(f"/label/{site.tokens['ann']}")
+    assert page.status_code == 200
+    html = page.get_data(as_text=True)
+    query = site.pending(TEXT)
+    problem = site.labeling.problem(site.store.session(site.sessions[TEXT]))
+    for item in query.items:
+        assert problem.display.texts[item] in html.replace("&#39;", "'")
+    assert "Query <strong>1</strong> of 3" in html and 'data-key="1"' in html and 'data-key="u"' in html
+    assert page.headers["Referrer-Policy"] == "no-referrer" and page.headers["Cache-Control"] == "no-store"
+
+    table = site.client().get(f"/label/{site.tokens['cat']}").get_data(as_text=True)
+    assert "<th scope=\"row\">comfort</th>" in table
+    trajectory = site.client().get(f"/label/{site.tokens['dan']}").get_data(as_text=True)
+    image = re.search(r'src="(/label/[^"]+\.png)"', trajectory).group(1)
+    png = site.client().get(image)
+    assert png.status_code == 200 and png.data[:4] == b"\x89PNG" and png.mimetype == "image/png"
+
+
+def test_no_token_a_wrong_token_or_another_sessions_token_gets_the_same_403(site: Site) -> None:
+    client = site.client()
+    text_query, feature_query = site.pending(TEXT), site.pending(FEATURES)
+    trajectory_query = site.pending(TRAJECTORIES)
+    refusals = [
+        client.get("/label/"),
+        client.get(f"/label/{new_token()}"),
+        client.get(f"/label/{site.tokens['ann'][:-1]}"),
+        answer(client, new_token(), text_query.id, text_query.items[0]),
+        client.post(f"/label/{new_token()}/undo"),
+        answer(client, site.tokens["cat"], text_query.id, text_query.items[0]),  # cat labels the feature session
+        client.get(f"/label/{site.tokens['ann']}/queries/{trajectory_query.id}.png"),
+        client.get(f"/label/{new_token()}/queries/{trajectory_query.id}.png"),
+    ]
+    statuses = [response.status_code for response in refusals]
+    assert statuses[0] == 404  # no token at all: there is no such page
+    assert statuses[1:] == [403] * 7
+    bodies = {response.get_data(as_text=True) for response in refusals[1:]}
+    assert len(bodies) == 1 and "text_problem" not in bodies.pop()
+    assert site.store.state(site.sessions[TEXT]).answers == ()
+    assert site.pending(FEATURES) == feature_query
+
+
+def test_an_answer_not_in_the_shown_query_is_refused(site: Site) -> None:
+    client = site.client()
+    query = site.pending(TEXT)
+    outside = next(i for i in range(7) if i not in query.items)
+    for bad in (outside, "one", "-1", ""):
+        response = answer(client, site.tokens["ann"], query.id, bad)
+        assert response.status_code == 400
+        assert "choose again" in response.get_data(as_text=True)
+    assert site.store.state(site.sessions[TEXT]).answers == ()
+    ok = answer(client, site.tokens["ann"], query.id, query.items[1])
+    assert ok.status_code == 303 and ok.headers["Location"].endswith(f"/label/{site.tokens['ann']}")
+
+
+def test_two_annotators_answering_one_query_at_once_give_one_answer(site: Site) -> None:
+    query = site.pending(TEXT)
+    barrier = threading.Barrier(2)
+    statuses: dict[str, int] = {}
+
+    def give(person: str, choice: int) -> None:
+        client = site.client()
+        barrier.wait()
+        statuses[person] = answer(client, site.tokens[person], query.id, choice).status_code
+
+    threads = [threading.Thread(target=give, args=(person, query.items[i])) for i, person in enumerate(("ann", "ben"))]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert sorted(statuses.values()) == [303, 409]
+    loser = next(person for person, status in statuses.items() if status == 409)
+    page = answer(site.client(), site.tokens[loser], query.id, query.items[0])
+    assert page.status_code == 409 and "already answered" in page.get_data(as_text=True)
+    assert len(site.store.state(site.sessions[TEXT]).answers) == 1
+
+
+def test_undo_is_for_ones_own_last_answer(site: Site) -> None:
+    client = site.client()
+    first = site.pending(TEXT)
+    answer(client, site.tokens["ann"], first.id, first.items[0])
+    refused = client.post(f"/label/{site.tokens['ben']}/undo")
+    assert refused.status_code == 409 and "another annotator" in refused.get_data(as_text=True)
+    assert client.post(f"/label/{site.tokens['ann']}/undo").status_code == 303
+    again = site.pending(TEXT)
+    assert again.items == first.items and again.id != first.id
+    page = client.get(f"/label/{site.tokens['ann']}").get_data(as_text=True)
+    assert "Query <strong>1</strong> of 3" in page
+
+
+def test_operator_pages_need_the_operator_token(site: Site) -> None:
+    client = site.client()
+    session_id = site.sessions[TEXT]
+    protected = ["/operator", f"/operator/sessions/{session_id}", f"/operator/sessions/{session_id}/answers.csv",
+                 f"/operator/sessions/{session_id}/answers.jsonl"]
+    for path in protected:
+        assert client.get(path).status_code == 403
+    client.set_cookie(OPERATOR_COOKIE, site.tokens["ann"], path="/operator")  # an annotator's token is not enough
+    assert all(client.get(path).status_code == 403 for path in protected)
+    assert client.post("/operator/sessions", data={"name": "x"}).status_code == 403
+    assert client.get(f"/operator/login?token={new_token()}").status_code == 403
+    login = site.client().get(f"/operator/login?token={OPERATOR_TOKEN}")
+    assert login.status_code == 303 and OPERATOR_COOKIE in login.headers["Set-Cookie"]
+    assert "HttpOnly" in login.headers["Set-Cookie"] and "SameSite=Strict" in login.headers["Set-Cookie"]
+    assert "text_problem" in site.operator().get("/operator").get_data(as_text=True)
+
+
+def test_operator_creates_a_session_with_one_link_per_annotator(site: Site) -> None:
+    operator = site.operator()
+    form = {"name": "study", "domain": FEATURES, "policy": "loglikelihood", "budget": "2", "seed": "0", "samples": "100",
+            "annotators": "eve\nfay"}
+    created = operator.post("/operator/sessions", data=form)
+    assert created.status_code == 201
+    links = re.findall(r'<code class="link-url">(http://[^<]+)</code>', created.get_data(as_text=True))
+    assert len(links) == 2
+    page = site.client().get(links[1].removeprefix("http://localhost"))
+    assert page.status_code == 200 and "fay" in page.get_data(as_text=True)
+    for change, message in [
+        ({"budget": "0"}, "budget"),
+        ({"policy": "best"}, "unknown policy &#39;best&#39;"),
+        ({"domain": "os:system"}, "unknown domain &#39;os:system&#39;"),
+        ({"name": "study"}, "already exists"),
+        ({"annotators": ""}, "at least one annotator"),
+        ({"budget": "two"}, "expected a whole number, got &#39;two&#39;"),
+    ]:
+        response = operator.post("/operator/sessions", data=form | {"name": "other"} | change)
+        assert response.status_code == 400 and message in response.get_data(as_text=True), change
+
+
+def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
+    client = site.client()
+    for _ in range(2):
+        query = site.pending(FEATURES)
+        answer(client, site.tokens["cat"], query.id, query.items[0])
+    client.post(f"/label/{site.tokens['cat']}/undo")
+    operator = site.operator()
+    session_id = site.sessions[FEATURES]
+    page = operator.get(f"/operator/sessions/{session_id}").get_data(as_text=True)
+    assert "<svg class=\"chart\"" in page and ">speed</text>" in page and "after 1 answers" in page
+    assert page.count("<circle") == 4 and "undone" in page
+
+    exported = operator.get(f"/operator/sessions/{session_id}/answers.csv")
+    assert exported.headers["Content-Disposition"].endswith('-answers.csv"')
+    rows = list(csv.DictReader(io.StringIO(exported.get_data(as_text=True))))
+    assert [row["undone"] for row in rows] == ["False", "True"] and rows[0]["annotator"] == "cat"
+    assert json.loads(rows[0]["items"]) == list(site.store.answer_log(session_id)[0].items)
+    lines = operator.get(f"/operator/sessions/{session_id}/answers.jsonl").get_data(as_text=True).splitlines()
+    records = [json.loads(line) for line in lines]
+    assert [r["undone"] for r in records] == [False, True] and records[1]["undone_at"] is not None
+
+    added = operator.post(f"/operator/sessions/{session_id}/annotators", data={"name": "gus"})
+    assert added.status_code == 201 and "/label/" in added.get_data(as_text=True)
+    assert operator.post(f"/operator/sessions/{session_id}/annotators", data={"name": "gus"}).status_code == 400
+    assert operator.get("/operator/sessions/999").status_code == 404
