@@ -35,7 +35,9 @@ def require(condition: object, reason: str) -> None:
 
 def subprocess_env(**extra: str) -> dict[str, str]:
     """The environment for an ``alignpref`` subprocess that can import ``tiny_problems``."""
-    env = {key: value for key, value in os.environ.items() if key not in ("ALIGNPREF_DATABASE", "ALIGNPREF_OPERATOR_TOKEN")}
+    env = {
+        key: value for key, value in os.environ.items() if key not in ("ALIGNPREF_DATABASE", "ALIGNPREF_OPERATOR_TOKEN")
+    }
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")]))
     env.update(extra)
     return env

@@ -7,8 +7,8 @@ import os
 
 import numpy as np
 import pytest
-
 import tiny_problems
+
 from alignpref.domains.base import TextDisplay
 from alignpref.interfaces.render import (
     feature_terminal,
@@ -83,14 +83,18 @@ def _robot_models_available() -> bool:
     return cached or bool(os.environ.get(WHEEL_ENV_VAR)) or os.environ.get("ALIGNPREF_TEST_DOWNLOAD_MODELS") == "1"
 
 
-@pytest.mark.skipif(not _robot_models_available(), reason="robosuite models not cached (ALIGNPREF_TEST_DOWNLOAD_MODELS=1)")
+@pytest.mark.skipif(
+    not _robot_models_available(), reason="robosuite models not cached (ALIGNPREF_TEST_DOWNLOAD_MODELS=1)"
+)
 def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
     from alignpref.interfaces.problems import feeding_labeling_problem
 
     problem = feeding_labeling_problem(3, n_trajectories=6)
     again = feeding_labeling_problem(3, n_trajectories=6)
     np.testing.assert_array_equal(problem.source_items, again.source_items)
-    assert problem.source_items.shape == (6, 20, 3) and problem.candidates.shape == (15, 2) and problem.true_params is None
+    assert (
+        problem.source_items.shape == (6, 20, 3) and problem.candidates.shape == (15, 2) and problem.true_params is None
+    )
     assert problem.display.paths.shape == (6, 21, 3) and "mouth" in problem.display.landmarks
     assert trajectory_png(problem.display, [0, 1])[:8] == b"\x89PNG\r\n\x1a\n"
     learner = problem.learner("loglikelihood", n_samples=50, random_state=0)

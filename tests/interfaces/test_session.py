@@ -4,19 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import tiny_problems
+from conftest import preferred
 from sqlalchemy import delete, update
 
-import tiny_problems
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.interfaces.session import Labeling
 from alignpref.interfaces.store import Store, queries, sessions, snapshots
-from conftest import preferred
 
 DOMAIN = "tiny_problems:feature_problem"
 WEIGHTS = np.array([0.6, 0.5, -0.4, 0.5])
 
 
-def reference_queries(answers: list[int], policy: str = "mutual_information", learner_seed: int = 7) -> list[tuple[int, ...]]:
+def reference_queries(
+    answers: list[int], policy: str = "mutual_information", learner_seed: int = 7
+) -> list[tuple[int, ...]]:
     """The queries an uninterrupted learner asks when told ``answers`` in order (one more than answers)."""
     problem = tiny_problems.feature_problem(0)
     learner = problem.learner(policy, n_samples=200, random_state=learner_seed)

@@ -31,7 +31,13 @@ def store_now() -> datetime:
 
 def new_session(store: Store, name: str = "s") -> int:
     record = store.create_session(
-        name=name, domain="tiny", policy="random", budget=5, problem_seed=0, learner_seed=1, n_samples=10,
+        name=name,
+        domain="tiny",
+        policy="random",
+        budget=5,
+        problem_seed=0,
+        learner_seed=1,
+        n_samples=10,
         learner_fingerprint="f" * 64,
     )
     return record.id
@@ -95,12 +101,16 @@ def test_database_itself_refuses_a_second_answer_or_undo(store: Store) -> None:
     query = store.record_query(session_id, 0, step=0, items=[0, 1])
     answer = store.record_answer(session_id, alice.id, query.id, 0)
     with pytest.raises(IntegrityError), store.engine.begin() as conn:  # bypassing the store's checks
-        conn.execute(answers.insert().values(query_id=query.id, annotator_id=alice.id, choice=1, answered_at=store_now()))
+        conn.execute(
+            answers.insert().values(query_id=query.id, annotator_id=alice.id, choice=1, answered_at=store_now())
+        )
     store.record_undo(session_id, alice.id)
     with pytest.raises(IntegrityError), store.engine.begin() as conn:
         conn.execute(undos.insert().values(answer_id=answer.id, annotator_id=alice.id, undone_at=store_now()))
     with pytest.raises(IntegrityError), store.engine.begin() as conn:
-        conn.execute(queries.insert().values(session_id=session_id, position=0, step=0, shown_items=[0, 1], shown_at=store_now()))
+        conn.execute(
+            queries.insert().values(session_id=session_id, position=0, step=0, shown_items=[0, 1], shown_at=store_now())
+        )
 
 
 def test_a_query_is_stored_only_on_the_state_it_was_computed_from(store: Store) -> None:
@@ -130,7 +140,10 @@ def test_undo_is_an_event_and_shows_the_query_again(store: Store) -> None:
     assert state.answers == () and state.pending == again
     store.record_answer(session_id, bob.id, again.id, 0)
     log = store.answer_log(session_id)
-    assert [(row.choice, row.annotator, row.undone_at is not None) for row in log] == [(1, "alice", True), (0, "bob", False)]
+    assert [(row.choice, row.annotator, row.undone_at is not None) for row in log] == [
+        (1, "alice", True),
+        (0, "bob", False),
+    ]
     assert log[0].as_json()["undone"] is True and log[0].as_json()["items"] == [0, 1]
     with store.engine.connect() as conn:  # nothing was deleted
         assert conn.scalar(select(func.count()).select_from(answers)) == 2

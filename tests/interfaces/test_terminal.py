@@ -1,4 +1,4 @@
-"""The real ``alignpref label`` in a pseudo-terminal: answer, undo, quit, Ctrl-C, kill, resume."""
+"""The real ``alignpref label`` in a pseudo-terminal (single key presses): answer, undo, quit, Ctrl-C, kill, resume."""
 
 from __future__ import annotations
 
@@ -8,17 +8,31 @@ from pathlib import Path
 
 import pexpect
 import pytest
-
 import tiny_problems
-from alignpref.interfaces.store import Store
 from conftest import alignpref_executable, subprocess_env
+
+from alignpref.interfaces.store import Store
 
 DOMAIN = "tiny_problems:feature_problem"
 
 
 def spawn(database: Path, *options: str, domain: str = DOMAIN) -> pexpect.spawn:
-    args = ["label", domain, "--db", str(database), "--budget", "4", "--learner-seed", "5", "--samples", "100", *options]
-    return pexpect.spawn(alignpref_executable(), args, env=subprocess_env(), encoding="utf-8", timeout=60, dimensions=(40, 120))
+    args = [
+        "label",
+        domain,
+        "--db",
+        str(database),
+        "--budget",
+        "4",
+        "--learner-seed",
+        "5",
+        "--samples",
+        "100",
+        *options,
+    ]
+    return pexpect.spawn(
+        alignpref_executable(), args, env=subprocess_env(), encoding="utf-8", timeout=60, dimensions=(40, 120)
+    )
 
 
 def answered(database: Path) -> list[tuple[tuple[int, ...], int]]:
@@ -41,18 +55,18 @@ def test_answer_undo_and_quit(tmp_path: Path) -> None:
     child.expect("New session")
     child.expect(r"query 1 of 4")
     child.expect("choose, u undo, q quit > ")
-    child.sendline("1")
+    child.send("1")
     child.expect(r"query 2 of 4")
-    child.sendline("2")
+    child.send("2")
     child.expect(r"query 3 of 4")
-    child.sendline("u")
+    child.send("u")
     child.expect("Last answer withdrawn")
     child.expect(r"query 2 of 4")
-    child.sendline("x")
+    child.send("x")
     child.expect("Unknown key 'x'")
-    child.sendline("1")
+    child.send("1")
     child.expect(r"query 3 of 4")
-    child.sendline("q")
+    child.send("q")
     child.expect("2 of 4 answers are saved. Resume with: alignpref label tiny_problems:feature_problem --session")
     child.expect(pexpect.EOF)
     child.close()
@@ -66,7 +80,7 @@ def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Pa
     child = spawn(database)
     child.expect(r"query 1 of 4")
     child.expect("> ")
-    child.sendline("2")
+    child.send("2")
     child.expect(r"query 2 of 4")
     child.expect("> ")
     child.sendintr()  # Ctrl-C at the prompt
@@ -81,7 +95,7 @@ def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Pa
     child.expect("Resuming session")
     child.expect(r"query 2 of 4")
     child.expect("> ")
-    child.sendline("1")
+    child.send("1")
     child.expect(r"query 3 of 4")
     child.expect("> ")
     child.kill(signal.SIGKILL)
@@ -93,7 +107,7 @@ def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Pa
     child.expect(r"query 3 of 4")
     child.expect("> ")
     shown = child.before
-    child.sendline("q")
+    child.send("q")
     child.expect(pexpect.EOF)
     expected = reference([choice for _, choice in history])
     values = tiny_problems.feature_problem(0).display.values
@@ -102,12 +116,14 @@ def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Pa
 
 
 def test_trajectory_queries_point_to_a_saved_plot(tmp_path: Path) -> None:
-    child = spawn(tmp_path / "labels.sqlite", "--image-dir", str(tmp_path / "plots"), domain="tiny_problems:trajectory_problem")
+    child = spawn(
+        tmp_path / "labels.sqlite", "--image-dir", str(tmp_path / "plots"), domain="tiny_problems:trajectory_problem"
+    )
     child.expect(r"top view")
     child.expect(r"Plot: (\S+\.png)")
     plot = Path(child.match.group(1))
     child.expect("> ")
-    child.sendline("q")
+    child.send("q")
     child.expect(pexpect.EOF)
     assert plot.parent == tmp_path / "plots" and plot.read_bytes()[:4] == b"\x89PNG"
 
@@ -117,7 +133,8 @@ def test_text_queries_show_the_post_and_both_comments(tmp_path: Path) -> None:
     child.expect("Post:")
     child.expect(r"\[1\].*\[2\]")
     child.expect("> ")
-    child.sendline("q")
+    child.sendeof()  # Ctrl-D quits too
+    child.expect("0 of 4 answers are saved")
     child.expect(pexpect.EOF)
 
 
@@ -133,8 +150,14 @@ def test_text_queries_show_the_post_and_both_comments(tmp_path: Path) -> None:
 )
 def test_bad_input_gets_a_message_not_a_traceback(tmp_path: Path, options: list[str], message: str) -> None:
     result = subprocess.run(
-        [alignpref_executable(), "label", *options], cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
-        stdin=subprocess.DEVNULL, timeout=60,
+        [alignpref_executable(), "label", *options],
+        check=False,
+        cwd=tmp_path,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=60,
     )
     assert result.returncode != 0
     assert message in result.stderr and "Traceback" not in result.stderr
@@ -143,10 +166,25 @@ def test_bad_input_gets_a_message_not_a_traceback(tmp_path: Path, options: list[
 def test_resuming_with_other_settings_is_refused(tmp_path: Path) -> None:
     database = tmp_path / "labels.sqlite"
     common = [alignpref_executable(), "label", DOMAIN, "--db", str(database), "--session", "mine"]
-    first = subprocess.run(common, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    first = subprocess.run(
+        common, check=False, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60
+    )
     assert first.returncode == 0, first.stderr
-    for extra, message in [(["--policy", "rho"], "uses --policy mutual_information"), (["--budget", "7"], "--budget 20, not 7")]:
-        result = subprocess.run(common + extra, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    for extra, message in [
+        (["--policy", "rho"], "uses --policy mutual_information"),
+        (["--budget", "7"], "--budget 20, not 7"),
+    ]:
+        result = subprocess.run(
+            common + extra, check=False, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60
+        )
         assert result.returncode == 2 and message in result.stderr
-    resumed = subprocess.run([*common, "--budget", "20"], input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60)
+    resumed = subprocess.run(
+        [*common, "--budget", "20"],
+        check=False,
+        input="q\n",
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert "Resuming session 'mine'" in resumed.stdout and answered(database) == []

@@ -6,13 +6,18 @@ import csv
 import io
 import json
 import re
+import socket
+import subprocess
 import threading
+from pathlib import Path
 
 import pytest
+from conftest import alignpref_executable, subprocess_env
 from flask.testing import FlaskClient
+from werkzeug.test import TestResponse
 
 from alignpref.interfaces.session import Labeling
-from alignpref.interfaces.store import Store
+from alignpref.interfaces.store import QueryRecord, Store
 from alignpref.interfaces.web import OPERATOR_COOKIE, OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
 
 TEXT = "tiny_problems:text_problem"
@@ -32,7 +37,9 @@ class Site:
         self.tokens: dict[str, str] = {}
         self.sessions: dict[str, int] = {}
         for domain, people in ((TEXT, ["ann", "ben"]), (FEATURES, ["cat"]), (TRAJECTORIES, ["dan"])):
-            session = self.labeling.create_session(domain, domain, "mutual_information", 3, learner_seed=1, n_samples=100)
+            session = self.labeling.create_session(
+                domain, domain, "mutual_information", 3, learner_seed=1, n_samples=100
+            )
             self.sessions[domain] = session.id
             for person in people:
                 self.tokens[person] = new_token()
@@ -41,7 +48,7 @@ class Site:
     def client(self) -> FlaskClient:
         return self.app.test_client()
 
-    def pending(self, domain: str):  # noqa: ANN201 - a QueryRecord
+    def pending(self, domain: str) -> QueryRecord | None:
         return self.labeling.progress(self.sessions[domain]).query
 
     def operator(self) -> FlaskClient:
@@ -55,7 +62,7 @@ def site(sqlite_database: str) -> Site:
     return Site(sqlite_database)
 
 
-def answer(client: FlaskClient, token: str, query_id: int, choice: int | str):  # noqa: ANN201 - a test response
+def answer(client: FlaskClient, token: str, query_id: int, choice: int | str) -> TestResponse:
     return client.post(f"/label/{token}/answer", data={"query_id": str(query_id), "choice": str(choice)})
 
 
@@ -71,7 +78,7 @@ def test_annotator_page_shows_the_query_the_way_the_terminal_does(site: Site) ->
     assert page.headers["Referrer-Policy"] == "no-referrer" and page.headers["Cache-Control"] == "no-store"
 
     table = site.client().get(f"/label/{site.tokens['cat']}").get_data(as_text=True)
-    assert "<th scope=\"row\">comfort</th>" in table
+    assert '<th scope="row">comfort</th>' in table
     trajectory = site.client().get(f"/label/{site.tokens['dan']}").get_data(as_text=True)
     image = re.search(r'src="(/label/[^"]+\.png)"', trajectory).group(1)
     png = site.client().get(image)
@@ -152,8 +159,12 @@ def test_undo_is_for_ones_own_last_answer(site: Site) -> None:
 def test_operator_pages_need_the_operator_token(site: Site) -> None:
     client = site.client()
     session_id = site.sessions[TEXT]
-    protected = ["/operator", f"/operator/sessions/{session_id}", f"/operator/sessions/{session_id}/answers.csv",
-                 f"/operator/sessions/{session_id}/answers.jsonl"]
+    protected = [
+        "/operator",
+        f"/operator/sessions/{session_id}",
+        f"/operator/sessions/{session_id}/answers.csv",
+        f"/operator/sessions/{session_id}/answers.jsonl",
+    ]
     for path in protected:
         assert client.get(path).status_code == 403
     client.set_cookie(OPERATOR_COOKIE, site.tokens["ann"], path="/operator")  # an annotator's token is not enough
@@ -168,8 +179,15 @@ def test_operator_pages_need_the_operator_token(site: Site) -> None:
 
 def test_operator_creates_a_session_with_one_link_per_annotator(site: Site) -> None:
     operator = site.operator()
-    form = {"name": "study", "domain": FEATURES, "policy": "loglikelihood", "budget": "2", "seed": "0", "samples": "100",
-            "annotators": "eve\nfay"}
+    form = {
+        "name": "study",
+        "domain": FEATURES,
+        "policy": "loglikelihood",
+        "budget": "2",
+        "seed": "0",
+        "samples": "100",
+        "annotators": "eve\nfay",
+    }
     created = operator.post("/operator/sessions", data=form)
     assert created.status_code == 201
     links = re.findall(r'<code class="link-url">(http://[^<]+)</code>', created.get_data(as_text=True))
@@ -197,7 +215,7 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     operator = site.operator()
     session_id = site.sessions[FEATURES]
     page = operator.get(f"/operator/sessions/{session_id}").get_data(as_text=True)
-    assert "<svg class=\"chart\"" in page and ">speed</text>" in page and "after 1 answers" in page
+    assert '<svg class="chart"' in page and ">speed</text>" in page and "after 1 answers" in page
     assert page.count("<circle") == 4 and "undone" in page
 
     exported = operator.get(f"/operator/sessions/{session_id}/answers.csv")
@@ -213,3 +231,17 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     assert added.status_code == 201 and "/label/" in added.get_data(as_text=True)
     assert operator.post(f"/operator/sessions/{session_id}/annotators", data={"name": "gus"}).status_code == 400
     assert operator.get("/operator/sessions/999").status_code == 404
+
+
+def test_serve_refuses_bad_settings_with_a_message(tmp_path: Path) -> None:
+    def serve(*options: str) -> subprocess.CompletedProcess[str]:
+        command = [alignpref_executable(), "serve", "--db", str(tmp_path / "labels.sqlite"), *options]
+        return subprocess.run(command, check=False, env=subprocess_env(), capture_output=True, text=True, timeout=60)
+
+    unknown = serve("--domain", "nope")
+    assert unknown.returncode == 1 and "domain: unknown domain 'nope'" in unknown.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        busy = serve("--port", str(taken.getsockname()[1]))
+    assert busy.returncode == 1 and "cannot listen on 127.0.0.1" in busy.stderr and "Traceback" not in busy.stderr

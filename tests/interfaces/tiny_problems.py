@@ -17,7 +17,10 @@ POSTS = (
 )
 COMMENTS = (
     (0, "Cats often eat less for a few days after a move. Keep her routine steady and offer food she likes."),
-    (0, "If she has eaten nothing for more than a day, call your vet: cats get liver trouble quickly when they starve."),
+    (
+        0,
+        "If she has eaten nothing for more than a day, call your vet: cats get liver trouble quickly when they starve.",
+    ),
     (0, "lol my cat does that all the time"),
     (0, "Try warming the food a little; the smell can tempt a stressed cat to eat."),
     (1, "Yes, puppies sleep a lot. Eighteen to twenty hours is common at eight weeks."),
@@ -26,7 +29,15 @@ COMMENTS = (
 )
 FEATURES = ("helpfulness", "caution", "length")
 FEATURE_VALUES = np.array(
-    [[0.8, 0.2, 0.5], [0.7, 0.9, 0.6], [-0.9, -0.5, -0.9], [0.6, 0.1, 0.2], [0.7, 0.1, 0.4], [0.8, 0.7, 0.4], [-0.8, -0.3, -1.0]]
+    [
+        [0.8, 0.2, 0.5],
+        [0.7, 0.9, 0.6],
+        [-0.9, -0.5, -0.9],
+        [0.6, 0.1, 0.2],
+        [0.7, 0.1, 0.4],
+        [0.8, 0.7, 0.4],
+        [-0.8, -0.3, -1.0],
+    ]
 )
 
 

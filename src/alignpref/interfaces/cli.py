@@ -39,7 +39,9 @@ def _require_web_extra() -> None:
         import sqlalchemy  # noqa: F401
         import waitress  # noqa: F401
     except ImportError as error:
-        raise click.ClickException(f"labeling needs the web extra ({error.name} is missing): pip install 'alignpref[web]'")
+        raise click.ClickException(
+            f"labeling needs the web extra ({error.name} is missing): pip install 'alignpref[web]'"
+        )
 
 
 def _open_store(database: str) -> Store:
@@ -54,15 +56,22 @@ def _open_store(database: str) -> Store:
 
 
 def _explicit(context: click.Context, parameter: str) -> bool:
-    return context.get_parameter_source(parameter) in (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT)
+    return context.get_parameter_source(parameter) in (
+        click.core.ParameterSource.COMMANDLINE,
+        click.core.ParameterSource.ENVIRONMENT,
+    )
 
 
-def _check_resume(context: click.Context, session: SessionRecord, domain: str, policy: str, stored: dict[str, int]) -> None:
+def _check_resume(
+    context: click.Context, session: SessionRecord, domain: str, policy: str, stored: dict[str, int]
+) -> None:
     """Refuse to resume a session with settings other than its own."""
     if domain != session.domain:
         raise click.UsageError(f"session {session.name!r} labels domain {session.domain!r}, not {domain!r}")
     if _explicit(context, "policy") and canonical_policy_name(policy) != session.policy:
-        raise click.UsageError(f"session {session.name!r} uses --policy {session.policy}; leave it out or choose another --session")
+        raise click.UsageError(
+            f"session {session.name!r} uses --policy {session.policy}; leave it out or choose another --session"
+        )
     for parameter, value in stored.items():
         if _explicit(context, parameter) and context.params[parameter] != value:
             option = "--" + parameter.replace("_", "-")
@@ -82,7 +91,9 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
 @click.command("label")
 @click.argument("domain")
 @click.option("--session", "session_name", help="Session to create or resume [default: DOMAIN-POLICY-seedSEED].")
-@click.option("--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...).")
+@click.option(
+    "--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...)."
+)
 @click.option("--budget", type=click.IntRange(min=1), default=20, show_default=True, help="Answers to collect.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the domain instance.")
 @click.option("--learner-seed", type=click.IntRange(min=0), help="Seed of the learner [default: random, stored].")
@@ -124,10 +135,16 @@ def label(
             session = labeling.create_session(
                 name, domain, policy_name, budget, seed=seed, learner_seed=learner_seed, n_samples=samples
             )
-            click.echo(f"New session {session.name!r} ({session.policy}, {session.budget} answers) in {store.display_url}")
+            click.echo(
+                f"New session {session.name!r} ({session.policy}, {session.budget} answers) in {store.display_url}"
+            )
         else:
-            stored = {"budget": session.budget, "seed": session.problem_seed, "learner_seed": session.learner_seed,
-                      "samples": session.n_samples}
+            stored = {
+                "budget": session.budget,
+                "seed": session.problem_seed,
+                "learner_seed": session.learner_seed,
+                "samples": session.n_samples,
+            }
             _check_resume(context, session, domain, policy, stored)
             click.echo(f"Resuming session {session.name!r} from {store.display_url}")
         person = store.annotator_by_name(session.id, annotator) or store.add_annotator(session.id, annotator, None)
@@ -137,11 +154,15 @@ def label(
         except KeyboardInterrupt:
             click.echo("\nInterrupted.")
             progress = labeling.progress(session.id)
-            click.echo(f"{progress.n_answers} of {session.budget} answers are saved. Resume with: "
-                       f"{_resume_command(domain, session, database)}")
+            click.echo(
+                f"{progress.n_answers} of {session.budget} answers are saved. Resume with: "
+                f"{_resume_command(domain, session, database)}"
+            )
             context.exit(130)
-        click.echo(f"{progress.n_answers} of {session.budget} answers are saved."
-                   + ("" if progress.complete else f" Resume with: {_resume_command(domain, session, database)}"))
+        click.echo(
+            f"{progress.n_answers} of {session.budget} answers are saved."
+            + ("" if progress.complete else f" Resume with: {_resume_command(domain, session, database)}")
+        )
     except AlignprefError as error:
         raise click.ClickException(str(error)) from error
 
@@ -149,13 +170,19 @@ def label(
 @click.command("serve")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address to listen on.")
 @click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True, help="Port (0: any free port).")
-@click.option("--domain", "domains", multiple=True,
-              help="A domain the operator may create sessions with (repeat; built-in or MODULE:FUNCTION) "
-                   f"[default: {', '.join(BUILTIN_DOMAINS)}].")
+@click.option(
+    "--domain",
+    "domains",
+    multiple=True,
+    help="A domain the operator may create sessions with (repeat; built-in or MODULE:FUNCTION) "
+    f"[default: {', '.join(BUILTIN_DOMAINS)}].",
+)
 @click.option("--threads", type=click.IntRange(min=1), default=4, show_default=True, help="Request threads.")
 @click.option("--new-operator-token", is_flag=True, help="Replace the operator token with a new one (printed).")
 @_database_option
-def serve(host: str, port: int, domains: tuple[str, ...], threads: int, new_operator_token: bool, database: str) -> None:
+def serve(
+    host: str, port: int, domains: tuple[str, ...], threads: int, new_operator_token: bool, database: str
+) -> None:
     """Serve the labeling web app: annotator pages and the operator page.
 
     The operator token comes from $ALIGNPREF_OPERATOR_TOKEN, or is made on first start and
@@ -175,7 +202,10 @@ def serve(host: str, port: int, domains: tuple[str, ...], threads: int, new_oper
         app = create_app(Labeling(store, allowed_domains=allowed), allowed)
     except AlignprefError as error:
         raise click.ClickException(str(error)) from error
-    server = create_server(app, host=host, port=port, threads=threads)
+    try:
+        server = create_server(app, host=host, port=port, threads=threads)
+    except OSError as error:
+        raise click.ClickException(f"cannot listen on {host}:{port}: {error.strerror or error}") from error
     base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
     given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
     if given:
@@ -190,4 +220,5 @@ def serve(host: str, port: int, domains: tuple[str, ...], threads: int, new_oper
     click.echo(f"Serving alignpref labeling on {base} from {store.display_url}")
     click.echo(login)
     sys.stdout.flush()
-    server.run()
+    server.run()  # until Ctrl-C; every answer is committed as it arrives
+    click.echo("Stopped.")

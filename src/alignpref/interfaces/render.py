@@ -40,7 +40,11 @@ def parameter_names(problem: Problem) -> tuple[str, ...]:
     """Names of the reward parameters: feature names of a linear reward, axes of a goal, else ``w1, w2, ...``."""
     dimension = problem.prior.dimension
     display = problem.display
-    if isinstance(problem.reward, LinearReward) and isinstance(display, FeatureDisplay) and len(display.names) == dimension:
+    if (
+        isinstance(problem.reward, LinearReward)
+        and isinstance(display, FeatureDisplay)
+        and len(display.names) == dimension
+    ):
         return tuple(display.names)
     if isinstance(problem.reward, GoalDistanceReward) and dimension <= len(_AXIS_NAMES):
         return tuple(f"goal {axis}" for axis in _AXIS_NAMES[:dimension])
@@ -68,7 +72,9 @@ def text_query(display: TextDisplay, items: Sequence[int]) -> TextQuery:
     """The texts of ``items``; their context is shown once when they share it."""
     contexts = [display.contexts[i] for i in items]
     shared = contexts[0] if len(set(contexts)) == 1 else None
-    return TextQuery(shared, tuple(TextOption(display.texts[i], None if shared is not None else display.contexts[i]) for i in items))
+    return TextQuery(
+        shared, tuple(TextOption(display.texts[i], None if shared is not None else display.contexts[i]) for i in items)
+    )
 
 
 def _wrap(text: str, width: int) -> list[str]:
@@ -115,13 +121,19 @@ def feature_terminal(display: FeatureDisplay, items: Sequence[int]) -> str:
 
 
 # ----------------------------------------------------------- trajectories
-def _trajectory_points(display: TrajectoryDisplay, items: Sequence[int]) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
+def _trajectory_points(
+    display: TrajectoryDisplay, items: Sequence[int]
+) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
     paths = np.asarray(display.paths, dtype=np.float64)[list(items)]
-    landmarks = [np.asarray(point, dtype=np.float64).reshape(-1, paths.shape[-1]) for point in display.landmarks.values()]
+    landmarks = [
+        np.asarray(point, dtype=np.float64).reshape(-1, paths.shape[-1]) for point in display.landmarks.values()
+    ]
     return paths, landmarks
 
 
-def _limits(paths: NDArray[np.float64], landmarks: list[NDArray[np.float64]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _limits(
+    paths: NDArray[np.float64], landmarks: list[NDArray[np.float64]]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Axis limits of a cube around the paths and landmarks: every view has the same scale."""
     points = np.concatenate([paths.reshape(-1, paths.shape[-1]), *landmarks])
     low, high = points.min(axis=0), points.max(axis=0)
@@ -146,7 +158,16 @@ def trajectory_png(display: TrajectoryDisplay, items: Sequence[int], dpi: int = 
             axis.scatter(path[0, first], path[0, second], color=color, s=30, marker="o")
             axis.scatter(path[-1, first], path[-1, second], color=color, s=60, marker="X")
         for name, points in zip(display.landmarks, landmarks, strict=True):
-            axis.scatter(points[:, first], points[:, second], color="gold", edgecolor="black", s=180, marker="*", zorder=5, label=name)
+            axis.scatter(
+                points[:, first],
+                points[:, second],
+                color="gold",
+                edgecolor="black",
+                s=180,
+                marker="*",
+                zorder=5,
+                label=name,
+            )
         axis.set_xlim(low[first], high[first])
         axis.set_ylim(low[second], high[second])
         axis.set_aspect("equal")
@@ -155,13 +176,17 @@ def trajectory_png(display: TrajectoryDisplay, items: Sequence[int], dpi: int = 
         axis.set_title(view)
         axis.grid(alpha=0.3)
     handles, labels = figure.axes[0].get_legend_handles_labels()
-    figure.legend(handles, labels, loc="outside lower center", ncols=len(labels) + 1, title="o start, X end", fontsize=10)
+    figure.legend(
+        handles, labels, loc="outside lower center", ncols=len(labels) + 1, title="o start, X end", fontsize=10
+    )
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=dpi)
     return buffer.getvalue()
 
 
-def trajectory_terminal(display: TrajectoryDisplay, items: Sequence[int], panel_width: int = 30, panel_height: int = 14) -> str:
+def trajectory_terminal(
+    display: TrajectoryDisplay, items: Sequence[int], panel_width: int = 30, panel_height: int = 14
+) -> str:
     """The three views drawn with characters: each path with its option number, landmarks with their initial."""
     paths, landmarks = _trajectory_points(display, items)
     low, high = _limits(paths, landmarks)
@@ -169,7 +194,9 @@ def trajectory_terminal(display: TrajectoryDisplay, items: Sequence[int], panel_
     for first, second, view in _PROJECTIONS:
         grid = [[" "] * panel_width for _ in range(panel_height)]
 
-        def plot(points: NDArray[np.float64], mark: str, grid: list[list[str]] = grid, a: int = first, b: int = second) -> None:
+        def plot(
+            points: NDArray[np.float64], mark: str, grid: list[list[str]] = grid, a: int = first, b: int = second
+        ) -> None:
             columns = np.round((points[:, a] - low[a]) / (high[a] - low[a]) * (panel_width - 1)).astype(int)
             rows = np.round((high[b] - points[:, b]) / (high[b] - low[b]) * (panel_height - 1)).astype(int)
             for row, column in zip(rows, columns, strict=True):
@@ -181,7 +208,13 @@ def trajectory_terminal(display: TrajectoryDisplay, items: Sequence[int], panel_
         for name, points in zip(display.landmarks, landmarks, strict=True):
             plot(points, name[:1].upper())
         title = f" {view} ({_AXIS_NAMES[first]} right, {_AXIS_NAMES[second]} up) "
-        panels.append([title[:panel_width + 2].center(panel_width + 2, "-"), *("|" + "".join(row) + "|" for row in grid), "-" * (panel_width + 2)])
+        panels.append(
+            [
+                title[: panel_width + 2].center(panel_width + 2, "-"),
+                *("|" + "".join(row) + "|" for row in grid),
+                "-" * (panel_width + 2),
+            ]
+        )
     legend = ", ".join(f"{name[:1].upper()} = {name}" for name in display.landmarks)
     footer = "Digits trace each option's path, + marks crossings" + (f"; {legend}." if legend else ".")
     return "\n".join(["  ".join(row) for row in zip(*panels, strict=True)] + [footer])
@@ -198,7 +231,9 @@ def query_terminal(problem: Problem, items: Sequence[int], width: int = 100) -> 
     return trajectory_terminal(display, items)
 
 
-def parameter_ranges(problem: Problem, mean: NDArray[np.float64], std: NDArray[np.float64]) -> list[tuple[float, float]]:
+def parameter_ranges(
+    problem: Problem, mean: NDArray[np.float64], std: NDArray[np.float64]
+) -> list[tuple[float, float]]:
     """The range to draw each parameter on: the prior's box, ``[-1, 1]`` on the unit sphere, else mean +- 3 sd."""
     prior = problem.prior
     if isinstance(prior, BoxPrior):

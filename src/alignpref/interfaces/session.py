@@ -145,10 +145,14 @@ class Labeling:
         budget = positive_int(budget, "budget", minimum=1)
         seed = positive_int(seed, "seed", minimum=0)
         n_samples = positive_int(n_samples, "n_samples", minimum=2)
-        learner_seed = secrets.randbits(32) if learner_seed is None else positive_int(learner_seed, "learner_seed", minimum=0)
+        learner_seed = (
+            secrets.randbits(32) if learner_seed is None else positive_int(learner_seed, "learner_seed", minimum=0)
+        )
         policy = canonical_policy_name(policy)
         if self.allowed_domains is not None and domain not in self.allowed_domains:
-            raise InvalidInputError("domain", f"unknown domain {domain!r}; choose one of {', '.join(self.allowed_domains)}")
+            raise InvalidInputError(
+                "domain", f"unknown domain {domain!r}; choose one of {', '.join(self.allowed_domains)}"
+            )
         if self.store.session_by_name(name) is not None:
             raise InvalidInputError("name", f"a session named {name!r} already exists")
         learner = self._problem(domain, seed).learner(policy, n_samples=n_samples, random_state=learner_seed)
@@ -169,7 +173,9 @@ class Labeling:
         for _ in range(_MAX_ATTEMPTS):
             state = self.store.state(session_id)
             if state.pending is not None or state.complete:
-                return Progress(state.session, state.pending, len(state.answers), state.answers[-1] if state.answers else None)
+                return Progress(
+                    state.session, state.pending, len(state.answers), state.answers[-1] if state.answers else None
+                )
             with self._session_lock(session_id):
                 items = self._learner_for(state).ask()
             try:
@@ -199,7 +205,9 @@ class Labeling:
     # ------------------------------------------------------------------ replay
     def fresh_learner(self, session: SessionRecord) -> Learner:
         """A learner with the session's settings and no answers, checked against the stored fingerprint."""
-        learner = self.problem(session).learner(session.policy, n_samples=session.n_samples, random_state=session.learner_seed)
+        learner = self.problem(session).learner(
+            session.policy, n_samples=session.n_samples, random_state=session.learner_seed
+        )
         if learner.state_dict()["fingerprint"] != session.learner_fingerprint:
             raise StateError(
                 f"session {session.name!r} was created from other data of domain {session.domain!r} (its code or data "

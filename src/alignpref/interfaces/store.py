@@ -342,7 +342,9 @@ class Store:
             with self.engine.connect() as conn:
                 found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
             if found != SCHEMA_VERSION:
-                raise StateError(f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}") from None
+                raise StateError(
+                    f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}"
+                ) from None
 
     # ---------------------------------------------------------------- settings
     def get_setting(self, key: str) -> str | None:
@@ -385,7 +387,7 @@ class Store:
         }
         try:
             with self.engine.begin() as conn:
-                session_id = conn.execute(sessions.insert().values(**values)).inserted_primary_key[0]
+                session_id = conn.execute(sessions.insert().values(**values).returning(sessions.c.id)).scalar_one()
         except IntegrityError as exc:
             if self.session_by_name(name) is not None:
                 raise InvalidInputError("name", f"a session named {name!r} already exists") from exc
@@ -409,13 +411,25 @@ class Store:
     def summaries(self) -> list[SessionSummary]:
         """Every session with its number of answers in force and of annotators, newest first."""
         in_force = (
-            select(queries.c.session_id, func.count(answers.c.id).label("n_answers"), func.max(answers.c.answered_at).label("last"))
-            .select_from(queries.join(answers, answers.c.query_id == queries.c.id).outerjoin(undos, undos.c.answer_id == answers.c.id))
+            select(
+                queries.c.session_id,
+                func.count(answers.c.id).label("n_answers"),
+                func.max(answers.c.answered_at).label("last"),
+            )
+            .select_from(
+                queries.join(answers, answers.c.query_id == queries.c.id).outerjoin(
+                    undos, undos.c.answer_id == answers.c.id
+                )
+            )
             .where(undos.c.id.is_(None))
             .group_by(queries.c.session_id)
             .subquery()
         )
-        people = select(annotators.c.session_id, func.count(annotators.c.id).label("n_annotators")).group_by(annotators.c.session_id).subquery()
+        people = (
+            select(annotators.c.session_id, func.count(annotators.c.id).label("n_annotators"))
+            .group_by(annotators.c.session_id)
+            .subquery()
+        )
         statement = (
             select(sessions, in_force.c.n_answers, in_force.c.last, people.c.n_annotators)
             .select_from(
@@ -444,11 +458,15 @@ class Store:
         try:
             with self.engine.begin() as conn:
                 annotator_id = conn.execute(
-                    annotators.insert().values(session_id=session_id, name=name, token_hash=token_hash, created_at=created_at)
-                ).inserted_primary_key[0]
+                    annotators.insert()
+                    .values(session_id=session_id, name=name, token_hash=token_hash, created_at=created_at)
+                    .returning(annotators.c.id)
+                ).scalar_one()
         except IntegrityError as exc:
             if self.annotator_by_name(session_id, name) is not None:
-                raise InvalidInputError("annotator", f"session {session_id} already has an annotator named {name!r}") from exc
+                raise InvalidInputError(
+                    "annotator", f"session {session_id} already has an annotator named {name!r}"
+                ) from exc
             raise
         return AnnotatorRecord(int(annotator_id), session_id, name, created_at)
 
@@ -469,7 +487,9 @@ class Store:
     def annotators_of(self, session_id: int) -> list[AnnotatorRecord]:
         """The session's annotators, in the order added."""
         with self.engine.connect() as conn:
-            rows = conn.execute(select(annotators).where(annotators.c.session_id == session_id).order_by(annotators.c.id)).all()
+            rows = conn.execute(
+                select(annotators).where(annotators.c.session_id == session_id).order_by(annotators.c.id)
+            ).all()
         return [_annotator_record(row._mapping) for row in rows]
 
     # ------------------------------------------------------------------- state
@@ -531,7 +551,9 @@ class Store:
             row = conn.execute(select(queries).where(queries.c.id == query_id)).first()
         if row is None:
             return None
-        return QueryRecord(row.id, row.session_id, row.position, row.step, tuple(int(i) for i in row.shown_items), _utc(row.shown_at))
+        return QueryRecord(
+            row.id, row.session_id, row.position, row.step, tuple(int(i) for i in row.shown_items), _utc(row.shown_at)
+        )
 
     # ------------------------------------------------------------------ writes
     @staticmethod
@@ -566,8 +588,10 @@ class Store:
                 raise ConflictError(f"session {session_id} already shows query {latest.id}")
             position = 0 if latest is None else latest.position + 1
             query_id = conn.execute(
-                queries.insert().values(session_id=session_id, position=position, step=step, shown_items=item_list, shown_at=shown_at)
-            ).inserted_primary_key[0]
+                queries.insert()
+                .values(session_id=session_id, position=position, step=step, shown_items=item_list, shown_at=shown_at)
+                .returning(queries.c.id)
+            ).scalar_one()
         return QueryRecord(int(query_id), session_id, position, step, tuple(item_list), shown_at)
 
     def record_answer(self, session_id: int, annotator_id: int, query_id: int, choice: int) -> AnswerRecord:
@@ -587,8 +611,10 @@ class Store:
             if choice not in items:
                 raise InvalidInputError("choice", f"item {choice} is not in the shown query {list(items)}")
             answer_id = conn.execute(
-                answers.insert().values(query_id=query_id, annotator_id=annotator_id, choice=choice, answered_at=answered_at)
-            ).inserted_primary_key[0]
+                answers.insert()
+                .values(query_id=query_id, annotator_id=annotator_id, choice=choice, answered_at=answered_at)
+                .returning(answers.c.id)
+            ).scalar_one()
         query = QueryRecord(latest.id, session_id, latest.position, latest.step, items, _utc(latest.shown_at))
         return AnswerRecord(int(answer_id), query, annotator_id, choice, answered_at, None)
 
@@ -604,7 +630,9 @@ class Store:
             last = conn.execute(
                 select(answers.c.id, answers.c.annotator_id, queries.c.step, queries.c.shown_items)
                 .select_from(
-                    answers.join(queries, answers.c.query_id == queries.c.id).outerjoin(undos, undos.c.answer_id == answers.c.id)
+                    answers.join(queries, answers.c.query_id == queries.c.id).outerjoin(
+                        undos, undos.c.answer_id == answers.c.id
+                    )
                 )
                 .where(queries.c.session_id == session_id, undos.c.id.is_(None))
                 .order_by(queries.c.position.desc())
@@ -618,11 +646,19 @@ class Store:
             latest = self._latest_query_row(conn, session_id)
             position = latest.position + 1
             query_id = conn.execute(
-                queries.insert().values(
-                    session_id=session_id, position=position, step=last.step, shown_items=list(last.shown_items), shown_at=undone_at
+                queries.insert()
+                .values(
+                    session_id=session_id,
+                    position=position,
+                    step=last.step,
+                    shown_items=list(last.shown_items),
+                    shown_at=undone_at,
                 )
-            ).inserted_primary_key[0]
-        return QueryRecord(int(query_id), session_id, position, int(last.step), tuple(int(i) for i in last.shown_items), undone_at)
+                .returning(queries.c.id)
+            ).scalar_one()
+        return QueryRecord(
+            int(query_id), session_id, position, int(last.step), tuple(int(i) for i in last.shown_items), undone_at
+        )
 
     # --------------------------------------------------------------- snapshots
     def save_snapshots(self, states: Iterable[tuple[int, bytes]]) -> None:
@@ -642,7 +678,9 @@ class Store:
             stored = set(conn.scalars(select(snapshots.c.answer_id).where(snapshots.c.answer_id.in_(list(answer_ids)))))
             for index in range(len(answer_ids) - 1, -1, -1):
                 if answer_ids[index] in stored:
-                    state = conn.scalar(select(snapshots.c.state).where(snapshots.c.answer_id == answer_ids[index]))
+                    state = conn.execute(
+                        select(snapshots.c.state).where(snapshots.c.answer_id == answer_ids[index])
+                    ).scalar_one()
                     return index, bytes(state)
         return None
 

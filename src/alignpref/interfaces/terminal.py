@@ -1,7 +1,8 @@
-"""Answering queries in the terminal, one line per answer.
+"""Answering queries in the terminal, one key per answer.
 
 Keys: the option's number chooses it, ``u`` withdraws the last answer (its query is
-shown again), ``q`` (or end of input) quits. Every answer is committed to the
+shown again), ``q`` (or Ctrl-D) quits. In a terminal a key press is enough; from a
+pipe, each line is one key. Every answer is committed to the
 database before the next query is computed, so quitting, Ctrl-C or a crash loses
 nothing: running the same session again resumes where it stopped.
 """
@@ -46,6 +47,19 @@ def _prompt(progress: Progress) -> str:
     return f"{choose}{UNDO_KEY} undo, {QUIT_KEY} quit > "
 
 
+def _read_key(stdin: TextIO) -> str | None:
+    """One key press from a terminal, or one line from a pipe; ``None`` at the end of input."""
+    if stdin.isatty():
+        try:
+            key = click.getchar()
+        except EOFError:
+            return None
+        click.echo(key if key.isprintable() else "")
+        return key.strip().lower()
+    line = stdin.readline()
+    return line.strip().lower() if line else None
+
+
 def run_terminal(
     labeling: Labeling, session: SessionRecord, annotator: AnnotatorRecord, image_dir: Path, stdin: TextIO
 ) -> Progress:
@@ -57,13 +71,14 @@ def run_terminal(
     _show(progress, problem, image_dir, width)
     while True:
         click.echo(_prompt(progress), nl=False)
-        line = stdin.readline()
-        if not line:
+        key = _read_key(stdin)
+        if key is None:
             click.echo("")
             return progress
-        key = line.strip().lower()
         if key == QUIT_KEY:
             return progress
+        if not key:
+            continue
         if key == UNDO_KEY:
             try:
                 progress = labeling.undo(session.id, annotator.id)
@@ -73,7 +88,9 @@ def run_terminal(
             click.echo("Last answer withdrawn; its query again:")
         elif progress.query is not None and key.isdigit() and 1 <= int(key) <= len(progress.query.items):
             try:
-                progress = labeling.answer(session.id, annotator.id, progress.query.id, progress.query.items[int(key) - 1])
+                progress = labeling.answer(
+                    session.id, annotator.id, progress.query.id, progress.query.items[int(key) - 1]
+                )
             except StaleQueryError:
                 progress = labeling.progress(session.id)
                 click.echo("Someone else answered this query meanwhile; here is the current one:")

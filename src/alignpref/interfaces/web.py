@@ -82,7 +82,14 @@ def chart_rows(estimate: Estimate, ranges: list[tuple[float, float]]) -> list[Ch
 
         rows.append(
             ChartRow(
-                name, float(mean), float(std), low, high, place(mean), place(mean - std), place(mean + std),
+                name,
+                float(mean),
+                float(std),
+                low,
+                high,
+                place(mean),
+                place(mean - std),
+                place(mean + std),
                 place(0.0) if low < 0.0 < high else None,
             )
         )
@@ -154,7 +161,9 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             abort(403)
         return found[0]
 
-    def annotator_page(token: str, annotator: AnnotatorRecord, notice: str | None = None, status: int = 200) -> tuple[str, int]:
+    def annotator_page(
+        token: str, annotator: AnnotatorRecord, notice: str | None = None, status: int = 200
+    ) -> tuple[str, int]:
         progress = labeling.progress(annotator.session_id)
         return render_template("annotator.html", **query_context(token, annotator, progress), notice=notice), status
 
@@ -199,7 +208,9 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         except StaleQueryError:
             return annotator_page(token, annotator, "That query was already answered; here is the current one.", 409)
         except InvalidInputError:
-            return annotator_page(token, annotator, f"Item {choice} is not one of the options shown; choose again.", 400)
+            return annotator_page(
+                token, annotator, f"Item {choice} is not one of the options shown; choose again.", 400
+            )
         return redirect(url_for("annotator_home", token=token), code=303)
 
     @app.post("/label/<token>/undo")
@@ -247,7 +258,9 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             links.append(AnnotatorLink(annotator, url_for("annotator_home", token=token, _external=True)))
         return links
 
-    def sessions_page(error: str | None = None, status: int = 200, form: dict[str, str] | None = None) -> tuple[str, int]:
+    def sessions_page(
+        error: str | None = None, status: int = 200, form: dict[str, str] | None = None
+    ) -> tuple[str, int]:
         return (
             render_template(
                 "operator_sessions.html",
@@ -286,9 +299,14 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.post("/operator/sessions")
     def operator_create() -> tuple[str, int]:
         require_operator()
-        form = {key: request.form.get(key, "") for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")}
+        form = {
+            key: request.form.get(key, "")
+            for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")
+        }
         try:
-            names = [check_session_name(name) for name in form["annotators"].replace(",", "\n").splitlines() if name.strip()]
+            names = [
+                check_session_name(name) for name in form["annotators"].replace(",", "\n").splitlines() if name.strip()
+            ]
             if not names:
                 raise InvalidInputError("annotators", "give at least one annotator name")
             if len(set(names)) != len(names):
@@ -345,8 +363,20 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         session = session_or_404(session_id)
         buffer = io.StringIO()
         writer = csv.writer(buffer)
-        fields = ["answer_id", "session", "query_id", "position", "step", "items", "choice", "annotator", "shown_at",
-                  "answered_at", "undone", "undone_at"]
+        fields = [
+            "answer_id",
+            "session",
+            "query_id",
+            "position",
+            "step",
+            "items",
+            "choice",
+            "annotator",
+            "shown_at",
+            "answered_at",
+            "undone",
+            "undone_at",
+        ]
         writer.writerow(fields)
         for row in store.answer_log(session_id):
             record = row.as_json()
