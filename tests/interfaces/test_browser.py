@@ -98,11 +98,13 @@ def test_answers_survive_a_killed_server_and_the_session_resumes(tmp_path: Path,
             page.click("text=Choose 1")  # a click
             expect(page.locator(".progress")).to_contain_text("Query 2 of 4")
             second = shown_items(page)
+            page.wait_for_load_state()  # the keyboard script of the new page has run
             page.keyboard.press("2")  # a key
             expect(page.locator(".progress")).to_contain_text("Query 3 of 4")
             third = shown_items(page)
             page.click("text=Choose 2")
             expect(page.locator(".progress")).to_contain_text("Query 4 of 4")
+            page.wait_for_load_state()
             page.keyboard.press("u")  # undo the third answer: its query again
             expect(page.locator(".progress")).to_contain_text("Query 3 of 4")
             assert shown_items(page) == third
@@ -127,6 +129,7 @@ def test_answers_survive_a_killed_server_and_the_session_resumes(tmp_path: Path,
             expect(page.locator(".progress")).to_contain_text("Query 4 of 4")
             fourth = shown_items(page)
             assert fourth == reference_queries([first[0], second[1], third[0]], session.learner_seed)[3]
+            page.wait_for_load_state()
             page.keyboard.press("1")
             expect(page.locator("h1")).to_have_text("All 4 answers are in. Thank you!")
 

@@ -245,3 +245,19 @@ def test_serve_refuses_bad_settings_with_a_message(tmp_path: Path) -> None:
         taken.listen()
         busy = serve("--port", str(taken.getsockname()[1]))
     assert busy.returncode == 1 and "cannot listen on 127.0.0.1" in busy.stderr and "Traceback" not in busy.stderr
+
+
+def test_a_session_that_cannot_continue_says_so_and_keeps_its_answers(site: Site) -> None:
+    from sqlalchemy import update
+
+    from alignpref.interfaces.store import sessions
+
+    query = site.pending(FEATURES)
+    answer(site.client(), site.tokens["cat"], query.id, query.items[0])
+    with site.store.engine.begin() as conn:
+        conn.execute(update(sessions).values(learner_fingerprint="0" * 64))
+    restarted = create_app(Labeling(site.store), (FEATURES,)).test_client()  # a new process: nothing cached
+    pending = site.pending(FEATURES)
+    page = answer(restarted, site.tokens["cat"], pending.id, pending.items[0])
+    assert page.status_code == 500 and "every answer given is saved" in page.get_data(as_text=True)
+    assert "fingerprint" not in page.get_data(as_text=True) and len(site.store.answer_log(site.sessions[FEATURES])) == 2

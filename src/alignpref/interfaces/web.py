@@ -149,6 +149,12 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     def _forbidden(_error: Exception) -> tuple[str, int]:
         return render_template("forbidden.html"), 403
 
+    @app.errorhandler(AlignprefError)
+    def _cannot_continue(error: AlignprefError) -> tuple[str, int]:
+        app.logger.error("session cannot continue: %s", error)
+        message = "This session cannot continue right now; every answer given is saved. Please tell the operator."
+        return render_template("message.html", title="Session unavailable", message=message), 500
+
     @app.errorhandler(404)
     def _not_found(_error: Exception) -> tuple[str, int]:
         return render_template("message.html", title="Not found", message="There is nothing here."), 404
