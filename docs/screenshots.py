@@ -1,7 +1,8 @@
 """Regenerate the README's screenshots of the labeling app (docs/images/*.png).
 
 Starts ``alignpref serve`` on a temporary database, creates a feeding session and a text
-session on the operator page, answers a few queries, and photographs the annotator and
+session (on the tests' small hand-made text problem, until the SHP domain is registered) on
+the operator page, answers a few queries, and photographs the annotator and
 operator pages with Playwright in Debian's Chromium::
 
     python docs/screenshots.py
