@@ -145,6 +145,7 @@ def test_text_queries_show_the_post_and_both_comments(tmp_path: Path) -> None:
         (["no_such_module:f"], "cannot import module 'no_such_module'"),
         ([DOMAIN, "--policy", "best"], "policy: unknown policy 'best'"),
         ([DOMAIN, "--budget", "0"], "Invalid value for '--budget': 0 is not in the range x>=1"),
+        ([DOMAIN, "--annotator", " "], "annotator: expected 1 to 200 printable characters"),
         ([DOMAIN, "--db", "postgresql+psycopg://nobody@127.0.0.1:1/none"], "cannot open the database"),
     ],
 )

@@ -16,7 +16,6 @@ from alignpref.errors import AlignprefError
 from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
 
 if TYPE_CHECKING:
-    from alignpref.interfaces.session import Progress
     from alignpref.interfaces.store import SessionRecord, Store
 
 DEFAULT_DATABASE = "alignpref-labels.sqlite"
@@ -121,7 +120,7 @@ def label(
     last answer, q quits. Every answer is saved at once; run the same command again to resume.
     """
     _require_web_extra()
-    from alignpref.interfaces.session import Labeling
+    from alignpref.interfaces.session import Labeling, check_name
     from alignpref.interfaces.terminal import run_terminal
 
     try:
@@ -147,8 +146,8 @@ def label(
             }
             _check_resume(context, session, domain, policy, stored)
             click.echo(f"Resuming session {session.name!r} from {store.display_url}")
+        annotator = check_name(annotator, "annotator")
         person = store.annotator_by_name(session.id, annotator) or store.add_annotator(session.id, annotator, None)
-        progress: Progress | None = None
         try:
             progress = run_terminal(labeling, session, person, image_dir or cache_dir("label-images"), sys.stdin)
         except KeyboardInterrupt:
@@ -165,6 +164,9 @@ def label(
         )
     except AlignprefError as error:
         raise click.ClickException(str(error)) from error
+    except KeyboardInterrupt:
+        click.echo("\nInterrupted before the first query; nothing to lose.")
+        context.exit(130)
 
 
 @click.command("serve")

@@ -84,10 +84,10 @@ def _restore_learner(learner: Learner, state: bytes) -> None:
         learner.restore(path)
 
 
-def check_session_name(name: str) -> str:
+def check_name(name: str, argument: str = "name") -> str:
     """A session or annotator name: 1 to 200 printable characters, not only blanks."""
     if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME_LENGTH or not name.isprintable():
-        raise InvalidInputError("name", f"expected 1 to {MAX_NAME_LENGTH} printable characters, got {name!r}")
+        raise InvalidInputError(argument, f"expected 1 to {MAX_NAME_LENGTH} printable characters, got {name!r}")
     return name.strip()
 
 
@@ -141,7 +141,7 @@ class Labeling:
         n_samples: int = 500,
     ) -> SessionRecord:
         """Check the settings by building the problem and the learner, then store a new session."""
-        name = check_session_name(name)
+        name = check_name(name)
         budget = positive_int(budget, "budget", minimum=1)
         seed = positive_int(seed, "seed", minimum=0)
         n_samples = positive_int(n_samples, "n_samples", minimum=2)

@@ -1,15 +1,19 @@
 """Answering queries in the terminal, one key per answer.
 
 Keys: the option's number chooses it, ``u`` withdraws the last answer (its query is
-shown again), ``q`` (or Ctrl-D) quits. In a terminal a key press is enough; from a
-pipe, each line is one key. Every answer is committed to the
-database before the next query is computed, so quitting, Ctrl-C or a crash loses
-nothing: running the same session again resumes where it stopped.
+shown again), ``q`` (or Ctrl-D) quits. In a terminal a key press is enough (keys
+pressed before a query is shown are discarded, so no query is answered unseen);
+from a pipe, each line is one key. Every answer is committed to the database
+before the next query is computed, so quitting, Ctrl-C or a crash loses nothing:
+running the same session again resumes where it stopped.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
+import termios
+import tty
 from pathlib import Path
 from typing import TextIO
 
@@ -47,17 +51,35 @@ def _prompt(progress: Progress) -> str:
     return f"{choose}{UNDO_KEY} undo, {QUIT_KEY} quit > "
 
 
-def _read_key(stdin: TextIO) -> str | None:
-    """One key press from a terminal, or one line from a pipe; ``None`` at the end of input."""
+_END_OF_INPUT = ("", "\x04")  # end of file, or Ctrl-D read without line editing
+
+
+def _discard_typed_ahead(stdin: TextIO) -> None:
+    """Forget keys pressed while the next query was being computed."""
     if stdin.isatty():
-        try:
-            key = click.getchar()
-        except EOFError:
-            return None
-        click.echo(key if key.isprintable() else "")
-        return key.strip().lower()
-    line = stdin.readline()
-    return line.strip().lower() if line else None
+        termios.tcflush(stdin.fileno(), termios.TCIFLUSH)
+
+
+def _read_key(stdin: TextIO) -> str | None:
+    """One key press from a terminal, or one line from a pipe; ``None`` at the end of input.
+
+    The terminal is put in cbreak mode without flushing its input, so a key pressed
+    after the prompt appeared is never lost; Ctrl-C still raises ``KeyboardInterrupt``.
+    """
+    if not stdin.isatty():
+        line = stdin.readline()
+        return line.strip().lower() if line else None
+    descriptor = stdin.fileno()
+    settings = termios.tcgetattr(descriptor)
+    try:
+        tty.setcbreak(descriptor, termios.TCSANOW)
+        key = os.read(descriptor, 8).decode(stdin.encoding or "utf-8", "replace")
+    finally:
+        termios.tcsetattr(descriptor, termios.TCSADRAIN, settings)
+    if key in _END_OF_INPUT:
+        return None
+    click.echo(key if key.isprintable() else "")
+    return key.strip().lower()
 
 
 def run_terminal(
@@ -68,6 +90,7 @@ def run_terminal(
     width = min(shutil.get_terminal_size((100, 24)).columns, 140)
     image_dir.mkdir(parents=True, exist_ok=True)
     progress = labeling.progress(session.id)
+    _discard_typed_ahead(stdin)
     _show(progress, problem, image_dir, width)
     while True:
         click.echo(_prompt(progress), nl=False)
@@ -97,4 +120,5 @@ def run_terminal(
         else:
             click.echo(f"Unknown key {key!r}.")
             continue
+        _discard_typed_ahead(stdin)
         _show(progress, problem, image_dir, width)

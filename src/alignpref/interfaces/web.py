@@ -31,7 +31,7 @@ from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
-from alignpref.interfaces.session import Estimate, Labeling, Progress, check_session_name
+from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
 from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, items_json
 
 OPERATOR_COOKIE = "alignpref_operator"
@@ -311,7 +311,9 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         }
         try:
             names = [
-                check_session_name(name) for name in form["annotators"].replace(",", "\n").splitlines() if name.strip()
+                check_name(name, "annotators")
+                for name in form["annotators"].replace(",", "\n").splitlines()
+                if name.strip()
             ]
             if not names:
                 raise InvalidInputError("annotators", "give at least one annotator name")
@@ -358,7 +360,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         require_operator()
         session = session_or_404(session_id)
         try:
-            links = new_links(session, [check_session_name(request.form.get("name", ""))])
+            links = new_links(session, [check_name(request.form.get("name", ""), "annotator")])
         except AlignprefError as error:
             return render_template("message.html", title="Annotator not added", message=str(error)), 400
         return render_template("operator_links.html", session=session, links=links), 201
