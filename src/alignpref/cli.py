@@ -15,8 +15,9 @@ def main() -> None:
 
 def _register() -> None:
     from alignpref.experiments.cli import plot, run, summarize
+    from alignpref.interfaces.cli import label, serve
 
-    for command in (run, plot, summarize):
+    for command in (run, plot, summarize, label, serve):
         main.add_command(command)
 
 

@@ -1,0 +1,124 @@
+"""Answering queries in the terminal, one key per answer.
+
+Keys: the option's number chooses it, ``u`` withdraws the last answer (its query is
+shown again), ``q`` (or Ctrl-D) quits. In a terminal a key press is enough (keys
+pressed before a query is shown are discarded, so no query is answered unseen);
+from a pipe, each line is one key. Every answer is committed to the database
+before the next query is computed, so quitting, Ctrl-C or a crash loses nothing:
+running the same session again resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import termios
+import tty
+from pathlib import Path
+from typing import TextIO
+
+import click
+
+from alignpref.domains.base import Problem, TrajectoryDisplay
+from alignpref.errors import StateError
+from alignpref.interfaces.render import query_terminal, trajectory_png
+from alignpref.interfaces.session import Labeling, Progress
+from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError
+
+UNDO_KEY = "u"
+QUIT_KEY = "q"
+
+
+def _show(progress: Progress, problem: Problem, image_dir: Path, width: int) -> None:
+    session = progress.session
+    query = progress.query
+    click.echo("")
+    if query is None:
+        click.echo(click.style(f"Session {session.name!r}: all {session.budget} answers are in. Thank you!", bold=True))
+        return
+    title = f"Session {session.name!r}: query {progress.n_answers + 1} of {session.budget}"
+    click.echo(click.style(title, bold=True))
+    click.echo(query_terminal(problem, query.items, width))
+    if isinstance(problem.display, TrajectoryDisplay):
+        image = image_dir / f"session-{session.id}-query-{query.position}.png"
+        image.write_bytes(trajectory_png(problem.display, query.items))
+        click.echo(f"Plot: {image}")
+
+
+def _prompt(progress: Progress) -> str:
+    keys = [] if progress.query is None else [str(n) for n in range(1, len(progress.query.items) + 1)]
+    choose = f"{'/'.join(keys)} choose, " if keys else ""
+    return f"{choose}{UNDO_KEY} undo, {QUIT_KEY} quit > "
+
+
+_END_OF_INPUT = ("", "\x04")  # end of file, or Ctrl-D read without line editing
+
+
+def _discard_typed_ahead(stdin: TextIO) -> None:
+    """Forget keys pressed while the next query was being computed."""
+    if stdin.isatty():
+        termios.tcflush(stdin.fileno(), termios.TCIFLUSH)
+
+
+def _read_key(stdin: TextIO) -> str | None:
+    """One key press from a terminal, or one line from a pipe; ``None`` at the end of input.
+
+    The terminal is put in cbreak mode without flushing its input, so a key pressed
+    after the prompt appeared is never lost; Ctrl-C still raises ``KeyboardInterrupt``.
+    """
+    if not stdin.isatty():
+        line = stdin.readline()
+        return line.strip().lower() if line else None
+    descriptor = stdin.fileno()
+    settings = termios.tcgetattr(descriptor)
+    try:
+        tty.setcbreak(descriptor, termios.TCSANOW)
+        key = os.read(descriptor, 8).decode(stdin.encoding or "utf-8", "replace")
+    finally:
+        termios.tcsetattr(descriptor, termios.TCSADRAIN, settings)
+    if key in _END_OF_INPUT:
+        return None
+    click.echo(key if key.isprintable() else "")
+    return key.strip().lower()
+
+
+def run_terminal(
+    labeling: Labeling, session: SessionRecord, annotator: AnnotatorRecord, image_dir: Path, stdin: TextIO
+) -> Progress:
+    """Ask the session's queries until the person quits; return the progress at that point."""
+    problem = labeling.problem(session)
+    width = min(shutil.get_terminal_size((100, 24)).columns, 140)
+    image_dir.mkdir(parents=True, exist_ok=True)
+    progress = labeling.progress(session.id)
+    _discard_typed_ahead(stdin)
+    _show(progress, problem, image_dir, width)
+    while True:
+        click.echo(_prompt(progress), nl=False)
+        key = _read_key(stdin)
+        if key is None:
+            click.echo("")
+            return progress
+        if key == QUIT_KEY:
+            return progress
+        if not key:
+            continue
+        if key == UNDO_KEY:
+            try:
+                progress = labeling.undo(session.id, annotator.id)
+            except StateError as error:
+                click.echo(f"Nothing undone: {error}.")
+                continue
+            click.echo("Last answer withdrawn; its query again:")
+        elif progress.query is not None and key.isdigit() and 1 <= int(key) <= len(progress.query.items):
+            try:
+                progress = labeling.answer(
+                    session.id, annotator.id, progress.query.id, progress.query.items[int(key) - 1]
+                )
+            except StaleQueryError:
+                progress = labeling.progress(session.id)
+                click.echo("Someone else answered this query meanwhile; here is the current one:")
+        else:
+            click.echo(f"Unknown key {key!r}.")
+            continue
+        _discard_typed_ahead(stdin)
+        _show(progress, problem, image_dir, width)
