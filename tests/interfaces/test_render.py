@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import io
-import os
 
 import numpy as np
-import pytest
 import tiny_problems
 
 from alignpref.domains.base import TextDisplay
@@ -75,22 +73,12 @@ def test_parameters_are_named_after_features_or_goal_axes() -> None:
     assert parameter_ranges(tiny_problems.trajectory_problem(0), np.zeros(3), np.ones(3))[0] == (-1.0, 1.0)
 
 
-def _robot_models_available() -> bool:
-    from alignpref.cache import cache_dir
-    from alignpref.domains.feeding.models import ROBOSUITE_VERSION, WHEEL_ENV_VAR
-
-    cached = (cache_dir("models", f"robosuite-{ROBOSUITE_VERSION}") / "sawyer" / "robot.xml").is_file()
-    return cached or bool(os.environ.get(WHEEL_ENV_VAR)) or os.environ.get("ALIGNPREF_TEST_DOWNLOAD_MODELS") == "1"
-
-
-@pytest.mark.skipif(
-    not _robot_models_available(), reason="robosuite models not cached (ALIGNPREF_TEST_DOWNLOAD_MODELS=1)"
-)
 def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
-    from alignpref.interfaces.problems import feeding_labeling_problem
+    from alignpref.domains.feeding.problem import FeedingSettings, labeling_problem
 
-    problem = feeding_labeling_problem(3, n_trajectories=6)
-    again = feeding_labeling_problem(3, n_trajectories=6)
+    small = FeedingSettings(n_source=6, n_target=6, n_target_queries=10, n_epic_samples=20)
+    problem = labeling_problem(3, small)
+    again = labeling_problem(3, small)
     np.testing.assert_array_equal(problem.source_items, again.source_items)
     assert (
         problem.source_items.shape == (6, 20, 3) and problem.candidates.shape == (15, 2) and problem.true_params is None

@@ -2,7 +2,9 @@
 
 A session stores its domain as a string and rebuilds the :class:`~alignpref.domains.base.Problem`
 from it and the stored seed whenever it resumes, so a builder must be deterministic in its seed.
-A domain is a built-in name (:data:`BUILTIN_DOMAINS`) or ``MODULE:FUNCTION``, a function
+A domain is a built-in name (:data:`BUILTIN_DOMAINS`: ``synthetic``; ``feeding``, the
+experiment's Sawyer/Jaco problem with 30 paths to compare; ``shp``, comments configured by
+``$ALIGNPREF_SHP_CONFIG``) or ``MODULE:FUNCTION``, a function
 ``f(seed: int) -> Problem`` importable from the Python path (for example a domain of your own).
 """
 
@@ -11,59 +13,30 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 
-import numpy as np
-
 from alignpref._validation import positive_int
-from alignpref.domains.base import Problem, TrajectoryDisplay
+from alignpref.domains.base import Problem
 from alignpref.domains.synthetic import synthetic_problem
 from alignpref.errors import InvalidInputError
-from alignpref.metrics.target import TargetDomain
-from alignpref.priors import BoxPrior
-from alignpref.queries import all_queries, subsample_queries
-from alignpref.response import calibrate_beta
-from alignpref.rewards import GoalDistanceReward
 
 ProblemBuilder = Callable[[int], Problem]
 
 
-def feeding_labeling_problem(seed: int, n_trajectories: int = 30) -> Problem:
-    """A feeding problem for a real person: compare Sawyer spoon paths, deploy on the Jaco.
+def _feeding(seed: int) -> Problem:
+    from alignpref.domains.feeding.problem import labeling_problem
 
-    Every pair of ``n_trajectories`` Sawyer trajectories is a candidate; the target
-    domain is as many Jaco trajectories and 100 of their pairs. There is no true goal
-    (a person answers); beta is the one at which a person whose goal is the mouth
-    agrees with the goal-distance reward on 95% of the candidate pairs.
-    """
-    from alignpref.domains.feeding import MOUTH, PRIOR_BOX, SOURCE_ARM, TARGET_ARM, generate_trajectories
+    return labeling_problem(seed)
 
-    seed = positive_int(seed, "seed", minimum=0)
-    n_trajectories = positive_int(n_trajectories, "n_trajectories", minimum=2)
-    source_rng, target_rng, query_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
-    source = generate_trajectories(SOURCE_ARM, n_trajectories, source_rng)
-    target = generate_trajectories(TARGET_ARM, n_trajectories, target_rng)
-    reward = GoalDistanceReward()
-    candidates = all_queries(n_trajectories)
-    beta = calibrate_beta(reward(MOUTH[None, :], source.spoon_positions)[0], candidates)
-    return Problem(
-        domain="feeding",
-        seed=seed,
-        reward=reward,
-        prior=BoxPrior(PRIOR_BOX.low, PRIOR_BOX.high),
-        source_items=source.spoon_positions,
-        candidates=candidates,
-        target=TargetDomain(
-            items=target.spoon_positions, queries=subsample_queries(all_queries(n_trajectories), 100, query_rng)
-        ),
-        beta=beta,
-        true_params=None,
-        metrics=("loglikelihood", "rho"),
-        display=TrajectoryDisplay(paths=source.spoon_path, landmarks={"mouth": np.asarray(MOUTH)}),
-    )
+
+def _shp(seed: int) -> Problem:
+    from alignpref.domains.shp.problem import labeling_problem
+
+    return labeling_problem(seed)
 
 
 BUILTIN_DOMAINS: dict[str, ProblemBuilder] = {
     "synthetic": synthetic_problem,
-    "feeding": feeding_labeling_problem,
+    "feeding": _feeding,
+    "shp": _shp,
 }
 """Domains known by name."""
 

@@ -75,3 +75,15 @@ def test_a_problem_is_determined_by_its_seed(rng: np.random.Generator) -> None:
 def test_settings_are_checked() -> None:
     with pytest.raises(InvalidInputError, match="max_source_posts"):
         SHPSettings(max_source_posts=-1)
+
+
+def test_labeling_problem_reads_its_config(small_data: Path, tweeteval_dir: Path, offline, tmp_path: Path, monkeypatch) -> None:
+    from alignpref.domains.shp.problem import LABELING_CONFIG_ENV, labeling_problem
+
+    config = tmp_path / "shp.toml"
+    config.write_text(f'[settings]\ndata = "{small_data}"\nsource = "pets"\ntarget = "philosophy"\ntweeteval_data = "{tweeteval_dir}"\n')
+    monkeypatch.setenv(LABELING_CONFIG_ENV, str(config))
+    problem = labeling_problem(1)
+    assert problem.true_params is None and problem.domain == "shp"
+    assert len(problem.display.texts) == problem.source_items.shape[0]
+    assert problem.learner("rho", n_samples=50, random_state=0).ask().shape == (2,)

@@ -22,7 +22,7 @@ in it), so EPIC uses its exact next-state reduction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,3 +121,19 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
         metrics=("loglikelihood", "rho", "epic", "mean_distance"),
         display=TrajectoryDisplay(np.asarray(sawyer.spoon_path), {"mouth": np.asarray(MOUTH)}),
     )
+
+
+#: Sizes of the feeding problem a person labels: fewer Sawyer paths to look at than in the experiment.
+LABELING_SETTINGS = FeedingSettings(n_source=30, n_target=30, n_target_queries=100)
+
+
+def labeling_problem(seed: int, settings: FeedingSettings = LABELING_SETTINGS) -> Problem:
+    """The feeding problem for a real person: the experiment's problem without a true goal.
+
+    Beta is the one at which a person whose goal is the mouth would agree with
+    the goal-distance reward on ``settings.agreement`` of the candidate pairs.
+    """
+    problem = feeding_problem(seed, settings)
+    mouth_rewards = problem.reward(np.asarray(MOUTH)[None, :], problem.source_items)[0]
+    beta = calibrate_beta(mouth_rewards, problem.candidates, settings.agreement)
+    return replace(problem, true_params=None, beta=beta)

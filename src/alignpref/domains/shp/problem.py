@@ -16,7 +16,9 @@ folder of SHP-format files works, e.g. the Stack Exchange stand-in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+import tomllib
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -135,3 +137,20 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
         metrics=("loglikelihood", "rho", "cosine"),
         display=TextDisplay(data.source_comments, data.source_posts),
     )
+
+
+#: Environment variable naming a TOML file whose ``[settings]`` table configures :func:`labeling_problem`
+#: (the format of ``alignpref run --config``, e.g. ``configs/shp-stackexchange.toml``).
+LABELING_CONFIG_ENV = "ALIGNPREF_SHP_CONFIG"
+
+
+def labeling_problem(seed: int) -> Problem:
+    """The NLP problem for a real person: comments of one source post side by side, no true weights.
+
+    The data comes from the settings in ``$ALIGNPREF_SHP_CONFIG`` (default: SHP from the
+    hub). Beta is the one calibrated for random true weights of this seed, a stand-in
+    for a person's consistency on normalized features.
+    """
+    config_path = os.environ.get(LABELING_CONFIG_ENV)
+    settings = SHPSettings(**tomllib.loads(Path(config_path).read_text()).get("settings", {})) if config_path else SHPSettings()
+    return replace(shp_problem(seed, settings), true_params=None)
