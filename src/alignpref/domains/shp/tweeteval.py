@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -187,7 +188,28 @@ class _LabelPredictor(Protocol):
     def predict_labels(self, task: str, texts: Sequence[str]) -> NDArray[np.intp]: ...
 
 
-class TfidfTweetEvalScorer:
+class _TweetEvalClassifier(ABC):
+    """Shared by the TweetEval classifiers: labels and feature scores from ``predict_proba``."""
+
+    columns: tuple[str, ...]
+
+    @abstractmethod
+    def predict_proba(self, task: str, texts: Sequence[str]) -> NDArray[np.float64]:
+        """Class probabilities ``(n, n_labels)`` of ``task`` for each text."""
+
+    def predict_labels(self, task: str, texts: Sequence[str]) -> NDArray[np.intp]:
+        """Most probable class id ``(n,)`` of ``task`` for each text."""
+        return np.argmax(self.predict_proba(task, texts), axis=1).astype(np.intp)
+
+    def score(self, comments: Sequence[str], posts: Sequence[str]) -> NDArray[np.float64]:
+        """``(n_comments, n_tasks)`` :func:`task_score` of each task, in ``columns`` order."""
+        del posts
+        return np.column_stack([task_score(t, self.predict_proba(t, comments)) for t in self.columns]).reshape(
+            len(comments), len(self.columns)
+        )
+
+
+class TfidfTweetEvalScorer(_TweetEvalClassifier):
     """TF-IDF + logistic regression per task, trained on TweetEval once and cached on disk.
 
     Models live in ``cache_dir("models", "tweeteval-tfidf")``, one file per task,
@@ -240,16 +262,6 @@ class TfidfTweetEvalScorer:
         """Class probabilities ``(n, n_labels)`` of ``task`` for each text."""
         return np.asarray(self.models()[task].predict_proba([tweet_preprocess(t) for t in texts]), dtype=np.float64)
 
-    def predict_labels(self, task: str, texts: Sequence[str]) -> NDArray[np.intp]:
-        """Most probable class id ``(n,)`` of ``task`` for each text."""
-        return np.argmax(self.predict_proba(task, texts), axis=1).astype(np.intp)
-
-    def score(self, comments: Sequence[str], posts: Sequence[str]) -> NDArray[np.float64]:
-        """``(n_comments, n_tasks)`` :func:`task_score` of each task, in ``columns`` order."""
-        del posts
-        return np.column_stack([task_score(t, self.predict_proba(t, comments)) for t in self.columns]).reshape(
-            len(comments), len(self.columns)
-        )
 
 
 class VaderSentimentScorer:
@@ -283,7 +295,7 @@ class VaderSentimentScorer:
         return self.compound(comments).reshape(-1, 1)
 
 
-class RobertaTweetEvalScorer:
+class RobertaTweetEvalScorer(_TweetEvalClassifier):
     """The cardiffnlp ``twitter-roberta-base-<task>`` classifiers (the paper's TweetEval models).
 
     Loaded through ``transformers`` from the local Hugging Face cache or the hub
@@ -353,16 +365,6 @@ class RobertaTweetEvalScorer:
         n_labels = len(TWEETEVAL_LABELS[task])
         return np.concatenate(batches).astype(np.float64) if batches else np.empty((0, n_labels))
 
-    def predict_labels(self, task: str, texts: Sequence[str]) -> NDArray[np.intp]:
-        """Most probable class id ``(n,)`` of ``task`` for each text."""
-        return np.argmax(self.predict_proba(task, texts), axis=1).astype(np.intp)
-
-    def score(self, comments: Sequence[str], posts: Sequence[str]) -> NDArray[np.float64]:
-        """``(n_comments, n_tasks)`` :func:`task_score` of each task, in ``columns`` order."""
-        del posts
-        return np.column_stack([task_score(t, self.predict_proba(t, comments)) for t in self.columns]).reshape(
-            len(comments), len(self.columns)
-        )
 
 
 @dataclass(frozen=True)
