@@ -167,3 +167,16 @@ def test_misuse_raises_clear_errors():
     bad_sampler = ap.CustomPrior(lambda p: np.zeros(len(p)), lambda n, g: np.zeros((n, 3)), dimension=2)
     with pytest.raises(InvalidInputError, match="sampler output"):
         SMCPosterior(bad_sampler, 10).initialize()
+
+
+@pytest.mark.parametrize("beta", [0.5, 300.0])
+def test_the_pairwise_likelihood_equals_the_softmax_definition(rng, beta):
+    items = rng.standard_normal((12, 4))
+    queries = ap.all_queries(12)[rng.choice(66, 20, replace=False)]
+    positions = rng.integers(0, 2, 20)
+    params = rng.standard_normal((30, 4))
+    rewards = beta * (params @ items.T)[:, queries]  # (M, K, 2)
+    log_p = rewards - np.logaddexp(rewards[:, :, 0], rewards[:, :, 1])[:, :, None]
+    reference = np.take_along_axis(log_p, positions[None, :, None], axis=2)[:, :, 0].sum(axis=1)
+    likelihood = PreferenceLikelihood(ap.LinearReward(), items, queries, positions, beta)
+    np.testing.assert_allclose(likelihood(params), reference, rtol=1e-12)

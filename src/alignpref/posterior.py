@@ -101,12 +101,22 @@ class PreferenceLikelihood:
         self._used, inverse = np.unique(self.queries, return_inverse=True)
         self._local_queries = inverse.reshape(self.queries.shape)
         self._used_items = items[self._used] if len(self._used) else items[:0]
+        if self.queries.shape[1] == 2:
+            answered = np.arange(self.queries.shape[0])
+            self._chosen = self._local_queries[answered, self.answers]
+            self._other = self._local_queries[answered, 1 - self.answers]
 
     def __call__(self, params: FloatArray) -> FloatArray:
         """Log-likelihood ``(M,)`` of the data under each row of ``params (M, p)``."""
         if self.queries.shape[0] == 0:
             return np.zeros(params.shape[0])
         rewards = self.reward(params, self._used_items)  # (M, n_used)
+        if self.queries.shape[1] == 2:
+            # log P(chosen) = -softplus(m), m = beta (r_other - r_chosen), softplus(m) = max(m, 0) + log1p(exp(-|m|)).
+            margin = self.beta * (rewards[:, self._other] - rewards[:, self._chosen])  # (M, K)
+            softplus = np.log1p(np.exp(-np.abs(margin)))
+            softplus += np.maximum(margin, 0.0)
+            return -softplus.sum(axis=1)
         log_p = log_softmax(self.beta * rewards[:, self._local_queries], axis=2)  # (M, K, k)
         chosen = np.take_along_axis(log_p, self.answers[None, :, None], axis=2)[:, :, 0]
         return chosen.sum(axis=1)
