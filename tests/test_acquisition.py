@@ -90,6 +90,17 @@ def test_chunking_does_not_change_scores(rng):
     np.testing.assert_allclose(mi_chunked(context), mi_whole(context), rtol=1e-13)
 
 
+@pytest.mark.parametrize("beta", [1.5, 80.0])
+def test_pairwise_mutual_information_and_volume_removal_equal_their_definitions(rng, beta):
+    context, _ = _context(rng, beta=beta)
+    P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    weights = context.belief.weights
+    np.testing.assert_allclose(MutualInformation()(context), mutual_information(P, weights), rtol=1e-10, atol=1e-15)
+    for variant in ("worst_case", "expected"):
+        reference = volume_removal(P, weights, variant)
+        np.testing.assert_allclose(VolumeRemoval(variant)(context), reference, rtol=1e-12, atol=1e-15)
+
+
 def test_generalized_objective_with_log_posterior_is_mutual_information(rng):
     """Remark 1: f(R_w, .) = log P(w | D_k) turns pi^f into pi^MI (same ranking, constant offset)."""
     n_hypotheses, k = 9, 2

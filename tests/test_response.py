@@ -156,3 +156,24 @@ def test_simulated_human_rejects_an_invalid_query():
         human.answer([0, 5])
     with pytest.raises(InvalidInputError, match="beta"):
         ap.SimulatedHuman(np.arange(3.0), 0.0)
+
+
+def test_sigmoid_has_full_relative_precision_down_to_underflow():
+    margins = np.concatenate([np.linspace(-800, 800, 4001), [-1e300, -40.0, -1e-12, 0.0, 1e-12, 40.0, 1e300]])
+    reference = np.array([float(1 / (1 + np.exp(np.longdouble(-m)))) if m > -11000 else 0.0 for m in margins])
+    normal = margins > -708  # below, the exact value is < 1e-307: subnormal, then 0
+    values = ap.response.sigmoid(margins)
+    np.testing.assert_allclose(values[normal], reference[normal], rtol=4e-16, atol=0)
+    np.testing.assert_allclose(values[~normal], reference[~normal], rtol=0, atol=1e-307)
+    out = np.empty_like(margins)
+    assert ap.response.sigmoid(margins, out=out) is out
+
+
+def test_pairwise_margins_give_the_first_answers_probabilities(rng):
+    rewards = rng.standard_normal((6, 9)) * 3
+    queries = ap.all_queries(9)
+    margins = ap.response.pairwise_margins(np.ascontiguousarray(rewards.T), queries, 1.7)
+    first = ap.choice_probabilities(rewards, queries, 1.7)[:, 0]
+    np.testing.assert_allclose(ap.response.sigmoid(margins), first, rtol=1e-13)
+    buffer = np.empty((len(queries), 6))
+    assert ap.response.pairwise_margins(np.ascontiguousarray(rewards.T), queries, 1.7, out=buffer) is buffer

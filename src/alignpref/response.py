@@ -58,6 +58,46 @@ def query_log_probabilities(item_major_rewards: FloatArray, queries: IndexArray,
     return log_softmax(beta * item_major_rewards[queries], axis=1)
 
 
+def pairwise_margins(
+    item_major_rewards: FloatArray, queries: IndexArray, beta: float, out: FloatArray | None = None
+) -> FloatArray:
+    """Scaled reward differences ``beta (R[q_0] - R[q_1])`` of pairwise queries, without input checks.
+
+    ``P(first item | query n, sample i) = sigmoid(margin[n, i])``: every pairwise
+    quantity follows from this one ``(N, M)`` array.
+
+    Args:
+        item_major_rewards: ``(n_items, M)`` rewards, item-major. Pass ``beta = 1``
+            with rewards already multiplied by beta to save a pass.
+        queries: ``(N, 2)`` item indices.
+        beta: rationality coefficient, > 0.
+        out: optional ``(N, M)`` float64 buffer to write into.
+
+    Returns:
+        ``(N, M)`` margins (``out`` when given).
+    """
+    margin = np.empty((queries.shape[0], item_major_rewards.shape[1])) if out is None else out
+    np.take(item_major_rewards, queries[:, 0], axis=0, out=margin)
+    margin -= np.take(item_major_rewards, queries[:, 1], axis=0)
+    if beta != 1.0:
+        margin *= beta
+    return margin
+
+
+def sigmoid(values: FloatArray, out: FloatArray | None = None) -> FloatArray:
+    """``1 / (1 + exp(-values))`` elementwise, with full relative precision everywhere.
+
+    Built from numpy's vectorized ``exp`` (``scipy.special.expit`` is about ten
+    times slower per element). Below -709, ``exp`` overflows to ``inf`` and the
+    result is the exact limit 0.
+    """
+    result = np.negative(values, out=out)
+    with np.errstate(over="ignore"):
+        np.exp(result, out=result)
+    result += 1.0
+    return np.divide(1.0, result, out=result)
+
+
 def choice_log_probabilities(rewards: Any, queries: Any, beta: float) -> FloatArray:
     """Log-probabilities of every answer of every query under every reward sample.
 

@@ -21,12 +21,14 @@ from numpy.typing import NDArray
 from alignpref._validation import as_float_array, sample_weights
 from alignpref.errors import InvalidInputError
 from alignpref.posterior import Belief
+from alignpref.response import pairwise_margins
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
 
-#: Default bound on the entries of one ``(chunk, k, M)`` block (32 MB of float64).
-DEFAULT_CHUNK_ENTRIES = 4_000_000
+#: Default bound on the entries of one ``(chunk, k, M)`` block: 2 MB of float64, so that the
+#: elementwise passes over a chunk run in a core's L2 cache instead of main memory.
+DEFAULT_CHUNK_ENTRIES = 262_144
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,25 @@ class AcquisitionFunction(ABC):
         rows = max(1, self.max_chunk_entries // (k * n_samples))
         for start in range(0, n_queries, rows):
             yield slice(start, min(start + rows, n_queries))
+
+    def _pairwise_margin_chunks(
+        self, context: QueryContext, n_scratch: int = 0
+    ) -> Iterator[tuple[slice, tuple[FloatArray, ...]]]:
+        """Chunks of pairwise candidates as ``(rows, (margins, *scratch))``.
+
+        ``margins = beta (R[q_0] - R[q_1])`` of the chunk's candidates, ``(rows, M)``;
+        ``scratch`` are ``n_scratch`` more arrays of that shape for the caller's
+        intermediates. All of them are buffers reused by every chunk.
+        """
+        queries = context.queries
+        scaled = context.beta * context.item_major_rewards
+        n_samples = scaled.shape[1]
+        most_rows = min(queries.shape[0], max(1, self.max_chunk_entries // (2 * n_samples)))
+        buffers = [np.empty((most_rows, n_samples)) for _ in range(1 + n_scratch)]
+        for rows in self._chunks(queries.shape[0], 2, n_samples):
+            views = tuple(buffer[: rows.stop - rows.start] for buffer in buffers)
+            pairwise_margins(scaled, queries[rows], 1.0, out=views[0])
+            yield rows, views
 
 
 def check_probabilities(P: Any, name: str = "P") -> FloatArray:

@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 from alignpref._validation import as_float_array, as_queries
 from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
 from alignpref.errors import InvalidInputError
-from alignpref.response import query_log_probabilities
+from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -68,6 +68,11 @@ class VolumeRemoval(AcquisitionFunction):
     def __call__(self, context: QueryContext) -> FloatArray:
         queries, weights = context.queries, context.belief.weights
         scores = np.empty(queries.shape[0])
+        if queries.shape[1] == 2:
+            for rows, (margins,) in self._pairwise_margin_chunks(context):
+                first = sigmoid(margins, out=margins) @ weights
+                scores[rows] = _volume_removal(np.stack([first, 1.0 - first], axis=1), self.variant)
+            return scores
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
             scores[rows] = _volume_removal(P @ weights, self.variant)

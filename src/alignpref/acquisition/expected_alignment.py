@@ -19,6 +19,7 @@ answer of each query and the likely answer's term follows from the identity
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,7 @@ from alignpref._validation import as_float_array
 from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.response import query_log_probabilities
+from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
 
@@ -61,21 +62,48 @@ def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatA
     return _ratio(numerator, x.sum(axis=1)).reshape(n_queries, k).sum(axis=1)
 
 
-def _pairwise_scores(P: FloatArray, F: FloatArray, weights: FloatArray, row_sums: FloatArray, total: float) -> FloatArray:
-    """k = 2 with one ``(N, M) @ (M, M)`` product.
+@dataclass(frozen=True)
+class _PairwiseTerms:
+    """The query-independent parts of the pairwise scores.
 
-    Args:
-        P: ``(N, 2, M)`` answer probabilities.
-        row_sums: ``F v + F^T v`` of shape ``(M,)``.
+    Attributes:
+        product: ``G = diag(v) F diag(v)``, so that ``x^T F x = p^T G p`` for ``x = v * p``.
+        weights: ``v``, ``(M,)``.
+        cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross``.
         total: ``v^T F v``.
     """
-    mean_answer = P @ weights  # (N, 2)
-    unlikely = np.argmin(mean_answer, axis=1)
-    rows = np.arange(P.shape[0])
-    x_unlikely = P[rows, unlikely] * weights  # (N, M)
-    numerator_unlikely = np.einsum("ij,ij->i", x_unlikely @ F, x_unlikely)
-    numerator_likely = total - x_unlikely @ row_sums + numerator_unlikely
-    return _ratio(numerator_unlikely, mean_answer[rows, unlikely]) + _ratio(numerator_likely, mean_answer[rows, 1 - unlikely])
+
+    product: FloatArray
+    weights: FloatArray
+    cross: FloatArray
+    total: float
+
+    @classmethod
+    def of(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
+        product = weights[:, None] * F * weights[None, :]
+        return cls(product, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+
+
+def _pairwise_scores(margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms) -> FloatArray:
+    """k = 2 with one ``(N, M) @ (M, M)`` product, for the less likely answer of each query.
+
+    Args:
+        margins: ``(N, M)`` ``beta (r_0 - r_1)``, so ``P(first | w_i) = sigmoid(margins[:, i])``; overwritten.
+        probabilities: ``(N, M)`` scratch array.
+        terms: the query-independent parts.
+
+    Returns:
+        ``(N,)`` scores.
+    """
+    weights = terms.weights
+    # Where the second answer is the less likely, negate the margins: sigmoid(-m) is that
+    # answer's probability, computed directly (1 - p would lose its digits).
+    margins *= np.where(sigmoid(margins, out=probabilities) @ weights > 0.5, -1.0, 1.0)[:, None]
+    unlikely = sigmoid(margins, out=probabilities)
+    mean_unlikely = unlikely @ weights
+    numerator_unlikely = np.einsum("ij,ij->i", unlikely @ terms.product, unlikely)
+    numerator_likely = terms.total - unlikely @ terms.cross + numerator_unlikely
+    return _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -108,12 +136,17 @@ class ExpectedAlignment(AcquisitionFunction):
         F = self.alignment_matrix(context)
         weights = context.belief.weights
         queries = context.queries
-        pairwise = queries.shape[1] == 2
-        if pairwise:
-            row_sums = F @ weights + F.T @ weights
-            total = float(weights @ F @ weights)
+        if queries.shape[1] == 2:
+            return self._pairwise(context, F)
         scores = np.empty(queries.shape[0])
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
-            scores[rows] = _pairwise_scores(P, F, weights, row_sums, total) if pairwise else _general_scores(P, F, weights)
+            scores[rows] = _general_scores(P, F, weights)
+        return scores
+
+    def _pairwise(self, context: QueryContext, F: FloatArray) -> FloatArray:
+        terms = _PairwiseTerms.of(F, context.belief.weights)
+        scores = np.empty(context.queries.shape[0])
+        for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
+            scores[rows] = _pairwise_scores(margins, probabilities, terms)
         return scores

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from scipy.special import xlogy
 
 from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
-from alignpref.response import query_log_probabilities
+from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
 
@@ -47,9 +47,27 @@ class MutualInformation(AcquisitionFunction):
 
     def __call__(self, context: QueryContext) -> FloatArray:
         queries, weights = context.queries, context.belief.weights
+        if queries.shape[1] == 2:
+            return self._pairwise(context)
         scores = np.empty(queries.shape[0])
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             log_p = query_log_probabilities(context.item_major_rewards, queries[rows], context.beta)
             P = np.exp(log_p)
             scores[rows] = _mutual_information(P, P * log_p, weights)
+        return scores
+
+    def _pairwise(self, context: QueryContext) -> FloatArray:
+        """k = 2 from the margins ``m``: ``P(first) = sigmoid(m)`` and the answer entropy of a sample,
+        ``h = |m| sigmoid(-|m|) - log sigmoid(|m|)``, a sum of two nonnegative terms (no cancellation)."""
+        weights = context.belief.weights
+        scores = np.empty(context.queries.shape[0])
+        for rows, (margins, low, high) in self._pairwise_margin_chunks(context, n_scratch=2):
+            first = sigmoid(margins, out=low) @ weights
+            size = np.abs(margins, out=margins)
+            np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
+            np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
+            size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
+            size -= np.log(high, out=high)
+            marginal_entropy = -(xlogy(first, first) + xlogy(1.0 - first, 1.0 - first))
+            scores[rows] = np.maximum(marginal_entropy - size @ weights, 0.0)
         return scores
