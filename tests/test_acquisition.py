@@ -101,6 +101,48 @@ def test_pairwise_mutual_information_and_volume_removal_equal_their_definitions(
         np.testing.assert_allclose(VolumeRemoval(variant)(context), reference, rtol=1e-12, atol=1e-15)
 
 
+def _mixed_and_float64(context, metric):
+    mixed, exact = ExpectedAlignment(metric), ExpectedAlignment(metric, precision="float64")
+    mixed.mixed_min_samples = 1  # use the float32 product on this small problem
+    return mixed(context), exact(context)
+
+
+@pytest.mark.parametrize("beta", [1.5, 60.0])
+@pytest.mark.parametrize("metric_name", ["rho", "loglikelihood"])
+def test_mixed_precision_keeps_the_float64_best_candidates(rng, beta, metric_name):
+    context, items = _context(rng, n_items=30, n_samples=300, beta=beta)
+    if metric_name == "rho":
+        metric = RhoAlignment(ap.LinearReward(), items)
+    else:
+        metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(30)[::7], beta)
+    mixed, exact = _mixed_and_float64(context, metric)
+    assert np.argmax(mixed) == np.argmax(exact)
+    best = mixed >= np.sort(mixed)[-1]
+    np.testing.assert_allclose(mixed[best], exact[best], rtol=1e-12)
+    # The others carry the float32 error, far inside the documented bound of about 4 M 2^-24 max|F - shift|.
+    F = ExpectedAlignment(metric).alignment_matrix(context)
+    bound = 4 * 300 * 2.0**-24 * (F.max() - F.min()) / 2
+    assert np.abs(mixed - exact).max() <= bound
+    assert not np.array_equal(mixed, exact)  # the float32 product was used
+
+
+def test_mixed_precision_rescores_every_candidate_that_might_be_best(rng):
+    """Near-ties: candidates scored twice (a duplicated query) must both be rescored and stay tied."""
+    context, items = _context(rng, n_items=20, n_samples=300)
+    queries = np.concatenate([context.queries, context.queries[:40]])
+    doubled = QueryContext(queries, context.item_rewards, context.belief, context.beta, context.rng)
+    mixed, exact = _mixed_and_float64(doubled, RhoAlignment(ap.LinearReward(), items))
+    best = np.flatnonzero(mixed == mixed.max())
+    assert set(best) == set(np.flatnonzero(np.isclose(exact, exact.max(), rtol=1e-13, atol=0)))
+
+
+def test_expected_alignment_rejects_an_unknown_precision(rng):
+    _, items = _context(rng)
+    with pytest.raises(InvalidInputError) as error:
+        ExpectedAlignment(RhoAlignment(ap.LinearReward(), items), precision="float16")
+    assert error.value.argument == "precision"
+
+
 def test_generalized_objective_with_log_posterior_is_mutual_information(rng):
     """Remark 1: f(R_w, .) = log P(w | D_k) turns pi^f into pi^MI (same ranking, constant offset)."""
     n_hypotheses, k = 9, 2

@@ -19,8 +19,8 @@ answer of each query and the likely answer's term follows from the identity
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +32,7 @@ from alignpref.metrics.base import AlignmentMetric
 from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
+Precision = Literal["mixed", "float64"]
 
 
 def expected_alignment(P: Any, F: Any, weights: Any = None) -> FloatArray:
@@ -64,27 +65,34 @@ def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatA
 
 @dataclass(frozen=True)
 class _PairwiseTerms:
-    """The query-independent parts of the pairwise scores.
+    """The query-independent parts of the pairwise scores, and the product matrix in its precision.
 
     Attributes:
-        product: ``G = diag(v) F diag(v)``, so that ``x^T F x = p^T G p`` for ``x = v * p``.
+        product: ``diag(v) (F - shift) diag(v)`` in the dtype of the product (float32 or float64),
+            so that ``x^T F x = p^T product p + shift (v . p)^2`` for ``x = v * p``.
+        shift: the constant taken out of ``F`` before rounding it (0 in float64).
         weights: ``v``, ``(M,)``.
         cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross``.
         total: ``v^T F v``.
     """
 
-    product: FloatArray
+    product: NDArray[np.floating[Any]]
+    shift: float
     weights: FloatArray
     cross: FloatArray
     total: float
 
     @classmethod
-    def of(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
-        product = weights[:, None] * F * weights[None, :]
-        return cls(product, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+    def of(
+        cls, F: FloatArray, weights: FloatArray, dtype: type[np.floating[Any]], shift: float = 0.0
+    ) -> _PairwiseTerms:
+        product = (weights[:, None] * (F - shift) * weights[None, :]).astype(dtype, copy=False)
+        return cls(product, shift, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
 
 
-def _pairwise_scores(margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms) -> FloatArray:
+def _pairwise_scores(
+    margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms
+) -> tuple[FloatArray, FloatArray]:
     """k = 2 with one ``(N, M) @ (M, M)`` product, for the less likely answer of each query.
 
     Args:
@@ -93,7 +101,7 @@ def _pairwise_scores(margins: FloatArray, probabilities: FloatArray, terms: _Pai
         terms: the query-independent parts.
 
     Returns:
-        ``(N,)`` scores.
+        ``(scores, mean_unlikely)``: ``(N,)`` scores and the probability of each query's less likely answer.
     """
     weights = terms.weights
     # Where the second answer is the less likely, negate the margins: sigmoid(-m) is that
@@ -101,9 +109,31 @@ def _pairwise_scores(margins: FloatArray, probabilities: FloatArray, terms: _Pai
     margins *= np.where(sigmoid(margins, out=probabilities) @ weights > 0.5, -1.0, 1.0)[:, None]
     unlikely = sigmoid(margins, out=probabilities)
     mean_unlikely = unlikely @ weights
-    numerator_unlikely = np.einsum("ij,ij->i", unlikely @ terms.product, unlikely)
+    operand = unlikely.astype(terms.product.dtype, copy=False)
+    numerator_unlikely = np.einsum("ij,ij->i", operand @ terms.product, operand).astype(np.float64)
+    numerator_unlikely += terms.shift * mean_unlikely**2
     numerator_likely = terms.total - unlikely @ terms.cross + numerator_unlikely
-    return _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
+    scores = _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
+    return scores, mean_unlikely
+
+
+def _float32_error_bound(mean_unlikely: FloatArray, F: FloatArray, shift: float) -> FloatArray:
+    """Bound on ``|score_float32 - score|`` of each query (see :class:`ExpectedAlignment`).
+
+    Rounding ``p`` and ``F - shift`` to float32 and the two sums of ``M`` terms
+    of ``p^T G p`` give at most ``gamma = (2M + 3) u / (1 - (2M + 3) u)`` relative
+    error on ``sum_ij p_i |G_ij| p_j <= max|F - shift| (v . p)^2``, with
+    ``u = 2^-24``; the score divides that by ``v . p`` and by ``1 - v . p``. The
+    bound is doubled, and covers the float64 rounding of the reference and
+    float32 underflow with an absolute term.
+    """
+    n_samples = F.shape[0]
+    terms = (2 * n_samples + 3) * 2.0**-24
+    gamma = terms / (1.0 - terms)
+    spread = float(np.abs(F - shift).max())
+    likely = 1.0 - mean_unlikely
+    relative = np.divide(mean_unlikely, likely, out=np.zeros_like(mean_unlikely), where=likely > 0)
+    return 2.0 * gamma * spread * relative + 8.0 * n_samples * np.finfo(np.float64).eps * (spread + abs(shift)) + 1e-30
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -114,14 +144,29 @@ def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
 class ExpectedAlignment(AcquisitionFunction):
     """pi^f: the query that maximizes the expected alignment ``f`` of the next posterior.
 
+    For pairwise queries with at least ``mixed_min_samples`` samples, ``precision="mixed"``
+    takes the ``(N, M) @ (M, M)`` product in float32 (twice the throughput of
+    float64) on ``F`` minus its mid-range, with a rigorous bound on each score's
+    error, and scores again in float64 every candidate whose float32 score is
+    within its bound of the best: the best candidates' scores, hence the argmax
+    and its ties, are the float64 ones; the others are within their bound (at
+    most about ``4 M 2^-24 max|F - shift|``). Below ``mixed_min_samples`` the
+    product is small and is taken in float64.
+
     Args:
         metric: the alignment metric ``f``, usually measured on the target domain.
+        precision: ``"mixed"`` or ``"float64"`` (every score in float64).
     """
 
-    def __init__(self, metric: AlignmentMetric) -> None:
+    mixed_min_samples: int = 256
+
+    def __init__(self, metric: AlignmentMetric, precision: Precision = "mixed") -> None:
         if not isinstance(metric, AlignmentMetric):
             raise InvalidInputError("metric", f"expected an AlignmentMetric, got {type(metric).__name__}")
+        if precision not in ("mixed", "float64"):
+            raise InvalidInputError("precision", f"expected 'mixed' or 'float64', got {precision!r}")
         self.metric = metric
+        self.precision = precision
         self.name = f"expected_{metric.name}"
 
     def alignment_matrix(self, context: QueryContext) -> FloatArray:
@@ -145,8 +190,21 @@ class ExpectedAlignment(AcquisitionFunction):
         return scores
 
     def _pairwise(self, context: QueryContext, F: FloatArray) -> FloatArray:
-        terms = _PairwiseTerms.of(F, context.belief.weights)
-        scores = np.empty(context.queries.shape[0])
-        for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
-            scores[rows] = _pairwise_scores(margins, probabilities, terms)
+        weights = context.belief.weights
+        exact = _PairwiseTerms.of(F, weights, np.float64)
+        if self.precision == "float64" or weights.shape[0] < self.mixed_min_samples:
+            return self._pairwise_pass(context, exact)[0]
+        shift = 0.5 * float(F.max() + F.min())
+        scores, mean_unlikely = self._pairwise_pass(context, _PairwiseTerms.of(F, weights, np.float32, shift))
+        bound = _float32_error_bound(mean_unlikely, F, shift)
+        contenders = np.flatnonzero(scores + bound >= np.max(scores - bound))
+        scores[contenders] = self._pairwise_pass(replace(context, queries=context.queries[contenders]), exact)[0]
         return scores
+
+    def _pairwise_pass(self, context: QueryContext, terms: _PairwiseTerms) -> tuple[FloatArray, FloatArray]:
+        """Scores and less likely answers' probabilities of every candidate of ``context``, chunk by chunk."""
+        scores = np.empty(context.queries.shape[0])
+        mean_unlikely = np.empty(context.queries.shape[0])
+        for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
+            scores[rows], mean_unlikely[rows] = _pairwise_scores(margins, probabilities, terms)
+        return scores, mean_unlikely
