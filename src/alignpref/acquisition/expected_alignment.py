@@ -65,14 +65,14 @@ def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatA
 
 @dataclass(frozen=True)
 class _PairwiseTerms:
-    """The query-independent parts of the pairwise scores, and the product matrix in its precision.
+    """The query-independent parts of the pairwise scores, and the product's matrix in its precision.
 
     Attributes:
-        product: ``diag(v) (F - shift) diag(v)`` in the dtype of the product (float32 or float64),
-            so that ``x^T F x = p^T product p + shift (v . p)^2`` for ``x = v * p``.
+        product: ``F - shift`` in the dtype of the product (float32 or float64), so that
+            ``x^T F x = x^T product x + shift (sum x)^2``.
         shift: the constant taken out of ``F`` before rounding it (0 in float64).
         weights: ``v``, ``(M,)``.
-        cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross``.
+        cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross`` for ``x = v * p``.
         total: ``v^T F v``.
     """
 
@@ -83,11 +83,9 @@ class _PairwiseTerms:
     total: float
 
     @classmethod
-    def of(
-        cls, F: FloatArray, weights: FloatArray, dtype: type[np.floating[Any]], shift: float = 0.0
-    ) -> _PairwiseTerms:
-        product = (weights[:, None] * (F - shift) * weights[None, :]).astype(dtype, copy=False)
-        return cls(product, shift, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+    def of(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
+        """The float64 terms."""
+        return cls(F, 0.0, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
 
 
 def _pairwise_scores(
@@ -109,28 +107,27 @@ def _pairwise_scores(
     margins *= np.where(sigmoid(margins, out=probabilities) @ weights > 0.5, -1.0, 1.0)[:, None]
     unlikely = sigmoid(margins, out=probabilities)
     mean_unlikely = unlikely @ weights
-    operand = unlikely.astype(terms.product.dtype, copy=False)
-    numerator_unlikely = np.einsum("ij,ij->i", operand @ terms.product, operand).astype(np.float64)
+    # x = v * p, computed in float64 and rounded once to the product's dtype.
+    x = np.multiply(unlikely, weights, out=np.empty(unlikely.shape, terms.product.dtype), casting="same_kind")
+    numerator_unlikely = np.einsum("ij,ij->i", x @ terms.product, x).astype(np.float64)
     numerator_unlikely += terms.shift * mean_unlikely**2
     numerator_likely = terms.total - unlikely @ terms.cross + numerator_unlikely
     scores = _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
     return scores, mean_unlikely
 
 
-def _float32_error_bound(mean_unlikely: FloatArray, F: FloatArray, shift: float) -> FloatArray:
+def _float32_error_bound(mean_unlikely: FloatArray, spread: float, shift: float, n_samples: int) -> FloatArray:
     """Bound on ``|score_float32 - score|`` of each query (see :class:`ExpectedAlignment`).
 
-    Rounding ``p`` and ``F - shift`` to float32 and the two sums of ``M`` terms
-    of ``p^T G p`` give at most ``gamma = (2M + 3) u / (1 - (2M + 3) u)`` relative
-    error on ``sum_ij p_i |G_ij| p_j <= max|F - shift| (v . p)^2``, with
-    ``u = 2^-24``; the score divides that by ``v . p`` and by ``1 - v . p``. The
-    bound is doubled, and covers the float64 rounding of the reference and
-    float32 underflow with an absolute term.
+    Rounding ``x = v * p`` and ``F - shift`` to float32 and the two sums of ``M``
+    terms of ``x^T (F - shift) x`` give at most ``gamma = (2M + 3) u / (1 - (2M + 3) u)``
+    relative error on ``sum_ij x_i |F_ij - shift| x_j <= spread (sum x)^2``, with
+    ``u = 2^-24`` and ``spread = max|F - shift|``; the score divides that by ``sum x``
+    and by ``1 - sum x``. The bound is doubled, and covers the float64 rounding
+    of the reference and float32 underflow with an absolute term.
     """
-    n_samples = F.shape[0]
     terms = (2 * n_samples + 3) * 2.0**-24
     gamma = terms / (1.0 - terms)
-    spread = float(np.abs(F - shift).max())
     likely = 1.0 - mean_unlikely
     relative = np.divide(mean_unlikely, likely, out=np.zeros_like(mean_unlikely), where=likely > 0)
     return 2.0 * gamma * spread * relative + 8.0 * n_samples * np.finfo(np.float64).eps * (spread + abs(shift)) + 1e-30
@@ -190,13 +187,14 @@ class ExpectedAlignment(AcquisitionFunction):
         return scores
 
     def _pairwise(self, context: QueryContext, F: FloatArray) -> FloatArray:
-        weights = context.belief.weights
-        exact = _PairwiseTerms.of(F, weights, np.float64)
-        if self.precision == "float64" or weights.shape[0] < self.mixed_min_samples:
+        exact = _PairwiseTerms.of(F, context.belief.weights)
+        if self.precision == "float64" or F.shape[0] < self.mixed_min_samples:
             return self._pairwise_pass(context, exact)[0]
-        shift = 0.5 * float(F.max() + F.min())
-        scores, mean_unlikely = self._pairwise_pass(context, _PairwiseTerms.of(F, weights, np.float32, shift))
-        bound = _float32_error_bound(mean_unlikely, F, shift)
+        high, low = float(F.max()), float(F.min())
+        shift, spread = 0.5 * (high + low), 0.5 * (high - low)
+        rounded = replace(exact, product=(F - shift).astype(np.float32), shift=shift)
+        scores, mean_unlikely = self._pairwise_pass(context, rounded)
+        bound = _float32_error_bound(mean_unlikely, spread, shift, F.shape[0])
         contenders = np.flatnonzero(scores + bound >= np.max(scores - bound))
         scores[contenders] = self._pairwise_pass(replace(context, queries=context.queries[contenders]), exact)[0]
         return scores

@@ -54,7 +54,8 @@ def _loglikelihood_matrix(a: FloatArray, b: FloatArray, queries: NDArray[np.intp
     total = np.zeros((a.shape[0], b.shape[0]))
     for start in range(0, n_queries, chunk):
         block = queries[start : start + chunk]
-        total += _g(a, b, block, beta) + _g(b, a, block, beta).T
+        forward = _g(a, b, block, beta)
+        total += forward + (forward if b is a else _g(b, a, block, beta)).T
     return total
 
 
