@@ -85,6 +85,8 @@ def test_chunking_does_not_change_scores(rng):
     chunked = ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))
     chunked.max_chunk_entries = 100  # one query per chunk
     np.testing.assert_allclose(chunked(context), whole(context), rtol=1e-13)
+    chunked.max_chunk_entries, chunked.product_block_entries = 3 * 80, 7 * 40  # 3 queries a chunk, 2 chunks a block
+    np.testing.assert_allclose(chunked(context), whole(context), rtol=1e-13)
     mi_whole, mi_chunked = MutualInformation(), MutualInformation()
     mi_chunked.max_chunk_entries = 100
     np.testing.assert_allclose(mi_chunked(context), mi_whole(context), rtol=1e-13)
@@ -116,6 +118,9 @@ def test_mixed_precision_keeps_the_float64_best_candidates(rng, beta, metric_nam
     else:
         metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(30)[::7], beta)
     mixed, exact = _mixed_and_float64(context, metric)
+    blocked = ExpectedAlignment(metric)
+    blocked.mixed_min_samples, blocked.max_chunk_entries, blocked.product_block_entries = 1, 20 * 600, 50 * 300
+    np.testing.assert_allclose(blocked(context), mixed, rtol=1e-6)  # chunks and blocks change only rounding
     assert np.argmax(mixed) == np.argmax(exact)
     best = mixed >= np.sort(mixed)[-1]
     np.testing.assert_allclose(mixed[best], exact[best], rtol=1e-12)

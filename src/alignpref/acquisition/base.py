@@ -65,8 +65,12 @@ class AcquisitionFunction(ABC):
     def __call__(self, context: QueryContext) -> FloatArray:
         """Score every candidate of ``context.queries``."""
 
+    def _chunk_rows(self, k: int, n_samples: int) -> int:
+        """Candidates per chunk: ``max_chunk_entries`` entries of ``(chunk, k, M)``."""
+        return max(1, self.max_chunk_entries // (k * n_samples))
+
     def _chunks(self, n_queries: int, k: int, n_samples: int) -> Iterator[slice]:
-        rows = max(1, self.max_chunk_entries // (k * n_samples))
+        rows = self._chunk_rows(k, n_samples)
         for start in range(0, n_queries, rows):
             yield slice(start, min(start + rows, n_queries))
 
@@ -82,7 +86,7 @@ class AcquisitionFunction(ABC):
         queries = context.queries
         scaled = context.beta * context.item_major_rewards
         n_samples = scaled.shape[1]
-        most_rows = min(queries.shape[0], max(1, self.max_chunk_entries // (2 * n_samples)))
+        most_rows = min(queries.shape[0], self._chunk_rows(2, n_samples))
         buffers = [np.empty((most_rows, n_samples)) for _ in range(1 + n_scratch)]
         for rows in self._chunks(queries.shape[0], 2, n_samples):
             views = tuple(buffer[: rows.stop - rows.start] for buffer in buffers)

@@ -88,32 +88,37 @@ class _PairwiseTerms:
         return cls(F, 0.0, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
 
 
-def _pairwise_scores(
-    margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms
+def _unlikely_answers(
+    margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms, x: NDArray[np.floating[Any]]
 ) -> tuple[FloatArray, FloatArray]:
-    """k = 2 with one ``(N, M) @ (M, M)`` product, for the less likely answer of each query.
+    """The less likely answer of each query of a chunk: ``x = v * p`` and its sums.
 
     Args:
-        margins: ``(N, M)`` ``beta (r_0 - r_1)``, so ``P(first | w_i) = sigmoid(margins[:, i])``; overwritten.
-        probabilities: ``(N, M)`` scratch array.
+        margins: ``(n, M)`` ``beta (r_0 - r_1)``, so ``P(first | w_i) = sigmoid(margins[:, i])``; overwritten.
+        probabilities: ``(n, M)`` scratch array.
         terms: the query-independent parts.
+        x: ``(n, M)`` output, ``v * p`` rounded once to the product's dtype.
 
     Returns:
-        ``(scores, mean_unlikely)``: ``(N,)`` scores and the probability of each query's less likely answer.
+        ``(mean_unlikely, p . cross)``, each ``(n,)``.
     """
     weights = terms.weights
     # Where the second answer is the less likely, negate the margins: sigmoid(-m) is that
     # answer's probability, computed directly (1 - p would lose its digits).
     margins *= np.where(sigmoid(margins, out=probabilities) @ weights > 0.5, -1.0, 1.0)[:, None]
     unlikely = sigmoid(margins, out=probabilities)
-    mean_unlikely = unlikely @ weights
-    # x = v * p, computed in float64 and rounded once to the product's dtype.
-    x = np.multiply(unlikely, weights, out=np.empty(unlikely.shape, terms.product.dtype), casting="same_kind")
+    np.multiply(unlikely, weights, out=x, casting="same_kind")
+    return unlikely @ weights, unlikely @ terms.cross
+
+
+def _block_scores(
+    x: NDArray[np.floating[Any]], mean_unlikely: FloatArray, crossed: FloatArray, terms: _PairwiseTerms
+) -> FloatArray:
+    """Scores of a block of queries from their less likely answers' ``x``, with one ``(n, M) @ (M, M)`` product."""
     numerator_unlikely = np.einsum("ij,ij->i", x @ terms.product, x).astype(np.float64)
     numerator_unlikely += terms.shift * mean_unlikely**2
-    numerator_likely = terms.total - unlikely @ terms.cross + numerator_unlikely
-    scores = _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
-    return scores, mean_unlikely
+    numerator_likely = terms.total - crossed + numerator_unlikely
+    return _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
 
 
 def _float32_error_bound(mean_unlikely: FloatArray, spread: float, shift: float, n_samples: int) -> FloatArray:
@@ -156,6 +161,7 @@ class ExpectedAlignment(AcquisitionFunction):
     """
 
     mixed_min_samples: int = 256
+    product_block_entries: int = 1_048_576
 
     def __init__(self, metric: AlignmentMetric, precision: Precision = "mixed") -> None:
         if not isinstance(metric, AlignmentMetric):
@@ -200,9 +206,25 @@ class ExpectedAlignment(AcquisitionFunction):
         return scores
 
     def _pairwise_pass(self, context: QueryContext, terms: _PairwiseTerms) -> tuple[FloatArray, FloatArray]:
-        """Scores and less likely answers' probabilities of every candidate of ``context``, chunk by chunk."""
-        scores = np.empty(context.queries.shape[0])
-        mean_unlikely = np.empty(context.queries.shape[0])
+        """Scores and less likely answers' probabilities of every candidate of ``context``.
+
+        The probabilities are computed in cache-sized chunks and collected into
+        blocks of about ``product_block_entries`` entries of ``x``, each multiplied
+        by ``F`` at once: few large matrix products, which BLAS threads share
+        far better than many small ones.
+        """
+        n_queries, n_samples = context.queries.shape[0], terms.weights.shape[0]
+        scores, mean_unlikely, crossed = np.empty(n_queries), np.empty(n_queries), np.empty(n_queries)
+        chunk_rows = self._chunk_rows(2, n_samples)
+        block_rows = chunk_rows * max(1, self.product_block_entries // (chunk_rows * n_samples))
+        x = np.empty((min(block_rows, n_queries), n_samples), terms.product.dtype)
+        block = slice(0, 0)
         for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
-            scores[rows], mean_unlikely[rows] = _pairwise_scores(margins, probabilities, terms)
+            if rows.stop - block.start > block_rows:
+                scores[block] = _block_scores(x[: block.stop - block.start], mean_unlikely[block], crossed[block], terms)
+                block = slice(rows.start, rows.start)
+            in_block = slice(rows.start - block.start, rows.stop - block.start)
+            mean_unlikely[rows], crossed[rows] = _unlikely_answers(margins, probabilities, terms, x[in_block])
+            block = slice(block.start, rows.stop)
+        scores[block] = _block_scores(x[: block.stop - block.start], mean_unlikely[block], crossed[block], terms)
         return scores, mean_unlikely
