@@ -103,6 +103,20 @@ def test_pairwise_mutual_information_and_volume_removal_equal_their_definitions(
         np.testing.assert_allclose(VolumeRemoval(variant)(context), reference, rtol=1e-12, atol=1e-15)
 
 
+def test_certain_answers_with_weights_summing_above_one_give_finite_scores(rng):
+    """SMC weights sum to 1 within a few ulps; with certain answers the mean answer can round above 1."""
+    items = rng.standard_normal((12, 3))
+    samples = np.tile([1.0, 0.0, 0.0], (40, 1))  # every sample certain of every answer at beta = 1e4
+    weights = np.full(40, 1 / 40)
+    weights[0] += 4e-16
+    assert np.ones(40) @ weights > 1.0
+    belief = Belief(samples, weights, np.zeros(40))
+    heavy = QueryContext(ap.all_queries(12), samples @ items.T, belief, 1e4, np.random.default_rng(0))
+    for acquisition in (MutualInformation(), VolumeRemoval(), ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))):
+        scores = acquisition(heavy)
+        assert np.isfinite(scores).all(), acquisition.name
+
+
 def _mixed_and_float64(context, metric):
     mixed, exact = ExpectedAlignment(metric), ExpectedAlignment(metric, precision="float64")
     mixed.mixed_min_samples = 1  # use the float32 product on this small problem

@@ -70,7 +70,7 @@ class VolumeRemoval(AcquisitionFunction):
         scores = np.empty(queries.shape[0])
         if queries.shape[1] == 2:
             for rows, (margins,) in self._pairwise_margin_chunks(context):
-                first = sigmoid(margins, out=margins) @ weights
+                first = np.clip(sigmoid(margins, out=margins) @ weights, 0.0, 1.0)  # rounding: a few ulps outside
                 scores[rows] = _volume_removal(np.stack([first, 1.0 - first], axis=1), self.variant)
             return scores
         for rows in self._chunks(*queries.shape, weights.shape[0]):

@@ -62,7 +62,8 @@ class MutualInformation(AcquisitionFunction):
         weights = context.belief.weights
         scores = np.empty(context.queries.shape[0])
         for rows, (margins, low, high) in self._pairwise_margin_chunks(context, n_scratch=2):
-            first = sigmoid(margins, out=low) @ weights
+            # Rounding can put the weighted mean a few ulps outside [0, 1] (weights summing to 1 + 1e-16).
+            first = np.clip(sigmoid(margins, out=low) @ weights, 0.0, 1.0)
             size = np.abs(margins, out=margins)
             np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
             np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
