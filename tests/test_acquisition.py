@@ -138,9 +138,13 @@ def test_mixed_precision_keeps_the_float64_best_candidates(rng, beta, metric_nam
     assert np.argmax(mixed) == np.argmax(exact)
     best = mixed >= np.sort(mixed)[-1]
     np.testing.assert_allclose(mixed[best], exact[best], rtol=1e-12)
-    # The others carry the float32 error, far inside the documented bound of about 4 M 2^-24 max|F - shift|.
+    # The others carry the float32 error, inside the documented bounds: about 4 M 2^-24 max|F - shift| for a
+    # dense F, 2 (2M + r) 2^-24 max|F| for f^LL's factored F (rank r = |Qset| k).
     F = ExpectedAlignment(metric).alignment_matrix(context)
-    bound = 4 * 300 * 2.0**-24 * (F.max() - F.min()) / 2
+    if metric_name == "rho":
+        bound = 4 * 300 * 2.0**-24 * (F.max() - F.min()) / 2
+    else:
+        bound = 2 * (2 * 300 + metric.queries.size + 5) * 2.0**-24 * np.abs(F).max()
     assert np.abs(mixed - exact).max() <= bound
     assert not np.array_equal(mixed, exact)  # the float32 product was used
 
@@ -153,6 +157,29 @@ def test_mixed_precision_rescores_every_candidate_that_might_be_best(rng):
     mixed, exact = _mixed_and_float64(doubled, RhoAlignment(ap.LinearReward(), items))
     best = np.flatnonzero(mixed == mixed.max())
     assert set(best) == set(np.flatnonzero(np.isclose(exact, exact.max(), rtol=1e-13, atol=0)))
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_the_factored_loglikelihood_path_equals_the_dense_formula(rng, weighted):
+    context, items = _context(rng, n_items=12, n_samples=60, weighted=weighted, beta=3.0)
+    metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(12)[::5], 3.0)  # rank 28 < 60 / 2
+    acquisition = ExpectedAlignment(metric, precision="float64")
+    assert acquisition.alignment_factors(context) is not None
+    P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    reference = expected_alignment(P, acquisition.alignment_matrix(context), context.belief.weights)
+    np.testing.assert_allclose(acquisition(context), reference, rtol=1e-10)
+
+
+def test_factors_with_the_wrong_signs_are_rejected(rng):
+    context, items = _context(rng)
+
+    class WrongSigns(RhoAlignment):
+        def factors(self, params):
+            return np.ones((params.shape[0], 2)), np.ones((params.shape[0], 2))
+
+    with pytest.raises(InvalidInputError) as error:
+        ExpectedAlignment(WrongSigns(ap.LinearReward(), items))(context)
+    assert error.value.argument == "metric"
 
 
 def test_expected_alignment_rejects_an_unknown_precision(rng):

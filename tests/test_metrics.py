@@ -56,6 +56,16 @@ def test_loglikelihood_matrix_is_symmetric_and_chunk_free(rng, monkeypatch):
     np.testing.assert_allclose(loglikelihood_matrix(a, a, queries, 1.0), full, rtol=1e-12)
 
 
+def test_loglikelihood_factors_reproduce_the_matrix(rng):
+    items = rng.standard_normal((15, 4))
+    params = rng.standard_normal((50, 4))
+    metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(15)[::9], 2.5)  # 12 queries, rank 24
+    A, B = metric.factors(params)
+    assert A.shape == B.shape == (50, 24) and (A <= 0).all() and (B >= 0).all()
+    np.testing.assert_allclose(A @ B.T + B @ A.T, metric.matrix(params, params), rtol=1e-12)
+    assert metric.factors(params[:40]) is None  # 2 r >= M: the dense matrix is as cheap
+
+
 def test_rho_matrix_matches_its_definition(rng):
     a, b = rng.standard_normal((5, 8)), rng.standard_normal((3, 8))
     expected = np.array(

@@ -10,8 +10,9 @@ depend on the query). ``score(Q)`` is the expected alignment of the posterior
 after the answer (the greedy objective, Eq. greedy_objective). For all
 candidates this is one matrix product ``(N k, M) @ (M, M)`` and a row-wise dot.
 
-Pairwise queries need only half of it: with ``x_1 = v - x_0``,
-``x_1^T F x_1 = v^T F v - x_0.(F v + F^T v) + x_0^T F x_0``. To keep that
+A metric with an exact low-rank form ``F = A B^T + B A^T`` (f^LL) needs only
+``(N k, M) @ (M, 2r)``. Pairwise queries need only half of the product: with
+``x_1 = v - x_0``, ``x_1^T F x_1 = v^T F v - x_0.(F v + F^T v) + x_0^T F x_0``. To keep that
 identity free of cancellation, the product is taken for the *less likely*
 answer of each query and the likely answer's term follows from the identity
 (its denominator is then at least 1/2).
@@ -68,24 +69,40 @@ class _PairwiseTerms:
     """The query-independent parts of the pairwise scores, and the product's matrix in its precision.
 
     Attributes:
-        product: ``F - shift`` in the dtype of the product (float32 or float64), so that
-            ``x^T F x = x^T product x + shift (sum x)^2``.
-        shift: the constant taken out of ``F`` before rounding it (0 in float64).
+        product: ``F - shift`` ``(M, M)``, or ``[A | B]`` ``(M, 2r)`` when ``F = A B^T + B A^T``,
+            in the dtype of the product (float32 or float64).
+        rank: ``r`` of the factored form; 0 for a dense ``F``.
+        shift: the constant taken out of a dense ``F`` before rounding it (0 otherwise).
         weights: ``v``, ``(M,)``.
         cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross`` for ``x = v * p``.
         total: ``v^T F v``.
     """
 
     product: NDArray[np.floating[Any]]
+    rank: int
     shift: float
     weights: FloatArray
     cross: FloatArray
     total: float
 
     @classmethod
-    def of(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
-        """The float64 terms."""
-        return cls(F, 0.0, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+    def dense(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
+        """The float64 terms of a dense ``F``."""
+        return cls(F, 0, 0.0, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+
+    @classmethod
+    def factored(cls, A: FloatArray, B: FloatArray, weights: FloatArray) -> _PairwiseTerms:
+        """The float64 terms of ``F = A B^T + B A^T`` (symmetric, so ``F v + F^T v = 2 F v``)."""
+        along_a, along_b = weights @ A, weights @ B
+        cross = 2.0 * weights * (A @ along_b + B @ along_a)
+        return cls(np.concatenate([A, B], axis=1), A.shape[1], 0.0, weights, cross, 2.0 * float(along_a @ along_b))
+
+    def quadratic(self, x: NDArray[np.floating[Any]]) -> FloatArray:
+        """``x^T (F - shift) x`` of every row of ``x``, with one matrix product."""
+        product = x @ self.product
+        if self.rank:
+            return 2.0 * np.einsum("ij,ij->i", product[:, : self.rank], product[:, self.rank :]).astype(np.float64)
+        return np.einsum("ij,ij->i", product, x).astype(np.float64)
 
 
 def _unlikely_answers(
@@ -113,16 +130,20 @@ def _unlikely_answers(
 
 def _block_scores(
     x: NDArray[np.floating[Any]], mean_unlikely: FloatArray, crossed: FloatArray, terms: _PairwiseTerms
-) -> FloatArray:
-    """Scores of a block of queries from their less likely answers' ``x``, with one ``(n, M) @ (M, M)`` product."""
-    numerator_unlikely = np.einsum("ij,ij->i", x @ terms.product, x).astype(np.float64)
+) -> tuple[FloatArray, FloatArray]:
+    """Scores and ``x^T F x`` of a block of queries from their less likely answers' ``x`` (one matrix product).
+
+    ``x`` is the block buffer; its first ``len(crossed)`` rows are the block's.
+    """
+    numerator_unlikely = terms.quadratic(x[: crossed.shape[0]])
     numerator_unlikely += terms.shift * mean_unlikely**2
     numerator_likely = terms.total - crossed + numerator_unlikely
-    return _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
+    scores = _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
+    return scores, numerator_unlikely
 
 
 def _float32_error_bound(mean_unlikely: FloatArray, spread: float, shift: float, n_samples: int) -> FloatArray:
-    """Bound on ``|score_float32 - score|`` of each query (see :class:`ExpectedAlignment`).
+    """Bound on ``|score_float32 - score|`` of each query for a dense ``F`` (see :class:`ExpectedAlignment`).
 
     Rounding ``x = v * p`` and ``F - shift`` to float32 and the two sums of ``M``
     terms of ``x^T (F - shift) x`` give at most ``gamma = (2M + 3) u / (1 - (2M + 3) u)``
@@ -131,11 +152,33 @@ def _float32_error_bound(mean_unlikely: FloatArray, spread: float, shift: float,
     and by ``1 - sum x``. The bound is doubled, and covers the float64 rounding
     of the reference and float32 underflow with an absolute term.
     """
-    terms = (2 * n_samples + 3) * 2.0**-24
-    gamma = terms / (1.0 - terms)
+    gamma = _gamma(2 * n_samples + 3)
     likely = 1.0 - mean_unlikely
     relative = np.divide(mean_unlikely, likely, out=np.zeros_like(mean_unlikely), where=likely > 0)
     return 2.0 * gamma * spread * relative + 8.0 * n_samples * np.finfo(np.float64).eps * (spread + abs(shift)) + 1e-30
+
+
+def _factored_float32_error_bound(
+    numerator: FloatArray, mean_unlikely: FloatArray, n_samples: int, rank: int
+) -> FloatArray:
+    """The same bound for ``F = A B^T + B A^T`` with ``A <= 0 <= B``.
+
+    Every sum in ``2 (x A) . (x B)`` adds terms of one sign, so rounding ``x``,
+    ``A``, ``B`` and the sums of ``M`` and of ``r`` terms give at most
+    ``gamma = (2M + r + 5) u / (1 - (2M + r + 5) u)`` relative error on
+    ``x^T F x`` itself; the score divides it by ``sum x`` and by ``1 - sum x``.
+    Doubled, with an absolute term for the float64 reference and underflow.
+    """
+    gamma = _gamma(2 * n_samples + rank + 5)
+    error = (2.0 * gamma / (1.0 - gamma) + 8.0 * n_samples * np.finfo(np.float64).eps) * np.abs(numerator)
+    likely = 1.0 - mean_unlikely
+    return _ratio(error, mean_unlikely) + np.divide(error, likely, out=np.zeros_like(error), where=likely > 0) + 1e-30
+
+
+def _gamma(n_roundings: int) -> float:
+    """Higham's ``gamma_n = n u / (1 - n u)`` for float32, ``u = 2^-24``."""
+    terms = n_roundings * 2.0**-24
+    return terms / (1.0 - terms)
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -154,6 +197,12 @@ class ExpectedAlignment(AcquisitionFunction):
     and its ties, are the float64 ones; the others are within their bound (at
     most about ``4 M 2^-24 max|F - shift|``). Below ``mixed_min_samples`` the
     product is small and is taken in float64.
+
+    When the metric has an exact low-rank form ``F = A B^T + B A^T`` with
+    ``A <= 0 <= B`` (:meth:`~alignpref.metrics.base.AlignmentMetric.factors`;
+    f^LL has rank ``|Qset| k``), ``F`` is never built: the product is
+    ``(N, M) @ (M, 2r)``, and in float32 its error is bounded relative to each
+    score's own ``x^T F x`` (every sum has terms of one sign).
 
     Args:
         metric: the alignment metric ``f``, usually measured on the target domain.
@@ -180,33 +229,58 @@ class ExpectedAlignment(AcquisitionFunction):
             raise InvalidInputError("metric", f"{self.metric.name} returned a non-finite or mis-shaped matrix {matrix.shape}")
         return matrix
 
+    def alignment_factors(self, context: QueryContext) -> tuple[FloatArray, FloatArray] | None:
+        """``(A, B)`` with ``F = A B^T + B A^T`` and ``A <= 0 <= B`` when the metric has that form, else ``None``."""
+        factors = self.metric.factors(context.belief.samples)
+        if factors is None:
+            return None
+        A, B = (np.asarray(factor, dtype=np.float64) for factor in factors)
+        n_samples = context.belief.n_samples
+        finite = np.isfinite(A).all() and np.isfinite(B).all()
+        if A.ndim != 2 or A.shape != B.shape or A.shape[0] != n_samples or not finite:
+            raise InvalidInputError("metric", f"{self.metric.name} returned bad factors of shapes {A.shape}, {B.shape}")
+        if (A > 0).any() or (B < 0).any():
+            raise InvalidInputError("metric", f"{self.metric.name} returned factors without the signs A <= 0 <= B")
+        return A, B
+
     def __call__(self, context: QueryContext) -> FloatArray:
-        F = self.alignment_matrix(context)
-        weights = context.belief.weights
         queries = context.queries
         if queries.shape[1] == 2:
-            return self._pairwise(context, F)
+            return self._pairwise(context)
+        F = self.alignment_matrix(context)
+        weights = context.belief.weights
         scores = np.empty(queries.shape[0])
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
             scores[rows] = _general_scores(P, F, weights)
         return scores
 
-    def _pairwise(self, context: QueryContext, F: FloatArray) -> FloatArray:
-        exact = _PairwiseTerms.of(F, context.belief.weights)
-        if self.precision == "float64" or F.shape[0] < self.mixed_min_samples:
+    def _pairwise(self, context: QueryContext) -> FloatArray:
+        weights = context.belief.weights
+        n_samples = weights.shape[0]
+        factors = self.alignment_factors(context)
+        F = self.alignment_matrix(context) if factors is None else None
+        exact = _PairwiseTerms.dense(F, weights) if F is not None else _PairwiseTerms.factored(*factors, weights)
+        if self.precision == "float64" or n_samples < self.mixed_min_samples:
             return self._pairwise_pass(context, exact)[0]
-        high, low = float(F.max()), float(F.min())
-        shift, spread = 0.5 * (high + low), 0.5 * (high - low)
-        rounded = replace(exact, product=(F - shift).astype(np.float32), shift=shift)
-        scores, mean_unlikely = self._pairwise_pass(context, rounded)
-        bound = _float32_error_bound(mean_unlikely, spread, shift, F.shape[0])
+        if F is None:
+            rounded = replace(exact, product=exact.product.astype(np.float32))
+            scores, mean_unlikely, numerator = self._pairwise_pass(context, rounded)
+            bound = _factored_float32_error_bound(numerator, mean_unlikely, n_samples, exact.rank)
+        else:
+            high, low = float(F.max()), float(F.min())
+            shift, spread = 0.5 * (high + low), 0.5 * (high - low)
+            rounded = replace(exact, product=(F - shift).astype(np.float32), shift=shift)
+            scores, mean_unlikely, _ = self._pairwise_pass(context, rounded)
+            bound = _float32_error_bound(mean_unlikely, spread, shift, n_samples)
         contenders = np.flatnonzero(scores + bound >= np.max(scores - bound))
         scores[contenders] = self._pairwise_pass(replace(context, queries=context.queries[contenders]), exact)[0]
         return scores
 
-    def _pairwise_pass(self, context: QueryContext, terms: _PairwiseTerms) -> tuple[FloatArray, FloatArray]:
-        """Scores and less likely answers' probabilities of every candidate of ``context``.
+    def _pairwise_pass(
+        self, context: QueryContext, terms: _PairwiseTerms
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Scores, less likely answers' probabilities and their ``x^T F x`` for every candidate of ``context``.
 
         The probabilities are computed in cache-sized chunks and collected into
         blocks of about ``product_block_entries`` entries of ``x``, each multiplied
@@ -214,17 +288,17 @@ class ExpectedAlignment(AcquisitionFunction):
         far better than many small ones.
         """
         n_queries, n_samples = context.queries.shape[0], terms.weights.shape[0]
-        scores, mean_unlikely, crossed = np.empty(n_queries), np.empty(n_queries), np.empty(n_queries)
+        scores, mean_unlikely, crossed, numerator = (np.empty(n_queries) for _ in range(4))
         chunk_rows = self._chunk_rows(2, n_samples)
         block_rows = chunk_rows * max(1, self.product_block_entries // (chunk_rows * n_samples))
         x = np.empty((min(block_rows, n_queries), n_samples), terms.product.dtype)
         block = slice(0, 0)
         for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
             if rows.stop - block.start > block_rows:
-                scores[block] = _block_scores(x[: block.stop - block.start], mean_unlikely[block], crossed[block], terms)
+                scores[block], numerator[block] = _block_scores(x, mean_unlikely[block], crossed[block], terms)
                 block = slice(rows.start, rows.start)
             in_block = slice(rows.start - block.start, rows.stop - block.start)
             mean_unlikely[rows], crossed[rows] = _unlikely_answers(margins, probabilities, terms, x[in_block])
             block = slice(block.start, rows.stop)
-        scores[block] = _block_scores(x[: block.stop - block.start], mean_unlikely[block], crossed[block], terms)
-        return scores, mean_unlikely
+        scores[block], numerator[block] = _block_scores(x, mean_unlikely[block], crossed[block], terms)
+        return scores, mean_unlikely, numerator

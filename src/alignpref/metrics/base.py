@@ -28,6 +28,16 @@ class AlignmentMetric(ABC):
     def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
         """``F[i, j] = f(R_{a_i}, R_{b_j})`` of shape ``(Ma, Mb)`` for ``params_a (Ma, p)``, ``params_b (Mb, p)``."""
 
+    def factors(self, params: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """An exact low-rank form of ``matrix(params, params)``, or ``None``.
+
+        ``(A, B)``, each ``(M, r)`` with ``A <= 0 <= B`` elementwise, such that
+        ``matrix(params, params) = A B^T + B A^T``. The generalized acquisition
+        then multiplies by ``(M, 2r)`` instead of ``(M, M)``. Metrics return
+        ``None`` when they have no such form or when ``2r >= M`` (no saving).
+        """
+        return None
+
     def evaluate(self, params: Any, true_params: Any) -> FloatArray:
         """``f(R_{w_i}, R_true)`` for each sample: ``(M,)``, ``params (M, p)``, ``true_params (p,)``."""
         samples = self._params(params, "params")

@@ -61,12 +61,20 @@ def _loglikelihood_matrix(a: FloatArray, b: FloatArray, queries: NDArray[np.intp
 
 def _g(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
     """``g[i, j] = sum_Q log P(argmax_Q R_chooser_j | Q, R_scorer_i)``, shape ``(M_scorer, M_chooser)``."""
-    log_p = log_softmax(beta * scorer[:, queries], axis=2).reshape(scorer.shape[0], -1)
-    preferred = np.argmax(chooser[:, queries], axis=2)  # (M_chooser, n_queries)
-    one_hot = np.zeros((chooser.shape[0], *queries.shape))
+    return _answer_log_probabilities(scorer, queries, beta) @ _preferred_answers(chooser, queries).T
+
+
+def _answer_log_probabilities(rewards: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
+    """``(M, n_queries k)`` log-probability of every answer of every query (all <= 0)."""
+    return log_softmax(beta * rewards[:, queries], axis=2).reshape(rewards.shape[0], -1)
+
+
+def _preferred_answers(rewards: FloatArray, queries: NDArray[np.intp]) -> FloatArray:
+    """``(M, n_queries k)`` one-hot of the answer each reward ranks first in each query (ties: the first item)."""
+    preferred = np.argmax(rewards[:, queries], axis=2)  # (M, n_queries)
+    one_hot = np.zeros((rewards.shape[0], *queries.shape))
     np.put_along_axis(one_hot, preferred[:, :, None], 1.0, axis=2)
-    one_hot = one_hot.reshape(chooser.shape[0], -1)
-    return log_p @ one_hot.T
+    return one_hot.reshape(rewards.shape[0], -1)
 
 
 class LogLikelihoodAlignment(AlignmentMetric):
@@ -86,6 +94,13 @@ class LogLikelihoodAlignment(AlignmentMetric):
         self.items = reward.check_items(items, "items")
         self.queries = as_queries(queries, "queries", n_items=len(self.items))
         self.beta = positive_scalar(beta, "beta")
+
+    def factors(self, params: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """``F = L O^T + O L^T``: ``L`` the answers' log-probabilities, ``O`` the preferred ones; rank ``|Qset| k``."""
+        if 2 * self.queries.size >= params.shape[0]:
+            return None
+        rewards = self.reward(params, self.items)
+        return _answer_log_probabilities(rewards, self.queries, self.beta), _preferred_answers(rewards, self.queries)
 
     def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
         rewards_a = self.reward(params_a, self.items)
