@@ -1,0 +1,774 @@
+"""How close query selection and posterior updates come to the machine's limit (issue 7).
+
+Prints Markdown tables: the machine, (1) scoring all candidates per
+acquisition and the generalized acquisition's throughput against the bare
+matrix product of the same shapes, (2) the same selections by a naive
+per-query reference, (3) building F per metric, (4) the posterior update
+against an APReL-style Metropolis-Hastings chain, (5) end-to-end synthetic
+runs and the paper-scale estimate, (6) peak memory of the largest setting.
+
+    python benchmarks/run.py --quick          # seconds: small sizes, few repeats
+    python benchmarks/run.py                  # the full tables (about 15 minutes)
+    python benchmarks/run.py --paper-scale    # also run 50 seeds x 3 policies x 50 queries on 2 processes
+
+Timings are wall-clock medians (and minimums) over repeats with the BLAS
+thread count stated in each row (threadpoolctl); with one BLAS thread the
+process CPU time is also given, which other jobs on the machine disturb less.
+Nothing here is a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import importlib.util
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy
+import threadpoolctl
+from numpy.typing import NDArray
+from references import (
+    MetropolisReference,
+    QueryScore,
+    answer_probabilities,
+    answer_probabilities_per_sample,
+    expected_alignment_score,
+    max_regret_scores,
+    mutual_information_score,
+    per_query_scores,
+    reference_posterior_samples,
+    volume_removal_score,
+)
+
+import alignpref
+from alignpref.acquisition import (
+    AcquisitionFunction,
+    ExpectedAlignment,
+    MaxRegret,
+    MutualInformation,
+    QueryContext,
+    VolumeRemoval,
+)
+from alignpref.domains.synthetic import SyntheticSettings, synthetic_problem
+from alignpref.metrics import EPICAlignment, NextStateReward, Transitions
+from alignpref.metrics.base import AlignmentMetric
+from alignpref.metrics.target import build_metric
+from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
+from alignpref.priors import BoxPrior
+from alignpref.response import SimulatedHuman
+
+FloatArray = NDArray[np.float64]
+PAPER_POLICIES = ("mutual_information", "loglikelihood", "rho")
+ALL_POLICIES = ("mutual_information", "loglikelihood", "rho", "volume_removal", "max_regret", "random")
+
+
+# ----------------------------------------------------------------------------- measurement
+@dataclass
+class Timing:
+    """Wall and process-CPU seconds of repeated calls."""
+
+    wall: list[float] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
+
+    @property
+    def median(self) -> float:
+        return float(np.median(self.wall))
+
+    @property
+    def best(self) -> float:
+        return float(np.min(self.wall))
+
+    @property
+    def cpu_median(self) -> float:
+        return float(np.median(self.cpu))
+
+    @property
+    def spread(self) -> float:
+        """Largest over smallest wall time: how noisy this measurement was."""
+        return max(self.wall) / min(self.wall)
+
+
+SPREADS: list[float] = []
+
+
+def timed(function: Callable[[], Any], repeats: int, warmup: int = 1) -> Timing:
+    """Time ``function`` ``repeats`` times after ``warmup`` untimed calls; record the spread."""
+    for _ in range(warmup):
+        function()
+    timing = Timing()
+    for _ in range(repeats):
+        cpu, wall = time.process_time(), time.perf_counter()
+        function()
+        timing.wall.append(time.perf_counter() - wall)
+        timing.cpu.append(time.process_time() - cpu)
+    if repeats > 1:
+        SPREADS.append(timing.spread)
+    return timing
+
+
+def timed_interleaved(functions: dict[str, Callable[[], Any]], repeats: int) -> dict[str, Timing]:
+    """Time several functions in turns (a, b, a, b, ...) so that they meet the same machine load."""
+    for function in functions.values():
+        function()
+    timings = {name: Timing() for name in functions}
+    for _ in range(repeats):
+        for name, function in functions.items():
+            cpu, wall = time.process_time(), time.perf_counter()
+            function()
+            timings[name].wall.append(time.perf_counter() - wall)
+            timings[name].cpu.append(time.process_time() - cpu)
+    SPREADS.extend(timing.spread for timing in timings.values())
+    return timings
+
+
+def median_ratio(numerator: Timing, denominator: Timing) -> float:
+    """Median over repeats of the ratio of two interleaved measurements."""
+    return float(np.median(np.array(numerator.wall) / np.array(denominator.wall)))
+
+
+@contextmanager
+def blas_threads(n: int) -> Iterator[None]:
+    with threadpoolctl.threadpool_limits(n, user_api="blas"):
+        yield
+
+
+def ms(seconds: float) -> str:
+    return f"{1e3 * seconds:.1f}" if seconds < 10 else f"{1e3 * seconds:.0f}"
+
+
+def table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def emit(text: str = "") -> None:
+    print(text, flush=True)
+
+
+# ----------------------------------------------------------------------------- the machine
+def machine_info() -> str:
+    cpu = next(
+        (
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if "model name" in line
+        ),
+        platform.processor(),
+    )
+    memory = next(
+        (line.split()[1] for line in Path("/proc/meminfo").read_text().splitlines() if line.startswith("MemTotal")), "?"
+    )
+    blas = [
+        f"{pool['internal_api']} {pool['version']} ({pool.get('architecture', '?')}, {pool['num_threads']} threads, "
+        f"{pool.get('threading_layer', '?')})"
+        for pool in threadpoolctl.threadpool_info()
+    ]
+    env = {
+        name: os.environ[name]
+        for name in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OMP_NUM_THREADS")
+        if name in os.environ
+    }
+    rows = [
+        ("CPU", cpu),
+        ("cores (os.cpu_count)", os.cpu_count()),
+        ("memory", f"{int(memory) / 2**20:.1f} GiB" if memory.isdigit() else memory),
+        ("Python", platform.python_version()),
+        ("numpy / scipy / alignpref", f"{np.__version__} / {scipy.__version__} / {alignpref.__version__}"),
+        ("BLAS (threadpoolctl)", "; ".join(blas)),
+        ("BLAS environment", env or "none set"),
+        ("load average at start (1, 5, 15 min)", " ".join(f"{x:.2f}" for x in os.getloadavg())),
+    ]
+    return table(("", ""), rows)
+
+
+# ----------------------------------------------------------------------------- shared setup
+@dataclass
+class Setting:
+    """A synthetic pool of ``pool`` trajectories and a posterior of ``M`` weighted samples after ``answers`` answers."""
+
+    pool: int
+    n_samples: int
+    context: QueryContext
+    problem: Any
+
+
+def posterior_setting(pool: int, n_samples: int, answers: int = 10, seed: int = 0) -> Setting:
+    """A posterior after ``answers`` random answers on the synthetic problem with a pool of ``pool``."""
+    problem = synthetic_problem(seed, SyntheticSettings(n_source=pool))
+    learner = problem.learner("random", n_samples=n_samples, random_state=seed)
+    human = SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=seed + 1)
+    for _ in range(answers):
+        query = learner.ask()
+        learner.tell(query, human.answer(query))
+    belief = learner.belief()
+    context = QueryContext(
+        problem.candidates, problem.reward(belief.samples, problem.source_items), belief, problem.beta, learner.rng_
+    )
+    return Setting(pool, n_samples, context, problem)
+
+
+class FixedAlignment(ExpectedAlignment):
+    """The generalized acquisition with a precomputed dense ``F`` (to time the scoring alone)."""
+
+    def __init__(self, metric: AlignmentMetric, F: FloatArray, precision: str = "mixed") -> None:
+        super().__init__(metric, precision=precision)  # type: ignore[arg-type]
+        self.F = F
+
+    def alignment_matrix(self, context: QueryContext) -> FloatArray:
+        return self.F
+
+    def alignment_factors(self, context: QueryContext) -> None:
+        return None
+
+
+def acquisitions(problem: Any) -> dict[str, AcquisitionFunction]:
+    metric = {
+        name: build_metric(name, problem.reward, problem.target, problem.beta) for name in ("loglikelihood", "rho")
+    }
+    return {
+        "mutual information": MutualInformation(),
+        "expected alignment (LL)": ExpectedAlignment(metric["loglikelihood"]),
+        "expected alignment (rho)": ExpectedAlignment(metric["rho"]),
+        "volume removal": VolumeRemoval(),
+        "max regret": MaxRegret(),
+    }
+
+
+# ----------------------------------------------------------------------------- 1. scoring
+def section_scoring(pools: Sequence[int], sample_counts: Sequence[int], threads: Sequence[int], repeats: int) -> None:
+    emit("## 1. Scoring all candidates (one selection)\n")
+    emit(
+        "Time per selection in ms (median of repeats; expected alignment includes building F, or for "
+        "f^LL its rank-200 factors). Posterior: M weighted SMC particles after 10 answers on the "
+        "synthetic problem.\n"
+    )
+    selection_rows, throughput_rows = [], []
+    for pool in pools:
+        for n_samples in sample_counts:
+            setting = posterior_setting(pool, n_samples)
+            context = setting.context
+            n_queries = context.queries.shape[0]
+            policies = acquisitions(setting.problem)
+            rho_metric = policies["expected alignment (rho)"].metric  # type: ignore[attr-defined]
+            F = ExpectedAlignment(rho_metric).alignment_matrix(context)
+            rng = np.random.default_rng(0)
+            bare = rng.random((2 * n_queries, n_samples)), rng.random((n_samples, n_samples))
+            bare32 = bare[0][:n_queries].astype(np.float32), bare[1].astype(np.float32)
+            contestants = {
+                "mixed": partial(FixedAlignment(rho_metric, F), context),
+                "float64": partial(FixedAlignment(rho_metric, F, "float64"), context),
+                "bare": partial(np.matmul, *bare),
+                "bare32": partial(np.matmul, *bare32),
+            }
+            for n_threads in threads:
+                with blas_threads(n_threads):
+                    times = {name: timed(partial(a, context), repeats) for name, a in policies.items()}
+                    turns = timed_interleaved(contestants, repeats)
+                selection_rows.append([pool, n_queries, n_samples, n_threads] + [ms(t.median) for t in times.values()])
+                nominal = 2.0 * n_queries * 2 * n_samples**2
+                mixed, product = turns["mixed"], turns["bare"]
+                throughput_rows.append(
+                    [
+                        pool,
+                        n_queries,
+                        n_samples,
+                        n_threads,
+                        ms(mixed.median),
+                        ms(turns["float64"].median),
+                        ms(product.median),
+                        f"{nominal / product.median / 1e9:.1f}",
+                        f"{nominal / mixed.median / 1e9:.1f}",
+                        f"**{median_ratio(product, mixed):.0%}**",
+                        f"{product.best / mixed.best:.0%}",
+                        f"{nominal / 2 / mixed.median / 1e9:.1f}",
+                        f"{nominal / 2 / turns['bare32'].median / 1e9:.1f}",
+                        f"{median_ratio(product, turns['float64']):.0%}",
+                    ]
+                )
+    emit(table(["pool", "N pairs", "M", "BLAS threads", *acquisitions(setting.problem)], selection_rows))
+    emit(
+        "\nGeneralized acquisition with a dense F given (f^rho's) against the bare product of the same shapes, "
+        "numpy float64 `(N k, M) @ (M, M)`, nominal 2 N k M^2 flops, measured in the same run. "
+        "The pairwise trick multiplies only the less likely answer, `(N, M) @ (M, M)` (the work "
+        "actually done, 2 N M^2 flops), in float32 with float64 rescoring of the contenders "
+        "(`precision='mixed'`, the default); `float64` is every score in float64. EA and the bare "
+        "products run in turns; 'EA / bare' is the median over the turns of bare time / EA time (the "
+        "fraction of the bare product's throughput, nominal flops), and the ratio of the best times.\n"
+    )
+    emit(
+        table(
+            [
+                "pool",
+                "N",
+                "M",
+                "threads",
+                "EA mixed ms",
+                "EA float64 ms",
+                "bare f64 (Nk,M)@(M,M) ms",
+                "bare GFLOP/s",
+                "EA nominal GFLOP/s",
+                "EA / bare, median of turns (goal >= 60%)",
+                "EA / bare, best of each",
+                "EA work done GFLOP/s",
+                "f32 (N,M)@(M,M) GFLOP/s",
+                "EA float64 / bare",
+            ],
+            throughput_rows,
+        )
+    )
+    emit()
+
+
+# ----------------------------------------------------------------------------- 2. naive reference
+def naive_references(setting: Setting, policies: dict[str, AcquisitionFunction]) -> dict[str, QueryScore]:
+    """The per-query objective of each acquisition that has one (max regret's reference is over sample pairs)."""
+    context = setting.context
+    weights = context.belief.weights
+    scores: dict[str, QueryScore] = {
+        "mutual information": mutual_information_score(weights),
+        "volume removal": volume_removal_score(weights),
+    }
+    for name in ("expected alignment (LL)", "expected alignment (rho)"):
+        F = policies[name].alignment_matrix(context)  # type: ignore[attr-defined]
+        scores[name] = expected_alignment_score(F, weights)
+    return scores
+
+
+def section_naive(cases: Sequence[tuple[int, int]], per_sample_cases: Sequence[tuple[int, int]], threads: int) -> None:
+    emit("## 2. The same selections by naive per-query references\n")
+    emit(
+        "A Python loop over the candidates with one call per pair (the paper's original code): the "
+        "answer probabilities of that query over the M samples, then its objective. 'per sample' computes "
+        "the probabilities with one response-model call per posterior sample, as APReL's acquisition "
+        "functions do; 'numpy' vectorizes them over the samples of the query (a stronger reference). Max "
+        "regret's reference loops over sample pairs. Each reference must choose the library's query "
+        f"(asserted). BLAS threads: {threads}; library: median of 3 whole selections (F or its factors "
+        "included); references: one run with F precomputed (not timed).\n"
+    )
+    rows = []
+    with blas_threads(threads):
+        for pool, n_samples in cases:
+            setting = posterior_setting(pool, n_samples)
+            context = setting.context
+            rewards, belief = context.item_rewards, context.belief
+            policies = acquisitions(setting.problem)
+            objectives = naive_references(setting, policies)
+            for name, policy in policies.items():
+                if name == "max regret" and n_samples > 100:
+                    continue
+                library = timed(partial(policy, context), 3)
+                choice = int(np.argmax(policy(context)))
+                cells = []
+                for per_sample in (True, False):
+                    if name == "max regret" and per_sample:
+                        cells.append(("(pairs)", ""))  # one reference, a loop over sample pairs
+                        continue
+                    if per_sample and (pool, n_samples) not in per_sample_cases:
+                        cells.append(("-", "-"))
+                        continue
+                    began = time.perf_counter()
+                    if name == "max regret":
+                        reference = max_regret_scores(rewards, context.queries, belief.log_density)
+                    else:
+                        probabilities = answer_probabilities_per_sample if per_sample else answer_probabilities
+                        reference = per_query_scores(
+                            rewards, context.queries, context.beta, objectives[name], probabilities
+                        )
+                    seconds = time.perf_counter() - began
+                    best = int(np.argmax(reference))
+                    assert choice == best or np.isclose(reference[choice], reference[best], rtol=1e-12), (
+                        f"{name}: the library chose {choice}, the reference {best}"
+                    )
+                    cells.append((ms(seconds), f"**{seconds / library.median:.0f}x**"))
+                rows.append(
+                    [pool, context.queries.shape[0], n_samples, name, ms(library.median)]
+                    + [cell for pair in cells for cell in pair]
+                    + [choice]
+                )
+    emit(
+        table(
+            [
+                "pool", "N", "M", "acquisition", "library ms", "per-sample ms", "speed-up", "numpy ms", "speed-up",
+                "chosen query (same in all)",
+            ],
+            rows,
+        )
+    )  # fmt: skip
+    emit()
+
+
+# ----------------------------------------------------------------------------- 3. building F
+def epic_metric(n_transitions: int, rng: np.random.Generator) -> EPICAlignment:
+    """f^EPIC for a goal-distance reward on 3-D next states, ``n_transitions`` coverage transitions."""
+
+    def negative_distance(goals: FloatArray, states: FloatArray) -> FloatArray:
+        squared = (states * states).sum(axis=1)[None, :] - 2.0 * goals @ states.T + (goals * goals).sum(axis=1)[:, None]
+        return -np.sqrt(np.maximum(squared, 0.0))
+
+    states = rng.uniform(-1, 1, (n_transitions, 3))
+    coverage = Transitions(
+        states, rng.uniform(-1, 1, (n_transitions, 2)), states + 0.05 * rng.standard_normal((n_transitions, 3))
+    )
+    return EPICAlignment(
+        NextStateReward(negative_distance), coverage, rng.uniform(-1, 1, (100, 3)), rng.uniform(-1, 1, (100, 2))
+    )
+
+
+def section_metrics(sample_counts: Sequence[int], threads: Sequence[int], repeats: int) -> None:
+    emit("## 3. Building F (M x M) per metric\n")
+    emit(
+        "f^LL with |Qset| = 100 target pairs and f^rho with 100 target trajectories (synthetic, 15-D "
+        "unit-sphere samples); f^EPIC with 1,000 coverage transitions of a goal-distance next-state "
+        "reward (3-D goals, the NextStateReward fast path). Median ms.\n"
+    )
+    problem = synthetic_problem(0)
+    rng = np.random.default_rng(0)
+    metrics = {
+        "LL (|Qset| = 100)": build_metric("loglikelihood", problem.reward, problem.target, problem.beta),
+        "rho (100 trajectories)": build_metric("rho", problem.reward, problem.target, problem.beta),
+        "EPIC (1,000 transitions)": epic_metric(1000, rng),
+    }
+    rows = []
+    for n_samples in sample_counts:
+        sphere = problem.prior.sample(n_samples, rng)
+        goals = BoxPrior.around([0.0, 0.0, 0.0], 1.0).sample(n_samples, rng)
+        for n_threads in threads:
+            with blas_threads(n_threads):
+                row: list[Any] = [n_samples, n_threads]
+                for name, metric in metrics.items():
+                    params = goals if name.startswith("EPIC") else sphere
+                    row.append(ms(timed(lambda m=metric, p=params: m.matrix(p, p), repeats).median))
+            rows.append(row)
+    emit(table(["M", "BLAS threads", *metrics], rows))
+    emit()
+
+
+# ----------------------------------------------------------------------------- 4. posterior update
+@dataclass
+class SamplerRuns:
+    """Estimates of the functionals at each K over independent runs, and the update times."""
+
+    estimates: dict[int, list[FloatArray]] = field(default_factory=dict)
+    update_seconds: dict[int, list[float]] = field(default_factory=dict)
+    extra: dict[int, list[float]] = field(default_factory=dict)
+
+
+def answered_queries(problem: Any, count: int, active: bool) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """``count`` queries (chosen by a mutual-information learner, or at random) and the simulated answers' positions."""
+    human = SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=1)
+    learner = problem.learner("mutual_information" if active else "random", n_samples=1000, random_state=0)
+    queries, answers = [], []
+    for _ in range(count):
+        query = learner.ask()
+        answer = human.answer(query)
+        learner.tell(query, answer)
+        queries.append(query)
+        answers.append(int(np.flatnonzero(query == answer)[0]))
+    return np.array(queries), np.array(answers)
+
+
+REFERENCE_CHAINS = 2000
+
+
+def section_posterior(checkpoints: Sequence[int], runs: int, active: bool, reference_steps: int) -> None:
+    emit("## 4. Posterior update after one answer: SMC against APReL-style Metropolis-Hastings\n")
+    problem = synthetic_problem(0)
+    last = max(checkpoints)
+    queries, positions = answered_queries(problem, last, active)
+    features = problem.source_items
+    chosen = queries[np.arange(last), positions]
+    other = queries[np.arange(last), 1 - positions]
+    differences = features[chosen] - features[other]
+    rng = np.random.default_rng(2024)
+    directions = rng.standard_normal((5, features.shape[1]))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    projections = np.concatenate([np.eye(features.shape[1]), directions])  # 15 coordinates + 5 directions
+
+    window = 5  # update times are averaged over the answers K-4..K
+    smc_moves = {"SMC (M = 1000, 10 moves, default)": 10, "SMC (M = 1000, 30 moves)": 30}
+    mh_name = "MH (APReL settings)"
+    samplers = {name: SamplerRuns() for name in [*smc_moves, mh_name]}
+    with blas_threads(1):
+        for run in range(runs):
+            posteriors = {
+                name: SMCPosterior(problem.prior, 1000, n_moves=moves, random_state=100 + run).initialize()
+                for name, moves in smc_moves.items()
+            }
+            chain_rng = np.random.default_rng(500 + run)
+            start = problem.prior.sample(1, chain_rng)[0]
+            for k in range(1, last + 1):
+                likelihood = PreferenceLikelihood(problem.reward, features, queries[:k], positions[:k], problem.beta)
+                seconds = {}
+                for name, posterior in posteriors.items():
+                    began = time.perf_counter()
+                    posterior.update(likelihood)
+                    seconds[name] = time.perf_counter() - began
+                began = time.perf_counter()
+                samples, acceptance = MetropolisReference(differences[:k], problem.beta).sample(start, chain_rng)
+                seconds[mh_name] = time.perf_counter() - began
+                start = samples.mean(axis=0)  # APReL starts the next chain at the normalized mean
+                for checkpoint in checkpoints:
+                    if checkpoint - window < k <= checkpoint:
+                        for name, value in seconds.items():
+                            samplers[name].update_seconds.setdefault(checkpoint, []).append(value)
+                if k in checkpoints:
+                    for name, posterior in posteriors.items():
+                        belief = posterior.belief()
+                        samplers[name].estimates.setdefault(k, []).append(
+                            belief.weights @ (belief.samples @ projections.T)
+                        )
+                        samplers[name].extra.setdefault(k, []).append(posterior.effective_sample_size_)
+                    samplers[mh_name].estimates.setdefault(k, []).append((samples @ projections.T).mean(axis=0))
+                    samplers[mh_name].extra.setdefault(k, []).append(acceptance)
+        rows = []
+        for k in checkpoints:
+            smc_reference = SMCPosterior(problem.prior, REFERENCE_CHAINS, random_state=7).initialize()
+            for j in range(1, k + 1):
+                smc_reference.update(
+                    PreferenceLikelihood(problem.reward, features, queries[:j], positions[:j], problem.beta)
+                )
+            reference = (
+                reference_posterior_samples(
+                    differences[:k], problem.beta, smc_reference.samples_, rng, n_steps=reference_steps, burn_in=500
+                )
+                @ projections.T
+            )
+            exact_mean, exact_variance = reference.mean(axis=0), reference.var(axis=0)
+            rates, checkpoint_rows = {}, []
+            for name, runs_of in samplers.items():
+                estimates = np.array(runs_of.estimates[k])
+                ess = float(np.median(exact_variance / ((estimates - exact_mean) ** 2).mean(axis=0)))
+                seconds = float(np.mean(runs_of.update_seconds[k]))
+                rates[name] = ess / seconds
+                note = (
+                    f"acceptance {np.mean(runs_of.extra[k]):.2f}"
+                    if name == mh_name
+                    else f"importance ESS {np.mean(runs_of.extra[k]):.0f}"
+                )
+                kept = 100 if name == mh_name else 1000
+                checkpoint_rows.append([k, name, kept, ms(seconds), f"{ess:.0f}", f"{ess / seconds:.0f}", note])
+            for row in checkpoint_rows[:-1]:
+                row[5] += f" (**{rates[row[1]] / rates[mh_name]:.0f}x** MH)"
+            rows += checkpoint_rows
+    emit(
+        f"Data: synthetic seed 0 (15-D), the first {last} queries of a "
+        f"{'mutual-information learner' if active else 'random policy'} and simulated answers. "
+        f"Each sampler runs {runs} times independently on the same answers, one answer at a time; the MH "
+        "chain restarts after every answer from the normalized mean of its previous samples (APReL: 100 "
+        "samples kept, 200 burn-in, thinning 20, Gaussian step 0.05 projected to the sphere). ESS of a "
+        "posterior mean = exact posterior variance / mean squared error of the estimate over the runs (bias "
+        "counts), median over 20 functionals (the 15 coordinates of w and w.u for 5 random unit u); the "
+        f"exact moments come from {REFERENCE_CHAINS * reference_steps:,} states of {REFERENCE_CHAINS:,} random-walk "
+        "chains (started at SMC particles, 500 adaptive burn-in steps). "
+        "This measures both samplers the same way; an autocorrelation ESS would not apply to SMC. Update "
+        f"time: mean over the answers K-{window - 1}..K of all runs, 1 BLAS thread; the SMC's is the time to "
+        "absorb one answer given the previous posterior.\n"
+    )
+    emit(table(["K answers", "sampler", "samples", "update ms", "ESS", "ESS per second", "note"], rows))
+    emit()
+
+
+# ----------------------------------------------------------------------------- 5. end to end
+def synthetic_run(policy: str, seed: int, n_queries: int, n_samples: int) -> dict[str, float]:
+    """One synthetic run: ask, tell, evaluate after each answer. Seconds per phase (wall and CPU)."""
+    problem = synthetic_problem(seed)
+    learner = problem.learner(policy, n_samples=n_samples, random_state=seed)
+    human = SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=seed + 10_000)
+    phases = dict.fromkeys(("ask", "tell", "evaluate"), 0.0)
+    cpu, wall = time.process_time(), time.perf_counter()
+    for _ in range(n_queries):
+        began = time.perf_counter()
+        query = learner.ask()
+        phases["ask"] += time.perf_counter() - began
+        began = time.perf_counter()
+        learner.tell(query, human.answer(query))
+        phases["tell"] += time.perf_counter() - began
+        began = time.perf_counter()
+        learner.evaluate(problem.true_params, problem.metrics)
+        phases["evaluate"] += time.perf_counter() - began
+    return {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu, **phases}
+
+
+def run_with_one_thread(arguments: tuple[str, int, int, int]) -> dict[str, float]:
+    with blas_threads(1):
+        return synthetic_run(*arguments)
+
+
+def cli_command() -> list[str] | None:
+    """``alignpref run synthetic`` when the experiment harness exists on this branch, else ``None``."""
+    executable = shutil.which("alignpref") or str(Path(sys.executable).with_name("alignpref"))
+    if importlib.util.find_spec("alignpref.experiments") is None or not Path(executable).exists():
+        return None
+    probe = subprocess.run([executable, "run", "--help"], capture_output=True, text=True, check=False)
+    return [executable, "run", "synthetic"] if probe.returncode == 0 else None
+
+
+def section_end_to_end(n_queries: int, n_samples: int, paper_scale: bool) -> None:
+    emit("## 5. End to end\n")
+    emit(
+        f"One synthetic run (seed 0) of {n_queries} queries per policy, M = {n_samples} samples, ask + tell + "
+        "evaluate (the domain's metrics) after every answer, 1 BLAS thread (as each of 2 processes has in "
+        "the paper-scale run). Seconds.\n"
+    )
+    rows, runs = [], {}
+    for policy in ALL_POLICIES:
+        runs[policy] = run_with_one_thread((policy, 0, n_queries, n_samples))
+        result = runs[policy]
+        rows.append([policy] + [f"{result[key]:.2f}" for key in ("wall", "cpu", "ask", "tell", "evaluate")])
+    emit(table(["policy", "wall s", "CPU s", "ask s", "tell s", "evaluate s"], rows))
+    per_seed = {key: sum(runs[policy][key] for policy in PAPER_POLICIES) for key in ("wall", "cpu")}
+    scale = 50 * (50 / n_queries) / 2
+    emit(
+        f"\nPaper scale (50 seeds x {', '.join(PAPER_POLICIES)} x 50 queries, 2 processes), estimated from "
+        f"these runs: **{per_seed['wall'] * scale:.0f} s** from wall time, {per_seed['cpu'] * scale:.0f} s from "
+        f"CPU time (goal < 600 s; M = {n_samples}" + (", queries scaled linearly" if n_queries != 50 else "") + ").\n"
+    )
+    if paper_scale:
+        tasks = [(policy, seed, 50, n_samples) for seed in range(50) for policy in PAPER_POLICIES]
+        began = time.perf_counter()
+        with concurrent.futures.ProcessPoolExecutor(2) as pool:
+            results = list(pool.map(run_with_one_thread, tasks))
+        seconds = time.perf_counter() - began
+        emit(
+            f"Paper scale measured: {len(tasks)} runs on 2 processes (1 BLAS thread each) in "
+            f"**{seconds:.0f} s** (sum of run times {sum(r['wall'] for r in results):.0f} s; load average now "
+            f"{os.getloadavg()[0]:.2f}).\n"
+        )
+    command = cli_command()
+    if command is None:
+        emit("`alignpref run synthetic` (the lead's experiment harness): not available on this branch.\n")
+    else:
+        began = time.perf_counter()
+        completed = subprocess.run(command, capture_output=True, text=True, check=False, timeout=3600)
+        emit(
+            f"`{' '.join(['alignpref', *command[1:]])}` (default settings): {time.perf_counter() - began:.0f} s, "
+            f"exit code {completed.returncode}.\n"
+        )
+
+
+# ----------------------------------------------------------------------------- 6. memory
+MEMORY_CHILD = "--memory-child"
+
+
+def peak_resident_mib() -> float:
+    """This process's peak resident set (VmHWM). Unlike ``ru_maxrss``, it is not inherited across exec."""
+    line = next(line for line in Path("/proc/self/status").read_text().splitlines() if line.startswith("VmHWM"))
+    return int(line.split()[1]) / 1024
+
+
+def memory_child(name: str, chunk_entries: int, pool: int, n_samples: int) -> None:
+    """Print the peak resident set (MiB) after setup and after one scoring, in this process."""
+    problem = synthetic_problem(0, SyntheticSettings(n_source=pool))
+    rng = np.random.default_rng(0)
+    samples = problem.prior.sample(n_samples, rng)
+    belief = Belief(samples, np.full(n_samples, 1 / n_samples), np.zeros(n_samples))
+    context = QueryContext(problem.candidates, problem.reward(samples, problem.source_items), belief, problem.beta, rng)
+    acquisition = acquisitions(problem)[name]
+    if isinstance(acquisition, ExpectedAlignment):
+        acquisition.metric.matrix(samples[:2], samples[:2])  # touch the metric's code paths before the baseline
+    context.item_major_rewards  # noqa: B018 - built once, part of the setup
+    setup = peak_resident_mib()
+    acquisition.max_chunk_entries = chunk_entries
+    acquisition(context)
+    peak = peak_resident_mib()
+    print(f"{setup:.1f} {peak:.1f}")
+
+
+def section_memory(pool: int, n_samples: int) -> None:
+    emit("## 6. Peak memory of the largest setting\n")
+    problem = synthetic_problem(0, SyntheticSettings(n_source=pool))
+    n_queries = problem.candidates.shape[0]
+    default = AcquisitionFunction.max_chunk_entries
+    unchunked = 2 * n_queries * n_samples
+    emit(
+        f"Pool of {pool} ({n_queries:,} pairs), M = {n_samples}: peak resident set (VmHWM) of a fresh "
+        "process that builds the problem and M prior samples (setup), then scores every candidate once. "
+        f"Default chunks hold {default:,} entries of (chunk, k, M); 'one chunk' scores all candidates at once "
+        "(no chunking), to show what chunking bounds.\n"
+    )
+    rows = []
+    for name in acquisitions(problem):
+        for label, entries in (("default", default), ("x16", 16 * default), ("one chunk", unchunked)):
+            if label != "default" and name == "max regret":
+                continue  # max regret is not chunked: its work is over sample pairs
+            output = subprocess.run(
+                [sys.executable, __file__, MEMORY_CHILD, name, str(entries), str(pool), str(n_samples)],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout.split()
+            setup, peak = float(output[0]), float(output[1])
+            rows.append([name, label, f"{setup:.0f}", f"{peak:.0f}", f"{peak - setup:.0f}"])
+    emit(table(["acquisition", "chunks", "setup MiB", "peak MiB", "scoring adds MiB"], rows))
+    emit()
+
+
+# ----------------------------------------------------------------------------- main
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes and few repeats (seconds)")
+    parser.add_argument(
+        "--paper-scale", action="store_true", help="also run the paper-scale reproduction (about 10 minutes)"
+    )
+    parser.add_argument(
+        "--sections", default="scoring,naive,metrics,posterior,end_to_end,memory", help="comma-separated subset to run"
+    )
+    args = parser.parse_args(argv)
+    sections = set(args.sections.split(","))
+    began = time.perf_counter()
+    emit("# alignpref benchmarks" + (" (quick)" if args.quick else "") + "\n")
+    emit(machine_info() + "\n")
+    if args.quick:
+        plan: dict[str, Any] = {
+            "pools": (50, 100), "samples": (100, 500), "threads": (1, 2), "repeats": 3,
+            "naive": [(50, 100)], "naive_per_sample": [(50, 100)], "metric_samples": (100, 500),
+            "checkpoints": (5, 10), "runs": 4, "active": False, "reference_steps": 200, "e2e": (10, 500),
+            "memory": (100, 1000),
+        }  # fmt: skip
+    else:
+        plan = {
+            "pools": (50, 100, 200), "samples": (100, 500, 1000), "threads": (1, 2), "repeats": 5,
+            "naive": [(50, 100), (100, 100), (200, 100), (100, 1000)], "naive_per_sample": [(50, 100), (100, 100)],
+            "metric_samples": (100, 250, 500, 1000, 2000), "checkpoints": (10, 30, 50), "runs": 20, "active": True,
+            "reference_steps": 1000, "e2e": (50, 1000), "memory": (200, 2000),
+        }  # fmt: skip
+    if "scoring" in sections:
+        section_scoring(plan["pools"], plan["samples"], plan["threads"], plan["repeats"])
+    if "naive" in sections:
+        section_naive(plan["naive"], plan["naive_per_sample"], threads=1)
+    if "metrics" in sections:
+        section_metrics(plan["metric_samples"], plan["threads"], plan["repeats"])
+    if "posterior" in sections:
+        section_posterior(plan["checkpoints"], plan["runs"], plan["active"], plan["reference_steps"])
+    if "end_to_end" in sections:
+        section_end_to_end(*plan["e2e"], paper_scale=args.paper_scale)
+    if "memory" in sections:
+        section_memory(*plan["memory"])
+    spreads = np.array(SPREADS) if SPREADS else np.array([1.0])
+    emit("## Noise\n")
+    emit(
+        f"Largest/smallest wall time among the repeats of one measurement: median {np.median(spreads):.2f}, "
+        f"90th percentile {np.quantile(spreads, 0.9):.2f} over {len(SPREADS)} measurements. Load average at "
+        f"the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (other jobs share this machine's "
+        f"{os.cpu_count()} cores). Total {time.perf_counter() - began:.0f} s."
+    )
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == MEMORY_CHILD:
+        memory_child(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]))
+    else:
+        main()
