@@ -8,8 +8,8 @@ against an APReL-style Metropolis-Hastings chain, (5) end-to-end synthetic
 runs and the paper-scale estimate, (6) peak memory of the largest setting.
 
     python benchmarks/run.py --quick          # seconds: small sizes, few repeats
-    python benchmarks/run.py                  # the full tables (about 15 minutes)
-    python benchmarks/run.py --paper-scale    # also run 50 seeds x 3 policies x 50 queries on 2 processes
+    python benchmarks/run.py                  # the full tables (about 4 minutes)
+    python benchmarks/run.py --paper-scale    # also run 50 seeds x 3 policies x 50 queries on 2 processes (+7 min)
 
 Timings are wall-clock medians (and minimums) over repeats with the BLAS
 thread count stated in each row (threadpoolctl); with one BLAS thread the
@@ -437,7 +437,7 @@ def section_metrics(sample_counts: Sequence[int], threads: Sequence[int], repeat
     problem = synthetic_problem(0)
     rng = np.random.default_rng(0)
     metrics = {
-        "LL (|Qset| = 100)": build_metric("loglikelihood", problem.reward, problem.target, problem.beta),
+        "LL (100 target pairs)": build_metric("loglikelihood", problem.reward, problem.target, problem.beta),
         "rho (100 trajectories)": build_metric("rho", problem.reward, problem.target, problem.beta),
         "EPIC (1,000 transitions)": epic_metric(1000, rng),
     }
@@ -721,7 +721,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and few repeats (seconds)")
     parser.add_argument(
-        "--paper-scale", action="store_true", help="also run the paper-scale reproduction (about 10 minutes)"
+        "--paper-scale", action="store_true", help="also run the paper-scale reproduction (about 7 minutes)"
     )
     parser.add_argument(
         "--sections", default="scoring,naive,metrics,posterior,end_to_end,memory", help="comma-separated subset to run"
