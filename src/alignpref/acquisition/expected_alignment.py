@@ -259,11 +259,14 @@ class ExpectedAlignment(AcquisitionFunction):
         weights = context.belief.weights
         n_samples = weights.shape[0]
         factors = self.alignment_factors(context)
-        F = self.alignment_matrix(context) if factors is None else None
-        exact = _PairwiseTerms.dense(F, weights) if F is not None else _PairwiseTerms.factored(*factors, weights)
+        if factors is not None:
+            exact = _PairwiseTerms.factored(*factors, weights)
+        else:
+            F = self.alignment_matrix(context)
+            exact = _PairwiseTerms.dense(F, weights)
         if self.precision == "float64" or n_samples < self.mixed_min_samples:
             return self._pairwise_pass(context, exact)[0]
-        if F is None:
+        if factors is not None:
             rounded = replace(exact, product=exact.product.astype(np.float32))
             scores, mean_unlikely, numerator = self._pairwise_pass(context, rounded)
             bound = _factored_float32_error_bound(numerator, mean_unlikely, n_samples, exact.rank)
