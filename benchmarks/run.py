@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import importlib.util
 import os
 import platform
 import shutil
@@ -610,7 +609,7 @@ def run_with_one_thread(arguments: tuple[str, int, int, int]) -> dict[str, float
 def cli_command() -> list[str] | None:
     """``alignpref run synthetic`` when the experiment harness exists on this branch, else ``None``."""
     executable = shutil.which("alignpref") or str(Path(sys.executable).with_name("alignpref"))
-    if importlib.util.find_spec("alignpref.experiments") is None or not Path(executable).exists():
+    if not Path(executable).exists():
         return None
     probe = subprocess.run([executable, "run", "--help"], capture_output=True, text=True, check=False)
     return [executable, "run", "synthetic"] if probe.returncode == 0 else None
