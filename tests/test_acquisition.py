@@ -89,9 +89,108 @@ def test_chunking_does_not_change_scores(rng):
     chunked = ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))
     chunked.max_chunk_entries = 100  # one query per chunk
     np.testing.assert_allclose(chunked(context), whole(context), rtol=1e-13)
+    chunked.max_chunk_entries, chunked.product_block_entries = 3 * 80, 7 * 40  # 3 queries a chunk, 2 chunks a block
+    np.testing.assert_allclose(chunked(context), whole(context), rtol=1e-13)
     mi_whole, mi_chunked = MutualInformation(), MutualInformation()
     mi_chunked.max_chunk_entries = 100
     np.testing.assert_allclose(mi_chunked(context), mi_whole(context), rtol=1e-13)
+
+
+@pytest.mark.parametrize("beta", [1.5, 80.0])
+def test_pairwise_mutual_information_and_volume_removal_equal_their_definitions(rng, beta):
+    context, _ = _context(rng, beta=beta)
+    P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    weights = context.belief.weights
+    np.testing.assert_allclose(MutualInformation()(context), mutual_information(P, weights), rtol=1e-10, atol=1e-15)
+    for variant in ("worst_case", "expected"):
+        reference = volume_removal(P, weights, variant)
+        np.testing.assert_allclose(VolumeRemoval(variant)(context), reference, rtol=1e-12, atol=1e-15)
+
+
+def test_certain_answers_with_weights_summing_above_one_give_finite_scores(rng):
+    """SMC weights sum to 1 within a few ulps; with certain answers the mean answer can round above 1."""
+    items = rng.standard_normal((12, 3))
+    samples = np.tile([1.0, 0.0, 0.0], (40, 1))  # every sample certain of every answer at beta = 1e4
+    weights = np.full(40, 1 / 40)
+    weights[0] += 4e-16
+    assert np.ones(40) @ weights > 1.0
+    belief = Belief(samples, weights, np.zeros(40))
+    heavy = QueryContext(ap.all_queries(12), samples @ items.T, belief, 1e4, np.random.default_rng(0))
+    for acquisition in (MutualInformation(), VolumeRemoval(), ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))):
+        scores = acquisition(heavy)
+        assert np.isfinite(scores).all(), acquisition.name
+
+
+def _mixed_and_float64(context, metric):
+    mixed, exact = ExpectedAlignment(metric), ExpectedAlignment(metric, precision="float64")
+    mixed.mixed_min_samples = 1  # use the float32 product on this small problem
+    return mixed(context), exact(context)
+
+
+@pytest.mark.parametrize("beta", [1.5, 60.0])
+@pytest.mark.parametrize("metric_name", ["rho", "loglikelihood"])
+def test_mixed_precision_keeps_the_float64_best_candidates(rng, beta, metric_name):
+    context, items = _context(rng, n_items=30, n_samples=300, beta=beta)
+    if metric_name == "rho":
+        metric = RhoAlignment(ap.LinearReward(), items)
+    else:
+        metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(30)[::7], beta)
+    mixed, exact = _mixed_and_float64(context, metric)
+    blocked = ExpectedAlignment(metric)
+    blocked.mixed_min_samples, blocked.max_chunk_entries, blocked.product_block_entries = 1, 20 * 600, 50 * 300
+    np.testing.assert_allclose(blocked(context), mixed, rtol=1e-6)  # chunks and blocks change only rounding
+    assert np.argmax(mixed) == np.argmax(exact)
+    best = mixed >= np.sort(mixed)[-1]
+    np.testing.assert_allclose(mixed[best], exact[best], rtol=1e-12)
+    # The others carry the float32 error, inside the documented bounds: about 4 M 2^-24 max|F - shift| for a
+    # dense F, 2 (2M + r) 2^-24 max|F| for f^LL's factored F (rank r = |Qset| k).
+    F = ExpectedAlignment(metric).alignment_matrix(context)
+    if metric_name == "rho":
+        bound = 4 * 300 * 2.0**-24 * (F.max() - F.min()) / 2
+    else:
+        bound = 2 * (2 * 300 + metric.queries.size + 5) * 2.0**-24 * np.abs(F).max()
+    assert np.abs(mixed - exact).max() <= bound
+    assert not np.array_equal(mixed, exact)  # the float32 product was used
+
+
+def test_mixed_precision_rescores_every_candidate_that_might_be_best(rng):
+    """Near-ties: candidates scored twice (a duplicated query) must both be rescored and stay tied."""
+    context, items = _context(rng, n_items=20, n_samples=300)
+    queries = np.concatenate([context.queries, context.queries[:40]])
+    doubled = QueryContext(queries, context.item_rewards, context.belief, context.beta, context.rng)
+    mixed, exact = _mixed_and_float64(doubled, RhoAlignment(ap.LinearReward(), items))
+    best = np.flatnonzero(mixed == mixed.max())
+    assert set(best) == set(np.flatnonzero(np.isclose(exact, exact.max(), rtol=1e-13, atol=0)))
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_the_factored_loglikelihood_path_equals_the_dense_formula(rng, weighted):
+    context, items = _context(rng, n_items=12, n_samples=60, weighted=weighted, beta=3.0)
+    metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(12)[::5], 3.0)  # rank 28 < 60 / 2
+    acquisition = ExpectedAlignment(metric, precision="float64")
+    assert acquisition.alignment_factors(context) is not None
+    P = ap.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    reference = expected_alignment(P, acquisition.alignment_matrix(context), context.belief.weights)
+    np.testing.assert_allclose(acquisition(context), reference, rtol=1e-10)
+
+
+def test_factors_with_the_wrong_signs_are_rejected(rng):
+    context, items = _context(rng)
+
+    class WrongSigns(RhoAlignment):
+        def factors(self, params):
+            return np.ones((params.shape[0], 2)), np.ones((params.shape[0], 2))
+
+    with pytest.raises(InvalidInputError) as error:
+        ExpectedAlignment(WrongSigns(ap.LinearReward(), items))(context)
+    assert error.value.argument == "metric"
+
+
+def test_expected_alignment_rejects_an_unknown_precision(rng):
+    _, items = _context(rng)
+    with pytest.raises(InvalidInputError) as error:
+        ExpectedAlignment(RhoAlignment(ap.LinearReward(), items), precision="float16")
+    assert error.value.argument == "precision"
 
 
 def test_generalized_objective_with_log_posterior_is_mutual_information(rng):

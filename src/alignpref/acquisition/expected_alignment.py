@@ -10,8 +10,9 @@ depend on the query). ``score(Q)`` is the expected alignment of the posterior
 after the answer (the greedy objective, Eq. greedy_objective). For all
 candidates this is one matrix product ``(N k, M) @ (M, M)`` and a row-wise dot.
 
-Pairwise queries need only half of it: with ``x_1 = v - x_0``,
-``x_1^T F x_1 = v^T F v - x_0.(F v + F^T v) + x_0^T F x_0``. To keep that
+A metric with an exact low-rank form ``F = A B^T + B A^T`` (f^LL) needs only
+``(N k, M) @ (M, 2r)``. Pairwise queries need only half of the product: with
+``x_1 = v - x_0``, ``x_1^T F x_1 = v^T F v - x_0.(F v + F^T v) + x_0^T F x_0``. To keep that
 identity free of cancellation, the product is taken for the *less likely*
 answer of each query and the likely answer's term follows from the identity
 (its denominator is then at least 1/2).
@@ -19,7 +20,8 @@ answer of each query and the likely answer's term follows from the identity
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,9 +30,10 @@ from alignpref._validation import as_float_array
 from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.response import query_log_probabilities
+from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
+Precision = Literal["mixed", "float64"]
 
 
 def expected_alignment(P: Any, F: Any, weights: Any = None) -> FloatArray:
@@ -61,21 +64,121 @@ def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatA
     return _ratio(numerator, x.sum(axis=1)).reshape(n_queries, k).sum(axis=1)
 
 
-def _pairwise_scores(P: FloatArray, F: FloatArray, weights: FloatArray, row_sums: FloatArray, total: float) -> FloatArray:
-    """k = 2 with one ``(N, M) @ (M, M)`` product.
+@dataclass(frozen=True)
+class _PairwiseTerms:
+    """The query-independent parts of the pairwise scores, and the product's matrix in its precision.
 
-    Args:
-        P: ``(N, 2, M)`` answer probabilities.
-        row_sums: ``F v + F^T v`` of shape ``(M,)``.
+    Attributes:
+        product: ``F - shift`` ``(M, M)``, or ``[A | B]`` ``(M, 2r)`` when ``F = A B^T + B A^T``,
+            in the dtype of the product (float32 or float64).
+        rank: ``r`` of the factored form; 0 for a dense ``F``.
+        shift: the constant taken out of a dense ``F`` before rounding it (0 otherwise).
+        weights: ``v``, ``(M,)``.
+        cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross`` for ``x = v * p``.
         total: ``v^T F v``.
     """
-    mean_answer = P @ weights  # (N, 2)
-    unlikely = np.argmin(mean_answer, axis=1)
-    rows = np.arange(P.shape[0])
-    x_unlikely = P[rows, unlikely] * weights  # (N, M)
-    numerator_unlikely = np.einsum("ij,ij->i", x_unlikely @ F, x_unlikely)
-    numerator_likely = total - x_unlikely @ row_sums + numerator_unlikely
-    return _ratio(numerator_unlikely, mean_answer[rows, unlikely]) + _ratio(numerator_likely, mean_answer[rows, 1 - unlikely])
+
+    product: NDArray[np.floating[Any]]
+    rank: int
+    shift: float
+    weights: FloatArray
+    cross: FloatArray
+    total: float
+
+    @classmethod
+    def dense(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
+        """The float64 terms of a dense ``F``."""
+        return cls(F, 0, 0.0, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+
+    @classmethod
+    def factored(cls, A: FloatArray, B: FloatArray, weights: FloatArray) -> _PairwiseTerms:
+        """The float64 terms of ``F = A B^T + B A^T`` (symmetric, so ``F v + F^T v = 2 F v``)."""
+        along_a, along_b = weights @ A, weights @ B
+        cross = 2.0 * weights * (A @ along_b + B @ along_a)
+        return cls(np.concatenate([A, B], axis=1), A.shape[1], 0.0, weights, cross, 2.0 * float(along_a @ along_b))
+
+    def quadratic(self, x: NDArray[np.floating[Any]]) -> FloatArray:
+        """``x^T (F - shift) x`` of every row of ``x``, with one matrix product."""
+        product = x @ self.product
+        if self.rank:
+            return 2.0 * np.einsum("ij,ij->i", product[:, : self.rank], product[:, self.rank :]).astype(np.float64)
+        return np.einsum("ij,ij->i", product, x).astype(np.float64)
+
+
+def _unlikely_answers(
+    margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms, x: NDArray[np.floating[Any]]
+) -> tuple[FloatArray, FloatArray]:
+    """The less likely answer of each query of a chunk: ``x = v * p`` and its sums.
+
+    Args:
+        margins: ``(n, M)`` ``beta (r_0 - r_1)``, so ``P(first | w_i) = sigmoid(margins[:, i])``; overwritten.
+        probabilities: ``(n, M)`` scratch array.
+        terms: the query-independent parts.
+        x: ``(n, M)`` output, ``v * p`` rounded once to the product's dtype.
+
+    Returns:
+        ``(mean_unlikely, p . cross)``, each ``(n,)``.
+    """
+    weights = terms.weights
+    # Where the second answer is the less likely, negate the margins: sigmoid(-m) is that
+    # answer's probability, computed directly (1 - p would lose its digits).
+    margins *= np.where(sigmoid(margins, out=probabilities) @ weights > 0.5, -1.0, 1.0)[:, None]
+    unlikely = sigmoid(margins, out=probabilities)
+    np.multiply(unlikely, weights, out=x, casting="same_kind")
+    return unlikely @ weights, unlikely @ terms.cross
+
+
+def _block_scores(
+    x: NDArray[np.floating[Any]], mean_unlikely: FloatArray, crossed: FloatArray, terms: _PairwiseTerms
+) -> tuple[FloatArray, FloatArray]:
+    """Scores and ``x^T F x`` of a block of queries from their less likely answers' ``x`` (one matrix product).
+
+    ``x`` is the block buffer; its first ``len(crossed)`` rows are the block's.
+    """
+    numerator_unlikely = terms.quadratic(x[: crossed.shape[0]])
+    numerator_unlikely += terms.shift * mean_unlikely**2
+    numerator_likely = terms.total - crossed + numerator_unlikely
+    scores = _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
+    return scores, numerator_unlikely
+
+
+def _float32_error_bound(mean_unlikely: FloatArray, spread: float, shift: float, n_samples: int) -> FloatArray:
+    """Bound on ``|score_float32 - score|`` of each query for a dense ``F`` (see :class:`ExpectedAlignment`).
+
+    Rounding ``x = v * p`` and ``F - shift`` to float32 and the two sums of ``M``
+    terms of ``x^T (F - shift) x`` give at most ``gamma = (2M + 3) u / (1 - (2M + 3) u)``
+    relative error on ``sum_ij x_i |F_ij - shift| x_j <= spread (sum x)^2``, with
+    ``u = 2^-24`` and ``spread = max|F - shift|``; the score divides that by ``sum x``
+    and by ``1 - sum x``. The bound is doubled, and covers the float64 rounding
+    of the reference and float32 underflow with an absolute term.
+    """
+    gamma = _gamma(2 * n_samples + 3)
+    likely = 1.0 - mean_unlikely
+    relative = np.divide(mean_unlikely, likely, out=np.zeros_like(mean_unlikely), where=likely > 0)
+    return 2.0 * gamma * spread * relative + 8.0 * n_samples * np.finfo(np.float64).eps * (spread + abs(shift)) + 1e-30
+
+
+def _factored_float32_error_bound(
+    numerator: FloatArray, mean_unlikely: FloatArray, n_samples: int, rank: int
+) -> FloatArray:
+    """The same bound for ``F = A B^T + B A^T`` with ``A <= 0 <= B``.
+
+    Every sum in ``2 (x A) . (x B)`` adds terms of one sign, so rounding ``x``,
+    ``A``, ``B`` and the sums of ``M`` and of ``r`` terms give at most
+    ``gamma = (2M + r + 5) u / (1 - (2M + r + 5) u)`` relative error on
+    ``x^T F x`` itself; the score divides it by ``sum x`` and by ``1 - sum x``.
+    Doubled, with an absolute term for the float64 reference and underflow.
+    """
+    gamma = _gamma(2 * n_samples + rank + 5)
+    error = (2.0 * gamma / (1.0 - gamma) + 8.0 * n_samples * np.finfo(np.float64).eps) * np.abs(numerator)
+    likely = 1.0 - mean_unlikely
+    return _ratio(error, mean_unlikely) + np.divide(error, likely, out=np.zeros_like(error), where=likely > 0) + 1e-30
+
+
+def _gamma(n_roundings: int) -> float:
+    """Higham's ``gamma_n = n u / (1 - n u)`` for float32, ``u = 2^-24``."""
+    terms = n_roundings * 2.0**-24
+    return terms / (1.0 - terms)
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -86,14 +189,36 @@ def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
 class ExpectedAlignment(AcquisitionFunction):
     """pi^f: the query that maximizes the expected alignment ``f`` of the next posterior.
 
+    For pairwise queries with at least ``mixed_min_samples`` samples, ``precision="mixed"``
+    takes the ``(N, M) @ (M, M)`` product in float32 (twice the throughput of
+    float64) on ``F`` minus its mid-range, with a rigorous bound on each score's
+    error, and scores again in float64 every candidate whose float32 score is
+    within its bound of the best: the best candidates' scores, hence the argmax
+    and its ties, are the float64 ones; the others are within their bound (at
+    most about ``4 M 2^-24 max|F - shift|``). Below ``mixed_min_samples`` the
+    product is small and is taken in float64.
+
+    When the metric has an exact low-rank form ``F = A B^T + B A^T`` with
+    ``A <= 0 <= B`` (:meth:`~alignpref.metrics.base.AlignmentMetric.factors`;
+    f^LL has rank ``|Qset| k``), ``F`` is never built: the product is
+    ``(N, M) @ (M, 2r)``, and in float32 its error is bounded relative to each
+    score's own ``x^T F x`` (every sum has terms of one sign).
+
     Args:
         metric: the alignment metric ``f``, usually measured on the target domain.
+        precision: ``"mixed"`` or ``"float64"`` (every score in float64).
     """
 
-    def __init__(self, metric: AlignmentMetric) -> None:
+    mixed_min_samples: int = 256
+    product_block_entries: int = 1_048_576
+
+    def __init__(self, metric: AlignmentMetric, precision: Precision = "mixed") -> None:
         if not isinstance(metric, AlignmentMetric):
             raise InvalidInputError("metric", f"expected an AlignmentMetric, got {type(metric).__name__}")
+        if precision not in ("mixed", "float64"):
+            raise InvalidInputError("precision", f"expected 'mixed' or 'float64', got {precision!r}")
         self.metric = metric
+        self.precision = precision
         self.name = f"expected_{metric.name}"
 
     def alignment_matrix(self, context: QueryContext) -> FloatArray:
@@ -104,16 +229,79 @@ class ExpectedAlignment(AcquisitionFunction):
             raise InvalidInputError("metric", f"{self.metric.name} returned a non-finite or mis-shaped matrix {matrix.shape}")
         return matrix
 
+    def alignment_factors(self, context: QueryContext) -> tuple[FloatArray, FloatArray] | None:
+        """``(A, B)`` with ``F = A B^T + B A^T`` and ``A <= 0 <= B`` when the metric has that form, else ``None``."""
+        factors = self.metric.factors(context.belief.samples)
+        if factors is None:
+            return None
+        A, B = (np.asarray(factor, dtype=np.float64) for factor in factors)
+        n_samples = context.belief.n_samples
+        finite = np.isfinite(A).all() and np.isfinite(B).all()
+        if A.ndim != 2 or A.shape != B.shape or A.shape[0] != n_samples or not finite:
+            raise InvalidInputError("metric", f"{self.metric.name} returned bad factors of shapes {A.shape}, {B.shape}")
+        if (A > 0).any() or (B < 0).any():
+            raise InvalidInputError("metric", f"{self.metric.name} returned factors without the signs A <= 0 <= B")
+        return A, B
+
     def __call__(self, context: QueryContext) -> FloatArray:
+        queries = context.queries
+        if queries.shape[1] == 2:
+            return self._pairwise(context)
         F = self.alignment_matrix(context)
         weights = context.belief.weights
-        queries = context.queries
-        pairwise = queries.shape[1] == 2
-        if pairwise:
-            row_sums = F @ weights + F.T @ weights
-            total = float(weights @ F @ weights)
         scores = np.empty(queries.shape[0])
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
-            scores[rows] = _pairwise_scores(P, F, weights, row_sums, total) if pairwise else _general_scores(P, F, weights)
+            scores[rows] = _general_scores(P, F, weights)
         return scores
+
+    def _pairwise(self, context: QueryContext) -> FloatArray:
+        weights = context.belief.weights
+        n_samples = weights.shape[0]
+        factors = self.alignment_factors(context)
+        if factors is not None:
+            exact = _PairwiseTerms.factored(*factors, weights)
+        else:
+            F = self.alignment_matrix(context)
+            exact = _PairwiseTerms.dense(F, weights)
+        if self.precision == "float64" or n_samples < self.mixed_min_samples:
+            return self._pairwise_pass(context, exact)[0]
+        if factors is not None:
+            rounded = replace(exact, product=exact.product.astype(np.float32))
+            scores, mean_unlikely, numerator = self._pairwise_pass(context, rounded)
+            bound = _factored_float32_error_bound(numerator, mean_unlikely, n_samples, exact.rank)
+        else:
+            high, low = float(F.max()), float(F.min())
+            shift, spread = 0.5 * (high + low), 0.5 * (high - low)
+            rounded = replace(exact, product=(F - shift).astype(np.float32), shift=shift)
+            scores, mean_unlikely, _ = self._pairwise_pass(context, rounded)
+            bound = _float32_error_bound(mean_unlikely, spread, shift, n_samples)
+        contenders = np.flatnonzero(scores + bound >= np.max(scores - bound))
+        scores[contenders] = self._pairwise_pass(replace(context, queries=context.queries[contenders]), exact)[0]
+        return scores
+
+    def _pairwise_pass(
+        self, context: QueryContext, terms: _PairwiseTerms
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Scores, less likely answers' probabilities and their ``x^T F x`` for every candidate of ``context``.
+
+        The probabilities are computed in cache-sized chunks and collected into
+        blocks of about ``product_block_entries`` entries of ``x``, each multiplied
+        by ``F`` at once: few large matrix products, which BLAS threads share
+        far better than many small ones.
+        """
+        n_queries, n_samples = context.queries.shape[0], terms.weights.shape[0]
+        scores, mean_unlikely, crossed, numerator = (np.empty(n_queries) for _ in range(4))
+        chunk_rows = self._chunk_rows(2, n_samples)
+        block_rows = chunk_rows * max(1, self.product_block_entries // (chunk_rows * n_samples))
+        x = np.empty((min(block_rows, n_queries), n_samples), terms.product.dtype)
+        block = slice(0, 0)
+        for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
+            if rows.stop - block.start > block_rows:
+                scores[block], numerator[block] = _block_scores(x, mean_unlikely[block], crossed[block], terms)
+                block = slice(rows.start, rows.start)
+            in_block = slice(rows.start - block.start, rows.stop - block.start)
+            mean_unlikely[rows], crossed[rows] = _unlikely_answers(margins, probabilities, terms, x[in_block])
+            block = slice(block.start, rows.stop)
+        scores[block], numerator[block] = _block_scores(x, mean_unlikely[block], crossed[block], terms)
+        return scores, mean_unlikely, numerator
