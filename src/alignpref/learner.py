@@ -73,7 +73,7 @@ class Learner:
         candidates: Any = None,
         n_samples: int = 1000,
         ess_threshold: float = 0.5,
-        n_moves: int = 10,
+        n_moves: int = 30,
         random_state: RandomState = None,
     ) -> None:
         self.reward = reward

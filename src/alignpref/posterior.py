@@ -132,7 +132,11 @@ class SMCPosterior:
         prior: the prior ``p(w)``.
         n_samples: number of particles ``M``.
         ess_threshold: resample when the ESS falls below this fraction of ``M``.
-        n_moves: Metropolis steps per rejuvenation.
+        n_moves: Metropolis steps per rejuvenation. Random-walk moves decorrelate
+            slowly in 15 dimensions: with 10 moves the 1,000 particles of the
+            synthetic problem are worth about 90 independent draws after 30
+            answers, with 30 moves 360 to 600 (``benchmarks/``), at 2.5 times the
+            update time, which stays small next to query selection.
         target_acceptance: acceptance rate the random-walk scale is adapted to.
         max_stages: limit on tempering stages for one update (guards against a
             likelihood so sharp that tempering cannot make progress).
@@ -143,7 +147,9 @@ class SMCPosterior:
         log_weights_: ``(M,)`` normalized log importance weights.
         log_prior_: ``(M,)`` log prior density of each particle.
         log_likelihood_: ``(M,)`` log-likelihood of all data for each particle.
-        effective_sample_size_: ``1 / sum(weights^2)``.
+        effective_sample_size_: ``1 / sum(weights^2)``, the importance-weight ESS. It
+            does not see the correlation that resampling leaves between particles,
+            so it is an upper bound on the number of independent draws they are worth.
         acceptance_rate_: mean Metropolis acceptance of the last rejuvenation (``nan`` before any).
         n_resamples_: number of resample-move rounds so far.
     """
@@ -154,7 +160,7 @@ class SMCPosterior:
         n_samples: int = 1000,
         *,
         ess_threshold: float = 0.5,
-        n_moves: int = 10,
+        n_moves: int = 30,
         target_acceptance: float = 0.3,
         max_stages: int = 200,
         random_state: RandomState = None,
