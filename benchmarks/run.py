@@ -21,11 +21,13 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import inspect
 import os
 import platform
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -497,7 +499,10 @@ def section_posterior(checkpoints: Sequence[int], runs: int, active: bool, refer
     projections = np.concatenate([np.eye(features.shape[1]), directions])  # 15 coordinates + 5 directions
 
     window = 5  # update times are averaged over the answers K-4..K
-    smc_moves = {"SMC (M = 1000, 10 moves, default)": 10, "SMC (M = 1000, 30 moves)": 30}
+    default_moves = inspect.signature(SMCPosterior).parameters["n_moves"].default
+    smc_moves = {
+        f"SMC (M = 1000, {moves} moves{', default' if moves == default_moves else ''})": moves for moves in (10, 30)
+    }
     mh_name = "MH (APReL settings)"
     samplers = {name: SamplerRuns() for name in [*smc_moves, mh_name]}
     with blas_threads(1):
@@ -612,7 +617,7 @@ def cli_command() -> list[str] | None:
     if not Path(executable).exists():
         return None
     probe = subprocess.run([executable, "run", "--help"], capture_output=True, text=True, check=False)
-    return [executable, "run", "synthetic"] if probe.returncode == 0 else None
+    return [executable, "run", "synthetic", "--no-progress"] if probe.returncode == 0 else None
 
 
 def section_end_to_end(n_queries: int, n_samples: int, paper_scale: bool) -> None:
@@ -650,11 +655,14 @@ def section_end_to_end(n_queries: int, n_samples: int, paper_scale: bool) -> Non
     if command is None:
         emit("`alignpref run synthetic` (the lead's experiment harness): not available on this branch.\n")
     else:
-        began = time.perf_counter()
-        completed = subprocess.run(command, capture_output=True, text=True, check=False, timeout=3600)
+        with tempfile.TemporaryDirectory() as results:  # a fresh folder: nothing to resume
+            began = time.perf_counter()
+            completed = subprocess.run(
+                [*command, "--out", results], capture_output=True, text=True, check=False, timeout=3600
+            )
         emit(
-            f"`{' '.join(['alignpref', *command[1:]])}` (default settings): {time.perf_counter() - began:.0f} s, "
-            f"exit code {completed.returncode}.\n"
+            f"`{' '.join(['alignpref', *command[1:]])}` (default settings, fresh results folder): "
+            f"{time.perf_counter() - began:.0f} s, exit code {completed.returncode}.\n"
         )
 
 

@@ -9,6 +9,7 @@ alignment they buy on the target.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -253,24 +254,21 @@ class Learner:
         self.posterior_.load_state_dict(dict(state["posterior"]), self._likelihood() if len(self.answers_) else None)
         return self
 
-    def save(self, path: str | Path) -> Path:
-        """Write :meth:`state_dict` to ``path`` (``.npz``; no pickle)."""
+    def to_bytes(self) -> bytes:
+        """:meth:`state_dict` as the bytes of an ``.npz`` archive (no pickle)."""
         state = self.state_dict()
         posterior = state.pop("posterior")
         arrays = {f"posterior.{key}": value for key, value in posterior.items() if isinstance(value, np.ndarray)}
         meta = {key: value for key, value in state.items() if not isinstance(value, np.ndarray)}
         meta["pending"] = None if state["pending"] is None else state["pending"].tolist()
         meta["posterior"] = {key: value for key, value in posterior.items() if not isinstance(value, np.ndarray)}
-        target = Path(path)
-        with target.open("wb") as handle:
-            np.savez(
-                handle, queries=state["queries"], answers=state["answers"], meta=np.array(json.dumps(meta)), **arrays
-            )
-        return target
+        buffer = io.BytesIO()
+        np.savez(buffer, queries=state["queries"], answers=state["answers"], meta=np.array(json.dumps(meta)), **arrays)
+        return buffer.getvalue()
 
-    def restore(self, path: str | Path) -> Learner:
-        """Load a state written by :meth:`save`."""
-        with np.load(Path(path), allow_pickle=False) as archive:
+    def from_bytes(self, data: bytes) -> Learner:
+        """Continue from :meth:`to_bytes` of a learner with the same settings and data."""
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
             meta = json.loads(str(archive["meta"]))
             posterior = dict(meta.pop("posterior"))
             posterior.update(
@@ -278,6 +276,16 @@ class Learner:
             )
             state = dict(meta, queries=archive["queries"], answers=archive["answers"], posterior=posterior)
         return self.load_state_dict(state)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the learner's state to ``path`` (an ``.npz`` archive; no pickle)."""
+        target = Path(path)
+        target.write_bytes(self.to_bytes())
+        return target
+
+    def restore(self, path: str | Path) -> Learner:
+        """Continue from a state written by :meth:`save`."""
+        return self.from_bytes(Path(path).read_bytes())
 
     def _fingerprint(self) -> str:
         digest = hashlib.sha256()

@@ -11,10 +11,8 @@ stored as a speed-up: replay starts from the latest snapshot of an answer in for
 from __future__ import annotations
 
 import secrets
-import tempfile
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,20 +66,6 @@ class Estimate:
 class _CachedLearner:
     answer_ids: tuple[int, ...]
     learner: Learner
-
-
-def _learner_bytes(learner: Learner) -> bytes:
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "learner.npz"
-        learner.save(path)
-        return path.read_bytes()
-
-
-def _restore_learner(learner: Learner, state: bytes) -> None:
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "learner.npz"
-        path.write_bytes(state)
-        learner.restore(path)
 
 
 def check_name(name: str, argument: str = "name") -> str:
@@ -226,7 +210,7 @@ class Labeling:
             snapshot = self.store.latest_snapshot(answer_ids)
             if snapshot is not None:
                 index, blob = snapshot
-                _restore_learner(learner, blob)
+                learner.from_bytes(blob)
                 start = index + 1
         new_snapshots = []
         for answer in state.answers[start:]:
@@ -237,7 +221,7 @@ class Labeling:
                     f"{asked.tolist()}, the stored query is {list(answer.query.items)}"
                 )
             learner.tell(asked, answer.choice)
-            new_snapshots.append((answer.id, _learner_bytes(learner)))
+            new_snapshots.append((answer.id, learner.to_bytes()))
         self.store.save_snapshots(new_snapshots)
         self._learners[state.session.id] = _CachedLearner(answer_ids, learner)
         return learner
