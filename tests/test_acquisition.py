@@ -21,6 +21,7 @@ from alignpref.acquisition import (
     mutual_information,
     volume_removal,
 )
+from alignpref.acquisition.baselines import _favourites, _max_regret_by_sample_pairs, _max_regret_by_staircase
 from alignpref.errors import InvalidInputError
 from alignpref.metrics import LogLikelihoodAlignment, RhoAlignment
 from alignpref.posterior import Belief
@@ -311,7 +312,9 @@ def max_regret_slow(rewards: np.ndarray, queries: np.ndarray, log_density: np.nd
     groups = {}
     for item in used:
         groups.setdefault(find(item), []).append(item)
-    index = {tuple(sorted(q)): n for n, q in enumerate(queries.tolist())}
+    index: dict[tuple[int, ...], list[int]] = {}
+    for n, q in enumerate(queries.tolist()):
+        index.setdefault(tuple(sorted(q)), []).append(n)
     scores = np.full(len(queries), -np.inf)
     for members in groups.values():
         for a in range(rewards.shape[0]):
@@ -322,7 +325,8 @@ def max_regret_slow(rewards: np.ndarray, queries: np.ndarray, log_density: np.nd
                 key = tuple(sorted((best_a, best_b)))
                 if best_a != best_b and key in index and regret > 0:
                     value = log_density[a] + log_density[b] + np.log(regret)
-                    scores[index[key]] = max(scores[index[key]], value)
+                    for n in index[key]:
+                        scores[n] = max(scores[n], value)
     return scores
 
 
@@ -335,6 +339,28 @@ def test_max_regret_equals_the_pairwise_definition(rng, grouped):
     np.testing.assert_allclose(
         max_regret(rewards, queries, log_density), max_regret_slow(rewards, queries, log_density)
     )
+
+
+@pytest.mark.parametrize("algorithm", ["sample pairs", "staircase"])
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("layout", ["all pairs", "groups", "subsampled", "duplicated"])
+def test_both_max_regret_algorithms_equal_the_definition_with_ties(seed, layout, algorithm):
+    generator = np.random.default_rng(seed)
+    n_items, n_samples = 12, 30
+    rewards = np.round(generator.standard_normal((n_samples, n_items)), 1)  # ties between items
+    log_density = np.round(-5.0 * generator.random(n_samples), 0)  # ties between samples
+    queries = {
+        "all pairs": ap.all_queries(n_items),
+        "groups": ap.grouped_queries(generator.integers(0, 4, n_items)),
+        "subsampled": ap.subsample_queries(ap.all_queries(n_items), 20, generator),
+        "duplicated": np.concatenate([ap.all_queries(n_items)[:10], ap.all_queries(n_items)[:10, ::-1]]),
+    }[layout]
+    component, favourite = _favourites(rewards, queries)
+    if algorithm == "sample pairs":
+        scores = _max_regret_by_sample_pairs(rewards, queries, log_density, favourite)
+    else:
+        scores = _max_regret_by_staircase(rewards, queries, log_density, component, favourite, chunk_entries=60)
+    np.testing.assert_allclose(scores, max_regret_slow(rewards, queries, log_density))
 
 
 def test_max_regret_asks_the_favourites_of_two_disagreeing_samples():

@@ -104,22 +104,72 @@ def max_regret(item_rewards: Any, queries: Any, log_density: Any) -> FloatArray:
         raise InvalidInputError("queries", f"max regret is defined for pairwise queries, got k = {checked.shape[1]}")
     density = as_float_array(log_density, "log_density", ndim=1, finite=False)
     if density.shape[0] != rewards.shape[0] or np.isnan(density).any() or np.isposinf(density).any():
-        raise InvalidInputError("log_density", f"expected {rewards.shape[0]} values in [-inf, inf), got shape {density.shape}")
+        raise InvalidInputError(
+            "log_density", f"expected {rewards.shape[0]} values in [-inf, inf), got shape {density.shape}"
+        )
     return _max_regret(rewards, checked, density)
 
 
-def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
+def _favourites(rewards: FloatArray, queries: IndexArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Each sample's best item within every group of items that candidates connect.
+
+    Returns:
+        ``component (n_items,)`` group label of each item and ``favourite (M, n_groups)``,
+        the first item of largest reward of each group under each sample.
+    """
     n_items = rewards.shape[1]
-    keys = np.sort(queries, axis=1) @ np.array([n_items, 1])
-    key_order = np.argsort(keys)
-    sorted_keys = keys[key_order]
-    scores = np.full(queries.shape[0], -np.inf)
     graph = coo_matrix((np.ones(len(queries)), (queries[:, 0], queries[:, 1])), shape=(n_items, n_items))
     _, component = connected_components(graph, directed=False)
     used = np.unique(queries)
-    for label in np.unique(component[used]):
-        members = used[component[used] == label]
-        favourite = members[np.argmax(rewards[:, members], axis=1)]  # (M,) best item of each sample
+    order = used[np.argsort(component[used], kind="stable")]  # items grouped, ascending within a group
+    labels = component[order]
+    starts = np.flatnonzero(np.r_[True, labels[1:] != labels[:-1]])
+    grouped = rewards[:, order]  # (M, n_used)
+    best = np.maximum.reduceat(grouped, starts, axis=1)  # (M, n_groups)
+    group_of_column = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(order)]))
+    positions = np.where(grouped == best[:, group_of_column], np.arange(len(order)), len(order))
+    first = np.minimum.reduceat(positions, starts, axis=1)
+    dense_label = np.full(n_items, -1, dtype=np.intp)
+    dense_label[order] = group_of_column
+    return dense_label, order[first]
+
+
+def _staircase(mask: NDArray[np.bool_], values: FloatArray) -> NDArray[np.bool_]:
+    """Entries of each row, in sample order of decreasing density, whose value beats every earlier one.
+
+    The samples that are not on it are dominated (another has at least their
+    density and at least their value), so they can never make the best pair.
+    """
+    candidates = np.where(mask, values, -np.inf)
+    previous_best = np.maximum.accumulate(
+        np.concatenate([np.full((len(mask), 1), -np.inf), candidates[:, :-1]], axis=1), axis=1
+    )
+    return mask & (candidates > previous_best)
+
+
+def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
+    """Exact max-regret scores by the cheaper of two exact algorithms for this candidate set.
+
+    Pairs of samples cost ``M^2`` per group of items; the staircase costs ``O(N M)``.
+    All pairs of one pool is one group with many candidates (pairs of samples win);
+    queries within posts are many small groups (the staircase wins by far).
+    """
+    component, favourite = _favourites(rewards, queries)
+    if favourite.shape[1] * rewards.shape[0] < 4 * queries.shape[0]:
+        return _max_regret_by_sample_pairs(rewards, queries, log_density, favourite)
+    return _max_regret_by_staircase(rewards, queries, log_density, component, favourite)
+
+
+def _max_regret_by_sample_pairs(
+    rewards: FloatArray, queries: IndexArray, log_density: FloatArray, favourites: NDArray[np.intp]
+) -> FloatArray:
+    """Every pair of samples, group by group: block maxima over the samples' favourite items."""
+    n_items = rewards.shape[1]
+    keys = np.sort(queries, axis=1) @ np.array([n_items, 1])
+    key_order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[key_order]
+    scores = np.full(queries.shape[0], -np.inf)
+    for favourite in favourites.T:  # (M,) best item of each sample in one group
         distinct, group_of_sample = np.unique(favourite, return_inverse=True)
         if distinct.shape[0] < 2:
             continue  # every sample agrees on the best item: no regret to ask about
@@ -136,10 +186,61 @@ def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArra
         first, second = np.triu_indices(distinct.shape[0], k=1)
         pair_scores = np.maximum(block_max[first, second], block_max[second, first])
         pair_keys = distinct[first] * n_items + distinct[second]
-        position = np.minimum(np.searchsorted(sorted_keys, pair_keys), len(sorted_keys) - 1)
-        found = sorted_keys[position] == pair_keys
-        target = key_order[position[found]]
-        scores[target] = np.maximum(scores[target], pair_scores[found])
+        low = np.searchsorted(sorted_keys, pair_keys, side="left")
+        high = np.searchsorted(sorted_keys, pair_keys, side="right")
+        # Every candidate row with this key (a candidate may be listed twice).
+        counts = high - low
+        rows = key_order[
+            np.repeat(low, counts) + np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        ]
+        np.maximum.at(scores, rows, np.repeat(pair_scores, counts))
+    return scores
+
+
+def _max_regret_by_staircase(
+    rewards: FloatArray,
+    queries: IndexArray,
+    log_density: FloatArray,
+    component: NDArray[np.intp],
+    favourite: NDArray[np.intp],
+    chunk_entries: int = 1 << 20,
+) -> FloatArray:
+    """Exact max-regret scores without the M x M matrix of sample pairs, in ``O(N M)``.
+
+    For candidate ``(i, j)`` only samples whose favourite (in its group) is ``i``
+    or ``j`` take part, and with ``D_a = R_a(i) - R_a(j)`` the regret of a pair
+    is ``D_a - D_b`` (``D_a >= 0`` for the ``i`` side, ``D_b <= 0`` for the ``j``
+    side). On each side only the samples on the density/regret staircase can
+    make the best pair, and those are few.
+    """
+    by_density = np.argsort(-log_density, kind="stable")
+    rewards, favourite, log_density = rewards[by_density], favourite[by_density], log_density[by_density]
+    item_major = np.ascontiguousarray(rewards.T)
+    favourite_major = np.ascontiguousarray(favourite.T)
+    scores = np.full(queries.shape[0], -np.inf)
+    rows_per_chunk = max(1, chunk_entries // rewards.shape[0])
+    for start in range(0, queries.shape[0], rows_per_chunk):
+        block = queries[start : start + rows_per_chunk]
+        first, second = block[:, 0], block[:, 1]
+        margin = item_major[first] - item_major[second]  # (n, M): D
+        group_favourite = favourite_major[component[first]]  # (n, M)
+        front_first = _staircase(group_favourite == first[:, None], margin)
+        front_second = _staircase(group_favourite == second[:, None], -margin)
+        rows_a, samples_a = np.nonzero(front_first)
+        rows_b, samples_b = np.nonzero(front_second)
+        count_b = np.bincount(rows_b, minlength=len(block))
+        start_b = np.cumsum(count_b) - count_b
+        repeats = count_b[rows_a]
+        pair_a = np.repeat(np.arange(len(rows_a)), repeats)
+        offset = np.arange(len(pair_a)) - np.repeat(np.cumsum(repeats) - repeats, repeats)
+        pair_b = start_b[rows_a[pair_a]] + offset
+        rows = rows_a[pair_a]
+        regret = margin[rows, samples_a[pair_a]] - margin[rows, samples_b[pair_b]]
+        with np.errstate(divide="ignore"):
+            values = log_density[samples_a[pair_a]] + log_density[samples_b[pair_b]] + np.log(np.maximum(regret, 0.0))
+        block_scores = np.full(len(block), -np.inf)
+        np.maximum.at(block_scores, rows, values)
+        scores[start : start + len(block)] = block_scores
     return scores
 
 
@@ -154,7 +255,9 @@ class MaxRegret(AcquisitionFunction):
 
     def __call__(self, context: QueryContext) -> FloatArray:
         if context.queries.shape[1] != 2:
-            raise InvalidInputError("queries", f"max regret is defined for pairwise queries, got k = {context.queries.shape[1]}")
+            raise InvalidInputError(
+                "queries", f"max regret is defined for pairwise queries, got k = {context.queries.shape[1]}"
+            )
         return _max_regret(context.item_rewards, context.queries, context.belief.log_density)
 
 

@@ -116,8 +116,8 @@ def label(
 ) -> None:
     """Answer the queries of DOMAIN in the terminal: a built-in domain or MODULE:FUNCTION.
 
-    Built-in domains: synthetic, feeding. Keys: the option's number chooses it, u undoes the
-    last answer, q quits. Every answer is saved at once; run the same command again to resume.
+    Built-in domains: synthetic, feeding, shp (configured by $ALIGNPREF_SHP_CONFIG). Keys: the option's number
+    chooses it, u undoes the last answer, q quits. Every answer is saved at once; run the same command again to resume.
     """
     _require_web_extra()
     from alignpref.interfaces.session import Labeling, check_name
