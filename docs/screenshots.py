@@ -1,13 +1,13 @@
 """Regenerate the README's screenshots of the labeling app (docs/images/*.png).
 
 Starts ``alignpref serve`` on a temporary database, creates a feeding session and a text
-session (on the tests' small hand-made text problem, until the SHP domain is registered) on
-the operator page, answers a few queries, and photographs the annotator and
-operator pages with Playwright in Debian's Chromium::
+session (the ``shp`` domain on the offline Stack Exchange data of
+``configs/shp-stackexchange.toml``) on the operator page, answers a few queries, and
+photographs the annotator and operator pages with Playwright in Debian's Chromium::
 
-    python docs/screenshots.py
+    python docs/screenshots.py     # from the repository root, the shared data folder beside it
 
-Needs the web and feeding extras, the test extra (Playwright) and ``/usr/bin/chromium``.
+Needs the web, feeding and nlp extras, the test extra (Playwright) and ``/usr/bin/chromium``.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ CHROMIUM_FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-TEXT_DOMAIN = "tiny_problems:text_problem"
+TEXT_DOMAIN = "shp"
 
 
 def create_session(page: Page, base: str, name: str, domain: str, policy: str, budget: int, annotators: str) -> str:
@@ -52,7 +52,9 @@ def create_session(page: Page, base: str, name: str, domain: str, policy: str, b
 def main() -> None:
     IMAGES.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as folder:
-        env = dict(os.environ, ALIGNPREF_OPERATOR_TOKEN=TOKEN, PYTHONPATH=str(ROOT / "tests" / "interfaces"))
+        env = dict(
+            os.environ, ALIGNPREF_OPERATOR_TOKEN=TOKEN, ALIGNPREF_SHP_CONFIG=str(ROOT / "configs" / "shp-stackexchange.toml")
+        )
         command = [
             str(Path(sys.executable).with_name("alignpref")),
             "serve",
@@ -65,7 +67,7 @@ def main() -> None:
             "--domain",
             TEXT_DOMAIN,
         ]
-        server = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, text=True)
+        server = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, text=True, cwd=ROOT)
         try:
             assert server.stdout is not None
             base = re.search(r"on (http://\S+) from", server.stdout.readline()).group(1)  # type: ignore[union-attr]
