@@ -237,3 +237,20 @@ def test_cli_errors_are_one_clear_line(tmp_path, arguments, message, monkeypatch
     result = CliRunner().invoke(main, arguments)
     assert result.exit_code != 0
     assert message in result.output and "Traceback" not in result.output
+
+
+def test_a_domain_whose_extra_is_missing_says_what_to_install():
+    from alignpref.errors import ResourceUnavailableError
+    from alignpref.experiments.registry import Experiment
+
+    experiment = Experiment(
+        name="robots",
+        settings_path="alignpref_robots_not_installed:Settings",
+        problem_path="x:y",
+        policies=("mi",),
+        pool_size_setting="n",
+        n_seeds=1,
+        extra="feeding",
+    )
+    with pytest.raises(ResourceUnavailableError, match=r"pip install 'alignpref\[feeding\]'"):
+        experiment.settings()

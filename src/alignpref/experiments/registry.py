@@ -14,16 +14,22 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from alignpref.domains.base import Problem
-from alignpref.errors import InvalidInputError
+from alignpref.errors import InvalidInputError, ResourceUnavailableError
 
 #: The paper's baseline, its pi^f policies, and the extra baselines.
 ALL_BASELINES = ("random", "volume_removal", "max_regret")
 
 
-def _resolve(path: str) -> Any:
+def _resolve(path: str, extra: str | None) -> Any:
     """The object at ``"package.module:name"`` (imported on first use, so optional domains stay optional)."""
     module, _, name = path.partition(":")
-    return getattr(importlib.import_module(module), name)
+    try:
+        return getattr(importlib.import_module(module), name)
+    except ModuleNotFoundError as error:
+        install = f"pip install 'alignpref[{extra}]'" if extra else "reinstall alignpref"
+        raise ResourceUnavailableError(
+            f"{path} needs the package {error.name!r}, which is not installed: {install}"
+        ) from error
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class Experiment:
         n_queries: default queries per run.
         n_samples: default posterior samples.
         quick: overrides of ``n_seeds``, ``n_queries``, ``n_samples`` and of domain settings for ``--quick``.
+        extra: the optional-dependency extra the domain needs (``None``: only the core).
     """
 
     name: str
@@ -59,10 +66,11 @@ class Experiment:
     n_samples: int = 500
     prepare_path: str | None = None
     quick: Mapping[str, Any] = field(default_factory=dict)
+    extra: str | None = None
 
     @property
     def settings_type(self) -> type:
-        return _resolve(self.settings_path)
+        return _resolve(self.settings_path, self.extra)
 
     def settings(self, overrides: Mapping[str, Any] | None = None) -> Any:
         """The domain settings with ``overrides`` applied (unknown names are an error)."""
@@ -76,11 +84,11 @@ class Experiment:
 
     def prepare(self, settings: Any) -> Any:
         """The data shared by every run (``None`` when the experiment needs none)."""
-        return _resolve(self.prepare_path)(settings) if self.prepare_path else None
+        return _resolve(self.prepare_path, self.extra)(settings) if self.prepare_path else None
 
     def make_problem(self, seed: int, settings: Any, prepared: Any = None) -> Problem:
         """The problem of ``seed``."""
-        build: Callable[..., Problem] = _resolve(self.problem_path)
+        build: Callable[..., Problem] = _resolve(self.problem_path, self.extra)
         return build(seed, settings, prepared) if self.prepare_path else build(seed, settings)
 
 
@@ -125,6 +133,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         policies=("mutual_information", "loglikelihood", "epic", "rho", *ALL_BASELINES),
         pool_size_setting="n_source",
         n_seeds=100,
+        extra="feeding",
         quick={
             "n_seeds": 2,
             "n_queries": 5,
@@ -143,6 +152,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
         pool_size_setting="max_source_posts",
         n_seeds=50,
+        extra="nlp",
         quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
     ),
 }
