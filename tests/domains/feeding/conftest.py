@@ -1,35 +1,26 @@
-"""Shared test data for the feeding domain.
+"""Test data of the feeding domain, shipped in ``tests/data/assistive`` (see its NOTICE.md).
 
-The kinematics-only URDFs and the reset fixtures measured from Assistive Gym live in
-``<repo root>/../shared/data/assistive`` (``$ALIGNPREF_SHARED_DATA`` overrides
-``<repo root>/../shared/data``). The product never reads that folder.
+The kinematics-only URDFs of Assistive Gym's arms and the reset fixtures measured from
+Assistive Gym's feeding environments. They are test fixtures only: the product builds its
+arms from the robosuite wheel's models.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
 
 from alignpref.domains.feeding import ArmKinematics, load_arm
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
+ASSISTIVE_DIR = Path(__file__).resolve().parents[2] / "data" / "assistive"
 URDF_FILES = {"sawyer": "sawyer_kin.urdf", "jaco": "jaco_kin.urdf"}
-
-
-def assistive_data_dir() -> Path:
-    root = Path(os.environ.get("ALIGNPREF_SHARED_DATA", REPO_ROOT.parent / "shared" / "data"))
-    return root / "assistive"
 
 
 @pytest.fixture(scope="session")
 def assistive_dir() -> Path:
-    folder = assistive_data_dir()
-    if not (folder / "ag_reset_fixtures.json").is_file():
-        pytest.fail(f"shared Assistive Gym test data not found in {folder} (set ALIGNPREF_SHARED_DATA)")
-    return folder
+    return ASSISTIVE_DIR
 
 
 @pytest.fixture(scope="session")
