@@ -10,6 +10,8 @@ from typing import Any
 
 import pytest
 
+from alignpref.datasets import builtin_dataset
+
 # Hermetic Hugging Face libraries: no hub, an empty cache. Set before any of them is imported
 # (alignpref imports them lazily), since they read these variables at import time.
 os.environ["HF_HUB_OFFLINE"] = "1"
@@ -34,8 +36,9 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
-def stackexchange(shared_data: Path) -> Path:
-    return shared_data / "stackexchange"
+def stackexchange() -> Path:
+    """The Stack Exchange communities shipped in the package (``alignpref/datasets/stackexchange``)."""
+    return builtin_dataset("stackexchange")
 
 
 @pytest.fixture(scope="session")

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 from typing import Any
 
 
 def read_records(path: Path, n_posts: int | None = None) -> list[dict[str, Any]]:
-    """The SHP records of ``path``, only those of its first ``n_posts`` posts if given."""
-    records = [json.loads(line) for line in path.read_text(encoding="utf-8").split("\n") if line.strip()]
+    """The SHP records of ``path`` (JSON lines, gzip if it ends in ``.gz``), only those of its first
+    ``n_posts`` posts if given."""
+    raw = path.read_bytes()
+    text = (gzip.decompress(raw) if path.name.endswith(".gz") else raw).decode("utf-8")
+    records = [json.loads(line) for line in text.split("\n") if line.strip()]
     if n_posts is None:
         return records
     posts = list(dict.fromkeys(r["post_id"] for r in records))[:n_posts]

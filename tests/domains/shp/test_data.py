@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import sys
 import types
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 from shp_helpers import pair, read_records, write_jsonl
 
-from alignpref.domains.shp import SHP_HUB_DATASET, Community, load_shp
+from alignpref.domains.shp import SHP_BUILTIN_DATASETS, SHP_HUB_DATASET, Community, load_shp
 from alignpref.errors import InvalidInputError, ResourceUnavailableError
 
 
@@ -29,7 +30,7 @@ def check_grouping(community: Community) -> None:
 
 def test_pets_file_matches_the_summary(stackexchange: Path) -> None:
     summary = json.loads((stackexchange / "summary.json").read_text())["pets"]
-    pets = load_shp(stackexchange / "pets.jsonl")
+    pets = load_shp(stackexchange / "pets.jsonl.gz")
     assert pets.name == "pets"
     assert pets.n_posts == summary["posts_ge2_answers"] == 162
     # posts with a single answer have no pair, so never reach the file
@@ -42,8 +43,8 @@ def test_pets_file_matches_the_summary(stackexchange: Path) -> None:
 
 
 def test_pairs_point_at_the_right_texts_and_labels(stackexchange: Path) -> None:
-    records = read_records(stackexchange / "pets.jsonl")
-    pets = load_shp(stackexchange / "pets.jsonl")
+    records = read_records(stackexchange / "pets.jsonl.gz")
+    pets = load_shp(stackexchange / "pets.jsonl.gz")
     for k in (0, 17, len(records) - 1):
         a, b = pets.pairs[k]
         assert pets.comments[a] == records[k]["human_ref_A"]
@@ -57,8 +58,8 @@ def test_pairs_point_at_the_right_texts_and_labels(stackexchange: Path) -> None:
 
 
 def test_beer_keeps_the_full_shp_metadata(stackexchange: Path) -> None:
-    beer = load_shp(stackexchange / "beer.jsonl")
-    records = read_records(stackexchange / "beer.jsonl")
+    beer = load_shp(stackexchange / "beer.jsonl.gz")
+    records = read_records(stackexchange / "beer.jsonl.gz")
     ids = {(r["post_id"], r[f"c_root_id_{s}"]) for r in records for s in "AB"}
     assert beer.n_comments == len(ids) == 1338
     assert beer.n_posts == 410
@@ -72,8 +73,8 @@ def test_beer_keeps_the_full_shp_metadata(stackexchange: Path) -> None:
 
 
 def test_split_keeps_only_that_split(stackexchange: Path) -> None:
-    train = load_shp(stackexchange / "pets.jsonl", split="train")
-    test = load_shp(stackexchange / "pets.jsonl", split="test")
+    train = load_shp(stackexchange / "pets.jsonl.gz", split="train")
+    test = load_shp(stackexchange / "pets.jsonl.gz", split="test")
     assert train.pairs.shape[0] == 281 and test.pairs.shape[0] == 22
     assert set(train.post_splits) == {"train"} and set(test.post_splits) == {"test"}
     assert not set(train.post_ids) & set(test.post_ids)
@@ -81,10 +82,10 @@ def test_split_keeps_only_that_split(stackexchange: Path) -> None:
 
 def test_folder_of_communities_and_shp_layout(stackexchange: Path, tmp_path: Path) -> None:
     from_folder = load_shp(stackexchange, subreddit="philosophy")
-    from_file = load_shp(stackexchange / "philosophy.jsonl")
+    from_file = load_shp(stackexchange / "philosophy.jsonl.gz")
     assert from_folder.comments == from_file.comments and from_folder.name == "philosophy"
     # SHP's own layout: <subreddit>/{train,validation,test}.json, the split only in file name and domain
-    records = read_records(stackexchange / "philosophy.jsonl")
+    records = read_records(stackexchange / "philosophy.jsonl.gz")
     for split in ("train", "validation", "test"):
         rows = [{k: v for k, v in r.items() if k != "split"} for r in records if r["split"] == split]
         write_jsonl(tmp_path / "askphilosophy" / f"{split}.json", rows)
@@ -93,6 +94,49 @@ def test_folder_of_communities_and_shp_layout(stackexchange: Path, tmp_path: Pat
     assert sorted(layout.comments) == sorted(from_file.comments)
     test = load_shp(tmp_path / "askphilosophy", split="test")
     assert test.pairs.shape[0] == 18 and set(test.post_splits) == {"test"}
+
+
+def test_builtin_name_reads_the_shipped_folder_from_anywhere(
+    stackexchange: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert SHP_BUILTIN_DATASETS == ("stackexchange",)
+    assert stackexchange.parent.name == "datasets" and stackexchange.parent.parent.name == "alignpref"
+    monkeypatch.chdir(tmp_path)
+    write_jsonl(tmp_path / "stackexchange" / "pets.jsonl", [pair("local", "a", "b")])  # a local folder of that name
+    shipped = load_shp("stackexchange", subreddit="pets")
+    assert shipped.name == "pets" and shipped.n_comments == 405
+    assert shipped.comments == load_shp(stackexchange / "pets.jsonl.gz").comments
+    for local in (Path("stackexchange"), "./stackexchange"):  # a Path, or a path-like string, is the local folder
+        assert load_shp(local, subreddit="pets").post_ids == ("local",)
+    with pytest.raises(InvalidInputError, match=r"available: beer, pets, philosophy$"):
+        load_shp("stackexchange", subreddit="askvet")
+
+
+def test_gzip_and_plain_files_read_the_same(stackexchange: Path, tmp_path: Path) -> None:
+    records = read_records(stackexchange / "philosophy.jsonl.gz")
+    plain = load_shp(write_jsonl(tmp_path / "plain" / "philosophy.jsonl", records))
+    compressed = load_shp(stackexchange / "philosophy.jsonl.gz")
+    assert compressed.name == plain.name == "philosophy"
+    assert compressed.comments == plain.comments and compressed.post_splits == plain.post_splits
+    np.testing.assert_array_equal(compressed.pairs, plain.pairs)
+    # SHP's layout with gzip split files
+    for split in ("train", "test"):
+        rows = "".join(json.dumps(r) + "\n" for r in records if r["split"] == split)
+        (tmp_path / "layout").mkdir(exist_ok=True)
+        (tmp_path / "layout" / f"{split}.json.gz").write_bytes(gzip.compress(rows.encode()))
+    layout = load_shp(tmp_path / "layout", split="test")
+    assert layout.name == "layout" and layout.pairs.shape[0] == 18
+
+
+def test_damaged_gzip_names_the_file(stackexchange: Path, tmp_path: Path) -> None:
+    data = (stackexchange / "pets.jsonl.gz").read_bytes()
+    cut = tmp_path / "pets.jsonl.gz"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InvalidInputError, match=r"pets.jsonl.gz, line \d+: cannot be read"):
+        load_shp(cut)
+    (tmp_path / "other.jsonl.gz").write_bytes(b"not gzip at all")
+    with pytest.raises(InvalidInputError, match=r"other.jsonl.gz, line 1: cannot be read"):
+        load_shp(tmp_path / "other.jsonl.gz")
 
 
 def test_comment_identity_falls_back_to_the_text() -> None:
@@ -121,7 +165,7 @@ def test_within_post_pairs_enumerates_same_post_pairs_only() -> None:
 
 
 def test_arrays_are_read_only(stackexchange: Path) -> None:
-    pets = load_shp(stackexchange / "pets.jsonl")
+    pets = load_shp(stackexchange / "pets.jsonl.gz")
     with pytest.raises(ValueError):
         pets.groups[0] = 3
 
@@ -151,7 +195,7 @@ def test_hub_offline_gives_a_clear_error() -> None:
 
 def test_hub_rows_become_a_community(monkeypatch: pytest.MonkeyPatch, stackexchange: Path) -> None:
     """The conversion of what ``datasets.load_dataset`` returns, with a stand-in module."""
-    records = read_records(stackexchange / "pets.jsonl", n_posts=5)
+    records = read_records(stackexchange / "pets.jsonl.gz", n_posts=5)
     last = records[-1]["post_id"]
     calls: list[tuple[str, dict[str, Any]]] = []
 
@@ -176,9 +220,9 @@ def test_missing_path_and_bad_arguments(tmp_path: Path, stackexchange: Path) -> 
     with pytest.raises(InvalidInputError, match="does not exist"):
         load_shp(tmp_path / "nowhere.jsonl")
     with pytest.raises(InvalidInputError, match="split"):
-        load_shp(stackexchange / "pets.jsonl", split="dev")
+        load_shp(stackexchange / "pets.jsonl.gz", split="dev")
     with pytest.raises(InvalidInputError, match="subreddit"):
-        load_shp(stackexchange / "pets.jsonl", subreddit="")
+        load_shp(stackexchange / "pets.jsonl.gz", subreddit="")
     with pytest.raises(InvalidInputError, match="source"):
         load_shp(42)  # type: ignore[arg-type]
 
@@ -189,7 +233,7 @@ def test_unknown_community_names_what_exists(stackexchange: Path) -> None:
     with pytest.raises(InvalidInputError, match="several communities"):
         load_shp(stackexchange)
     with pytest.raises(InvalidInputError, match="domains are: pets"):
-        load_shp(stackexchange / "pets.jsonl", subreddit="askvet")
+        load_shp(stackexchange / "pets.jsonl.gz", subreddit="askvet")
 
 
 def test_missing_field_names_file_line_and_field(tmp_path: Path) -> None:

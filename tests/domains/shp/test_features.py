@@ -73,7 +73,7 @@ def fresh_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 @pytest.fixture(scope="module")
 def small_pets(stackexchange: Path) -> Community:
-    return Community.from_records(read_records(stackexchange / "pets.jsonl", n_posts=6), name="pets")
+    return Community.from_records(read_records(stackexchange / "pets.jsonl.gz", n_posts=6), name="pets")
 
 
 def test_offline_features_of_real_comments(offline: FeatureBackend, small_pets: Community) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from alignpref.errors import InvalidInputError
 
 def _first_posts(source: Path, target: Path, n_posts: int) -> None:
     posts: dict[str, list[str]] = {}
-    for line in source.read_text().splitlines():
+    for line in gzip.decompress(source.read_bytes()).decode("utf-8").splitlines():
         record = json.loads(line)
         posts.setdefault(record["post_id"], []).append(line)
     kept = [line for lines in list(posts.values())[:n_posts] for line in lines]
@@ -25,8 +26,8 @@ def _first_posts(source: Path, target: Path, n_posts: int) -> None:
 @pytest.fixture(scope="module")
 def small_data(stackexchange: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("shp-small")
-    _first_posts(stackexchange / "pets.jsonl", folder / "pets.jsonl", 8)
-    _first_posts(stackexchange / "philosophy.jsonl", folder / "philosophy.jsonl", 6)
+    _first_posts(stackexchange / "pets.jsonl.gz", folder / "pets.jsonl", 8)
+    _first_posts(stackexchange / "philosophy.jsonl.gz", folder / "philosophy.jsonl", 6)
     return folder
 
 

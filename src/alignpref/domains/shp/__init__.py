@@ -20,7 +20,14 @@ Typical use::
 See ``docs/shp.md`` for data sources, backends, the cache and the choices made.
 """
 
-from alignpref.domains.shp.data import SHP_HUB_DATASET, SHP_SPLITS, SHP_SUBREDDITS, Community, load_shp
+from alignpref.domains.shp.data import (
+    SHP_BUILTIN_DATASETS,
+    SHP_HUB_DATASET,
+    SHP_SPLITS,
+    SHP_SUBREDDITS,
+    Community,
+    load_shp,
+)
 from alignpref.domains.shp.features import (
     FEATURE_NAMES,
     TWEETEVAL_DIR_ENV,
@@ -51,6 +58,7 @@ from alignpref.domains.shp.tweeteval import (
 __all__ = [
     "FEATURE_NAMES",
     "READABILITY_FEATURES",
+    "SHP_BUILTIN_DATASETS",
     "SHP_HUB_DATASET",
     "SHP_SPLITS",
     "SHP_SUBREDDITS",

@@ -14,12 +14,21 @@ Documented skips (counted in :attr:`Community.skipped`, never silent crashes):
 a pair with an empty (whitespace-only) comment, a pair comparing a comment with
 itself, a post with an empty text, and a post left with fewer than two
 comments (it cannot be queried). Malformed input -- a line that is not JSON,
-a missing field, a label other than 0/1/null, one comment id with two texts --
-raises :class:`~alignpref.errors.InvalidInputError` naming the file and line.
+a missing field, a label other than 0/1/null, one comment id with two texts,
+a damaged gzip file -- raises :class:`~alignpref.errors.InvalidInputError`
+naming the file and line.
+
+Files are JSON lines, plain (``.jsonl``, ``.json``) or gzip-compressed
+(``.jsonl.gz``, ``.json.gz``). The built-in data set ``"stackexchange"``
+(:data:`SHP_BUILTIN_DATASETS`, shipped in ``alignpref/datasets/stackexchange``,
+CC BY-SA 4.0) holds the Stack Exchange sites pets, philosophy and beer in SHP's
+format; its name resolves to the installed package's folder wherever the
+program runs.
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import logging
 import math
@@ -28,14 +37,16 @@ from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from itertools import combinations
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from alignpref.datasets import builtin_dataset
 from alignpref.errors import InvalidInputError, ResourceUnavailableError
 
 __all__ = [
+    "SHP_BUILTIN_DATASETS",
     "SHP_HUB_DATASET",
     "SHP_SPLITS",
     "SHP_SUBREDDITS",
@@ -57,6 +68,11 @@ SHP_SUBREDDITS: tuple[str, ...] = (
 """The 18 subreddits of SHP, each a ``data_dir`` on the hub."""
 
 SHP_SPLITS: tuple[str, ...] = ("train", "validation", "test")
+
+SHP_BUILTIN_DATASETS: tuple[str, ...] = ("stackexchange",)
+"""Names of the SHP-format data shipped with alignpref; pass one as ``source`` to :func:`load_shp`."""
+
+_DATA_SUFFIXES = (".jsonl", ".json", ".jsonl.gz", ".json.gz")
 
 _REQUIRED_FIELDS = ("post_id", "history", "human_ref_A", "human_ref_B")
 _SKIP_EMPTY_COMMENT = "pair with an empty comment"
@@ -153,13 +169,19 @@ def load_shp(source: str | Path, *, subreddit: str | None = None, split: str | N
         source: one of
             - ``"stanfordnlp/SHP"`` (:data:`SHP_HUB_DATASET`): the hub, through the
               ``datasets`` library (``pip install 'alignpref[nlp-hub]'``); needs ``subreddit``.
-            - a JSON-lines file of SHP records (``.json`` or ``.jsonl``), e.g. a
-              Stack Exchange file in SHP format.
+            - ``"stackexchange"`` (:data:`SHP_BUILTIN_DATASETS`): the Stack Exchange
+              sites shipped with alignpref (``pets``, ``philosophy``, ``beer``); needs
+              ``subreddit``.
+            - a JSON-lines file of SHP records (``.json``, ``.jsonl``, or either
+              gzip-compressed with ``.gz``), e.g. a Stack Exchange file in SHP format.
             - a folder in SHP's own layout for one subreddit
               (``train.json``, ``validation.json``, ``test.json``), or a folder of
               communities: ``<folder>/<subreddit>/`` in that layout, or
-              ``<folder>/<subreddit>.jsonl`` / ``.json``; then ``subreddit`` picks one.
-            Pass a :class:`~pathlib.Path` to force a local path.
+              ``<folder>/<subreddit>.jsonl`` (``.json``, ``.jsonl.gz``, ``.json.gz``);
+              then ``subreddit`` picks one.
+            A string naming the hub or a built-in data set means that data set even if a
+            local folder has the same name; pass a :class:`~pathlib.Path` (or write
+            ``./stackexchange``) to force a local path.
         subreddit: community to load. For a single file it filters records whose
             ``domain`` is ``"<subreddit>_<split>"``.
         split: ``"train"``, ``"validation"``, ``"test"``, or ``None`` for all.
@@ -174,7 +196,7 @@ def load_shp(source: str | Path, *, subreddit: str | None = None, split: str | N
         return _load_from_hub(subreddit, split)
     if not isinstance(source, (str, Path)):
         raise InvalidInputError("source", f"expected a path or {SHP_HUB_DATASET!r}, got {type(source).__name__}")
-    path = Path(source)
+    path = builtin_dataset(source) if isinstance(source, str) and source in SHP_BUILTIN_DATASETS else Path(source)
     if not path.exists():
         raise InvalidInputError("source", f"{path} does not exist")
     files, name = _resolve_local(path, subreddit)
@@ -217,16 +239,31 @@ def _build(located: Iterable[tuple[str, Any]], *, name: str, split: str | None) 
     return builder.build(name)
 
 
+def _data_stem(path: Path) -> str | None:
+    """The name of a data file without its suffix (``pets`` of ``pets.jsonl.gz``), ``None`` for other files."""
+    for suffix in _DATA_SUFFIXES:
+        if path.name.endswith(suffix) and len(path.name) > len(suffix):
+            return path.name[: -len(suffix)]
+    return None
+
+
+def _open_text(path: Path) -> IO[str]:
+    """``path`` opened for reading UTF-8 text, decompressing a ``.gz`` file."""
+    if path.name.endswith(".gz"):
+        return gzip.open(path, "rt", encoding="utf-8")
+    return path.open(encoding="utf-8")
+
+
 def _shp_split_files(folder: Path) -> list[Path]:
-    return [p for s in SHP_SPLITS for p in (folder / f"{s}.json", folder / f"{s}.jsonl") if p.is_file()]
+    return [p for s in SHP_SPLITS for p in (folder / f"{s}{x}" for x in _DATA_SUFFIXES) if p.is_file()]
 
 
 def _is_shp_file(path: Path) -> bool:
     """Whether the first line of ``path`` is an SHP record (tells data files from e.g. a summary)."""
     try:
-        with path.open(encoding="utf-8") as handle:
+        with _open_text(path) as handle:
             record = json.loads(handle.readline())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError):
         return False
     return isinstance(record, dict) and "history" in record
 
@@ -234,12 +271,12 @@ def _is_shp_file(path: Path) -> bool:
 def _resolve_local(path: Path, subreddit: str | None) -> tuple[list[Path], str]:
     """Files to read and the community name for a local ``source``."""
     if path.is_file():
-        return [path], subreddit or path.stem
+        return [path], subreddit or _data_stem(path) or path.stem
     own = _shp_split_files(path)
     if own:
         return own, subreddit or path.name
     available = sorted(
-        {p.stem for p in path.iterdir() if p.suffix in (".json", ".jsonl") and _is_shp_file(p)}
+        {stem for p in path.iterdir() if (stem := _data_stem(p)) is not None and p.is_file() and _is_shp_file(p)}
         | {p.name for p in path.iterdir() if p.is_dir() and _shp_split_files(p)}
     )
     if subreddit is None:
@@ -249,7 +286,7 @@ def _resolve_local(path: Path, subreddit: str | None) -> tuple[list[Path], str]:
     folder = path / subreddit
     if folder.is_dir() and _shp_split_files(folder):
         return _shp_split_files(folder), subreddit
-    for suffix in (".jsonl", ".json"):
+    for suffix in _DATA_SUFFIXES:
         if subreddit in available and (path / f"{subreddit}{suffix}").is_file():
             return [path / f"{subreddit}{suffix}"], subreddit
     raise InvalidInputError(
@@ -257,31 +294,42 @@ def _resolve_local(path: Path, subreddit: str | None) -> tuple[list[Path], str]:
     )
 
 
+def _numbered_lines(file: Path) -> Iterator[tuple[int, str]]:
+    """``(line number, line)`` of a text file, plain or gzip; a file that cannot be read is an input error."""
+    number = 0
+    try:
+        with _open_text(file) as handle:
+            for number, line in enumerate(handle, start=1):
+                yield number, line
+    except (OSError, EOFError, UnicodeDecodeError) as exc:  # gzip.BadGzipFile is an OSError; a cut gzip an EOFError
+        raise InvalidInputError("source", f"{file}, line {number + 1}: cannot be read ({exc})") from exc
+
+
 def _iter_files(files: list[Path], *, domain: str | None) -> Iterator[tuple[str, Any]]:
     """``(location, record)`` of JSON-lines files; with ``domain``, only records of that community."""
     seen_domains: Counter[str] = Counter()
     kept = 0
     for file in files:
-        file_split = file.stem if file.stem in SHP_SPLITS else None
-        with file.open(encoding="utf-8") as handle:
-            for number, line in enumerate(handle, start=1):
-                if not line.strip():
+        stem = _data_stem(file)
+        file_split = stem if stem in SHP_SPLITS else None
+        for number, line in _numbered_lines(file):
+            if not line.strip():
+                continue
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise InvalidInputError("source", f"{file}, line {number}: not valid JSON ({exc.msg})") from exc
+            if not isinstance(record, dict):
+                raise InvalidInputError("source", f"{file}, line {number}: expected a JSON object per line")
+            if domain is not None:
+                name = str(record.get("domain", "")).rsplit("_", 1)[0]
+                seen_domains[name] += 1
+                if name != domain:
                     continue
-                try:
-                    record = json.loads(line)
-                except json.JSONDecodeError as exc:
-                    raise InvalidInputError("source", f"{file}, line {number}: not valid JSON ({exc.msg})") from exc
-                if not isinstance(record, dict):
-                    raise InvalidInputError("source", f"{file}, line {number}: expected a JSON object per line")
-                if domain is not None:
-                    name = str(record.get("domain", "")).rsplit("_", 1)[0]
-                    seen_domains[name] += 1
-                    if name != domain:
-                        continue
-                if file_split is not None and record.get("split") is None:
-                    record["split"] = file_split
-                kept += 1
-                yield f"{file}, line {number}", record
+            if file_split is not None and record.get("split") is None:
+                record["split"] = file_split
+            kept += 1
+            yield f"{file}, line {number}", record
     if domain is not None and not kept:
         raise InvalidInputError(
             "subreddit",
