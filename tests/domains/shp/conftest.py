@@ -1,4 +1,4 @@
-"""Fixtures of the SHP domain tests: the shared data folder, a session cache, trained classifiers."""
+"""Fixtures of the SHP domain tests: the shipped data, a session cache, the offline backend, a tiny TweetEval."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from tweeteval_helpers import write_tiny_tweeteval
 
 from alignpref.datasets import builtin_dataset
 
@@ -19,31 +20,11 @@ os.environ["HF_DATASETS_OFFLINE"] = "1"
 os.environ["TRANSFORMERS_OFFLINE"] = "1"
 os.environ["HF_HOME"] = tempfile.mkdtemp(prefix="alignpref-hf-home-")
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
-
-
-def _shared_data() -> Path:
-    return Path(os.environ.get("ALIGNPREF_SHARED_DATA") or REPO_ROOT.parent / "shared" / "data")
-
-
-@pytest.fixture(scope="session")
-def shared_data() -> Path:
-    """``<repo root>/../shared/data``, or ``$ALIGNPREF_SHARED_DATA``."""
-    path = _shared_data()
-    if not (path / "stackexchange").is_dir() or not (path / "tweeteval").is_dir():
-        pytest.fail(f"shared data not found at {path} (set ALIGNPREF_SHARED_DATA)")
-    return path
-
 
 @pytest.fixture(scope="session")
 def stackexchange() -> Path:
     """The Stack Exchange communities shipped in the package (``alignpref/datasets/stackexchange``)."""
     return builtin_dataset("stackexchange")
-
-
-@pytest.fixture(scope="session")
-def tweeteval_dir(shared_data: Path) -> Path:
-    return shared_data / "tweeteval"
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -57,12 +38,14 @@ def session_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 
 
 @pytest.fixture(scope="session")
-def offline(tweeteval_dir: Path) -> Any:
-    """The offline backend with its TweetEval classifiers trained once for the session."""
-    from alignpref.domains.shp import TfidfTweetEvalScorer, offline_backend
+def offline() -> Any:
+    """The offline backend as a user gets it: the shipped TweetEval classifiers, VADER, textstat, MiniLM."""
+    from alignpref.domains.shp import offline_backend
 
-    backend = offline_backend(tweeteval_dir)
-    classifiers = backend.scorers[0]
-    assert isinstance(classifiers, TfidfTweetEvalScorer)
-    classifiers.models()
-    return backend
+    return offline_backend()
+
+
+@pytest.fixture(scope="session")
+def tiny_tweeteval(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small folder in TweetEval's layout (all five tasks, synthetic tweets), for the training code."""
+    return write_tiny_tweeteval(tmp_path_factory.mktemp("tiny-tweeteval"))

@@ -159,17 +159,19 @@ def test_bad_arguments(small_pets: Community, monkeypatch: pytest.MonkeyPatch) -
     with pytest.raises(InvalidInputError, match="tweeteval_data"):
         compute_features(small_pets, "roberta", tweeteval_data="somewhere")
     monkeypatch.delenv("ALIGNPREF_TWEETEVAL_DIR", raising=False)
-    with pytest.raises(ResourceUnavailableError, match="git clone"):
-        compute_features(small_pets)  # offline backend without TweetEval data
+    with pytest.raises(ResourceUnavailableError, match="none is shipped"):
+        offline_backend(sentiment="tfidf")  # no sentiment classifier ships: it needs TweetEval data
     with pytest.raises(InvalidInputError, match="sentiment"):
         offline_backend("anywhere", sentiment="roberta")  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError, match="not a TweetEval datasets folder"):
+        compute_features(small_pets, tweeteval_data=Path("nowhere"))
 
 
-def test_tweeteval_folder_from_the_environment(tweeteval_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("ALIGNPREF_TWEETEVAL_DIR", str(tweeteval_dir))
-    backend = offline_backend(sentiment="tfidf")
+def test_backend_columns_from_a_tweeteval_folder(tiny_tweeteval: Path) -> None:
+    backend = offline_backend(tiny_tweeteval, sentiment="tfidf")
     assert backend.names == FEATURE_NAMES and backend.name == "offline-tfidf"
     assert backend.scorers[0].columns == ("emotion", "hate", "irony", "offensive", "sentiment")
+    assert offline_backend(tiny_tweeteval).names == offline_backend().names == FEATURE_NAMES
 
 
 # ----------------------------------------------------------------------------- normalization

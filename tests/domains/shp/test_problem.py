@@ -31,8 +31,8 @@ def small_data(stackexchange: Path, tmp_path_factory: pytest.TempPathFactory) ->
     return folder
 
 
-def test_prepare_normalizes_with_source_statistics(small_data: Path, tweeteval_dir: Path, offline) -> None:
-    settings = SHPSettings(data=str(small_data), source="pets", target="philosophy", tweeteval_data=str(tweeteval_dir))
+def test_prepare_normalizes_with_source_statistics(small_data: Path) -> None:
+    settings = SHPSettings(data=str(small_data), source="pets", target="philosophy")
     data = prepare_shp(settings)
     assert data.source_features.shape[1] == 11 and data.target_features.shape[1] == 11
     varying = data.source_features.std(axis=0) > 0
@@ -78,13 +78,14 @@ def test_settings_are_checked() -> None:
         SHPSettings(max_source_posts=-1)
 
 
-def test_labeling_problem_reads_its_config(small_data: Path, tweeteval_dir: Path, offline, tmp_path: Path, monkeypatch) -> None:
+def test_labeling_problem_reads_its_config(small_data: Path, tmp_path: Path, monkeypatch) -> None:
     from alignpref.domains.shp.problem import LABELING_CONFIG_ENV, labeling_problem
 
     config = tmp_path / "shp.toml"
-    config.write_text(f'[settings]\ndata = "{small_data}"\nsource = "pets"\ntarget = "philosophy"\ntweeteval_data = "{tweeteval_dir}"\n')
+    config.write_text(f'[settings]\ndata = "{small_data}"\nsource = "pets"\ntarget = "philosophy"\n')
     monkeypatch.setenv(LABELING_CONFIG_ENV, str(config))
     problem = labeling_problem(1)
     assert problem.true_params is None and problem.domain == "shp"
     assert len(problem.display.texts) == problem.source_items.shape[0]
     assert problem.learner("rho", n_samples=50, random_state=0).ask().shape == (2,)
+

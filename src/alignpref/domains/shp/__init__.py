@@ -10,12 +10,12 @@ Typical use::
 
     from alignpref.domains.shp import load_shp, compute_features, normalize
 
-    source = load_shp("path/to/stackexchange/pets.jsonl")        # or load_shp("stanfordnlp/SHP", subreddit="askvet")
-    target = load_shp("path/to/stackexchange/philosophy.jsonl")
-    phi_s = compute_features(source, tweeteval_data="path/to/tweeteval/datasets")
-    phi_t = compute_features(target, tweeteval_data="path/to/tweeteval/datasets")
-    z_s, z_t = normalize(phi_s, phi_t)                              # source statistics for both
-    queries = source.within_post_pairs()                             # (n_queries, 2) comment indices
+    source = load_shp("stackexchange", subreddit="pets")   # shipped; or load_shp("stanfordnlp/SHP", subreddit="askvet")
+    target = load_shp("stackexchange", subreddit="philosophy")
+    phi_s = compute_features(source)                            # with the shipped TweetEval classifiers
+    phi_t = compute_features(target)
+    z_s, z_t = normalize(phi_s, phi_t)                          # source statistics for both
+    queries = source.within_post_pairs()                        # (n_queries, 2) comment indices
 
 See ``docs/shp.md`` for data sources, backends, the cache and the choices made.
 """
@@ -43,9 +43,13 @@ from alignpref.domains.shp.features import (
 from alignpref.domains.shp.readability import READABILITY_FEATURES, ReadabilityScorer
 from alignpref.domains.shp.relevance import EmbeddingRelevanceScorer
 from alignpref.domains.shp.tweeteval import (
+    PRETRAINED_TASKS,
+    TWEETEVAL_HUB_DATASET,
     TWEETEVAL_LABELS,
     TWEETEVAL_TASKS,
+    PretrainedTweetEvalScorer,
     RobertaTweetEvalScorer,
+    TfidfTweetEvalModel,
     TfidfTweetEvalScorer,
     TweetEvalData,
     TweetEvalScores,
@@ -57,12 +61,14 @@ from alignpref.domains.shp.tweeteval import (
 
 __all__ = [
     "FEATURE_NAMES",
+    "PRETRAINED_TASKS",
     "READABILITY_FEATURES",
     "SHP_BUILTIN_DATASETS",
     "SHP_HUB_DATASET",
     "SHP_SPLITS",
     "SHP_SUBREDDITS",
     "TWEETEVAL_DIR_ENV",
+    "TWEETEVAL_HUB_DATASET",
     "TWEETEVAL_LABELS",
     "TWEETEVAL_TASKS",
     "CommentScorer",
@@ -71,8 +77,10 @@ __all__ = [
     "FeatureBackend",
     "FeatureScaling",
     "FeatureTable",
+    "PretrainedTweetEvalScorer",
     "ReadabilityScorer",
     "RobertaTweetEvalScorer",
+    "TfidfTweetEvalModel",
     "TfidfTweetEvalScorer",
     "TweetEvalData",
     "TweetEvalScores",

@@ -8,10 +8,12 @@ offensive, sentiment; see :mod:`.tweeteval`), five readability scores (see
 Backends:
 
 - ``"offline"`` (:func:`offline_backend`): TF-IDF + logistic-regression
-  classifiers trained on the TweetEval data (folder given as ``tweeteval_data``
-  or ``$ALIGNPREF_TWEETEVAL_DIR``) for emotion, hate, irony and offensive; VADER
-  for sentiment; textstat; the packaged all-MiniLM-L6-v2 for relevance. Runs
-  with no network.
+  classifiers for emotion, hate, irony and offensive -- the ones shipped with
+  alignpref, or trained on the TweetEval data given as ``tweeteval_data`` (or
+  ``$ALIGNPREF_TWEETEVAL_DIR``): a local folder in TweetEval's layout, or
+  ``"cardiffnlp/tweet_eval"`` for the hub; VADER for sentiment; textstat; the
+  packaged all-MiniLM-L6-v2 for relevance. Runs with no network (unless told to
+  fetch TweetEval from the hub).
 - ``"roberta"`` (:func:`roberta_backend`): the paper's cardiffnlp
   twitter-roberta-base models for the five TweetEval tasks (needs the hub once),
   textstat, and the same relevance model (the paper's has no public checkpoint).
@@ -50,7 +52,9 @@ from alignpref.domains.shp.data import Community
 from alignpref.domains.shp.readability import READABILITY_FEATURES, ReadabilityScorer
 from alignpref.domains.shp.relevance import EmbeddingRelevanceScorer
 from alignpref.domains.shp.tweeteval import (
+    TWEETEVAL_HUB_DATASET,
     TWEETEVAL_TASKS,
+    PretrainedTweetEvalScorer,
     RobertaTweetEvalScorer,
     TfidfTweetEvalScorer,
     TweetEvalData,
@@ -114,24 +118,35 @@ def offline_backend(
     """The backend that runs without network (see the module docstring).
 
     Args:
-        tweeteval_data: TweetEval ``datasets`` folder; default ``$ALIGNPREF_TWEETEVAL_DIR``.
+        tweeteval_data: TweetEval data to train the classifiers on: a ``datasets``
+            folder in TweetEval's layout, or ``"cardiffnlp/tweet_eval"`` (the hub,
+            through ``datasets``); default ``$ALIGNPREF_TWEETEVAL_DIR``. Without
+            either, the classifiers shipped with alignpref
+            (:class:`~alignpref.domains.shp.PretrainedTweetEvalScorer`).
         sentiment: ``"vader"`` (default; scored higher on TweetEval's sentiment test
             split than a TF-IDF model trained on its 2,000 validation tweets), or
-            ``"tfidf"`` for a classifier trained like the other four tasks.
+            ``"tfidf"`` for a classifier trained like the other four tasks (needs
+            ``tweeteval_data``: no sentiment classifier is shipped).
     """
     if sentiment not in ("vader", "tfidf"):
         raise InvalidInputError("sentiment", f"expected 'vader' or 'tfidf', got {sentiment!r}")
     if tweeteval_data is None:
         tweeteval_data = os.environ.get(TWEETEVAL_DIR_ENV) or None
-    if tweeteval_data is None:
-        raise ResourceUnavailableError(
-            "the offline backend trains its TweetEval classifiers on the TweetEval data: "
-            "git clone --depth 1 https://github.com/cardiffnlp/tweeteval and pass "
-            f"tweeteval_data='tweeteval/datasets' (or set ${TWEETEVAL_DIR_ENV})"
-        )
     tasks = TWEETEVAL_TASKS if sentiment == "tfidf" else tuple(t for t in TWEETEVAL_TASKS if t != "sentiment")
-    data = TweetEvalData(tweeteval_data, tasks)
-    tweeteval: tuple[CommentScorer, ...] = (TfidfTweetEvalScorer(data, tasks),)
+    classifiers: CommentScorer
+    if tweeteval_data is None:
+        if sentiment == "tfidf":
+            raise ResourceUnavailableError(
+                "sentiment='tfidf' trains a classifier on TweetEval's sentiment data, and none is shipped: "
+                f"pass tweeteval_data (a TweetEval datasets folder, or {TWEETEVAL_HUB_DATASET!r} for the hub) "
+                f"or set ${TWEETEVAL_DIR_ENV}"
+            )
+        classifiers = PretrainedTweetEvalScorer(tasks=tasks)
+    elif isinstance(tweeteval_data, str) and tweeteval_data.lower() == TWEETEVAL_HUB_DATASET.lower():
+        classifiers = TfidfTweetEvalScorer(TweetEvalData.from_hub(tasks), tasks)
+    else:
+        classifiers = TfidfTweetEvalScorer(TweetEvalData(tweeteval_data, tasks), tasks)
+    tweeteval: tuple[CommentScorer, ...] = (classifiers,)
     if sentiment == "vader":
         tweeteval += (VaderSentimentScorer(),)
     return FeatureBackend(f"offline-{sentiment}", (*tweeteval, ReadabilityScorer(), EmbeddingRelevanceScorer()))

@@ -9,9 +9,10 @@ target comments. Per seed, the true weights are uniform on the unit sphere and
 beta is calibrated to 95% agreement on the source pairs.
 
 The paper's data is SHP's r/askvet -> r/askphilosophy (``data =
-"stanfordnlp/SHP"``, the default; needs the Hugging Face hub). Offline, any
-folder of SHP-format files works, e.g. the Stack Exchange stand-in
-``pets`` -> ``philosophy``.
+"stanfordnlp/SHP"``, the default; needs the Hugging Face hub). Offline, the
+Stack Exchange stand-in shipped with alignpref (``data = "stackexchange"``,
+``pets`` -> ``philosophy``; ``configs/shp-stackexchange.toml``) or any folder of
+SHP-format files works.
 """
 
 from __future__ import annotations
@@ -42,12 +43,16 @@ class SHPSettings:
     """Data and features of the NLP experiment.
 
     Attributes:
-        data: ``"stanfordnlp/SHP"`` (the hub) or a folder/file of SHP-format JSON lines.
+        data: ``"stanfordnlp/SHP"`` (the hub), ``"stackexchange"`` (shipped with
+            alignpref), or a folder/file of SHP-format JSON lines (relative to the
+            current directory; ``./stackexchange`` for a local folder of that name).
         source: community the person answers about (``askvet``; offline ``pets``).
         target: community the reward is deployed on (``askphilosophy``; offline ``philosophy``).
         backend: feature backend, ``"offline"`` or ``"roberta"``.
-        tweeteval_data: TweetEval ``datasets`` folder for the offline classifiers
-            (empty: ``$ALIGNPREF_TWEETEVAL_DIR``).
+        tweeteval_data: TweetEval data to train the offline classifiers on: a
+            ``datasets`` folder in TweetEval's layout or ``"cardiffnlp/tweet_eval"``
+            (the hub). Empty: ``$ALIGNPREF_TWEETEVAL_DIR``, else the classifiers
+            shipped with alignpref.
         max_source_posts: keep only the first this many source posts (0: all).
         agreement: beta is calibrated to this agreement on the source pairs.
         rho_beta: inverse temperature of the rho projection.
@@ -92,9 +97,8 @@ class SHPData:
 
 def prepare_shp(settings: SHPSettings) -> SHPData:
     """Load both communities and compute (or read from the cache) their normalized features."""
-    data = settings.data if settings.data == SHP_HUB_DATASET else Path(settings.data)
-    source = load_shp(data, subreddit=settings.source)
-    target = load_shp(data, subreddit=settings.target)
+    source = load_shp(settings.data, subreddit=settings.source)
+    target = load_shp(settings.data, subreddit=settings.target)
     tweeteval = settings.tweeteval_data or None
     source_raw = compute_features(source, settings.backend, tweeteval_data=tweeteval)
     target_raw = compute_features(target, settings.backend, tweeteval_data=tweeteval)
