@@ -1,11 +1,11 @@
 """Regenerate the README's screenshots of the labeling app (docs/images/*.png).
 
 Starts ``alignpref serve`` on a temporary database, creates a feeding session and a text
-session (the ``shp`` domain on the offline Stack Exchange data of
-``configs/shp-stackexchange.toml``) on the operator page, answers a few queries, and
+session (the ``shp`` domain on the Stack Exchange data shipped in the package, as
+``configs/shp-stackexchange.toml`` names it) on the operator page, answers a few queries, and
 photographs the annotator and operator pages with Playwright in Debian's Chromium::
 
-    python docs/screenshots.py     # from the repository root, the shared data folder beside it
+    python docs/screenshots.py     # from any directory: nothing outside the repository is read
 
 Needs the web, feeding and nlp extras, the test extra (Playwright) and ``/usr/bin/chromium``.
 """

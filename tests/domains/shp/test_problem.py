@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -89,3 +90,15 @@ def test_labeling_problem_reads_its_config(small_data: Path, tmp_path: Path, mon
     assert len(problem.display.texts) == problem.source_items.shape[0]
     assert problem.learner("rho", n_samples=50, random_state=0).ask().shape == (2,)
 
+
+def test_the_offline_config_reads_only_what_ships(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """configs/shp-stackexchange.toml from another directory: the shipped communities and classifiers."""
+    from alignpref.domains.shp import PretrainedTweetEvalScorer, load_shp, offline_backend
+
+    config = tomllib.loads((Path(__file__).resolve().parents[3] / "configs" / "shp-stackexchange.toml").read_text())
+    settings = SHPSettings(**config["settings"])
+    assert config["experiment"] == "shp" and settings.data == "stackexchange" and settings.tweeteval_data == ""
+    monkeypatch.chdir(tmp_path)
+    assert load_shp(settings.data, subreddit=settings.source).n_comments == 405
+    assert load_shp(settings.data, subreddit=settings.target).n_comments == 245
+    assert isinstance(offline_backend(settings.tweeteval_data or None).scorers[0], PretrainedTweetEvalScorer)
