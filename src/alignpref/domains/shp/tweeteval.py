@@ -36,8 +36,10 @@ and links ``http``.
 
 A trained classifier is kept as plain arrays (:class:`TfidfTweetEvalModel`:
 ``.npz`` arrays and a gzip JSON vocabulary), never as a pickle, both in the
-cache and in the shipped folder; its probabilities equal those of the
-scikit-learn pipeline it was exported from (to rounding, about 1e-16).
+cache and in the shipped folder; its probabilities are those of the
+scikit-learn pipeline it was exported from (bit for bit on the shipped
+classifiers and the Stack Exchange comments with scikit-learn 1.9.1; the tests
+allow a relative 1e-12).
 """
 
 from __future__ import annotations
