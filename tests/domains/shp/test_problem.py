@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gzip
 import json
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,7 @@ from alignpref.errors import InvalidInputError
 
 def _first_posts(source: Path, target: Path, n_posts: int) -> None:
     posts: dict[str, list[str]] = {}
-    for line in source.read_text().splitlines():
+    for line in gzip.decompress(source.read_bytes()).decode("utf-8").splitlines():
         record = json.loads(line)
         posts.setdefault(record["post_id"], []).append(line)
     kept = [line for lines in list(posts.values())[:n_posts] for line in lines]
@@ -25,13 +27,13 @@ def _first_posts(source: Path, target: Path, n_posts: int) -> None:
 @pytest.fixture(scope="module")
 def small_data(stackexchange: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("shp-small")
-    _first_posts(stackexchange / "pets.jsonl", folder / "pets.jsonl", 8)
-    _first_posts(stackexchange / "philosophy.jsonl", folder / "philosophy.jsonl", 6)
+    _first_posts(stackexchange / "pets.jsonl.gz", folder / "pets.jsonl", 8)
+    _first_posts(stackexchange / "philosophy.jsonl.gz", folder / "philosophy.jsonl", 6)
     return folder
 
 
-def test_prepare_normalizes_with_source_statistics(small_data: Path, tweeteval_dir: Path, offline) -> None:
-    settings = SHPSettings(data=str(small_data), source="pets", target="philosophy", tweeteval_data=str(tweeteval_dir))
+def test_prepare_normalizes_with_source_statistics(small_data: Path) -> None:
+    settings = SHPSettings(data=str(small_data), source="pets", target="philosophy")
     data = prepare_shp(settings)
     assert data.source_features.shape[1] == 11 and data.target_features.shape[1] == 11
     varying = data.source_features.std(axis=0) > 0
@@ -77,13 +79,26 @@ def test_settings_are_checked() -> None:
         SHPSettings(max_source_posts=-1)
 
 
-def test_labeling_problem_reads_its_config(small_data: Path, tweeteval_dir: Path, offline, tmp_path: Path, monkeypatch) -> None:
+def test_labeling_problem_reads_its_config(small_data: Path, tmp_path: Path, monkeypatch) -> None:
     from alignpref.domains.shp.problem import LABELING_CONFIG_ENV, labeling_problem
 
     config = tmp_path / "shp.toml"
-    config.write_text(f'[settings]\ndata = "{small_data}"\nsource = "pets"\ntarget = "philosophy"\ntweeteval_data = "{tweeteval_dir}"\n')
+    config.write_text(f'[settings]\ndata = "{small_data}"\nsource = "pets"\ntarget = "philosophy"\n')
     monkeypatch.setenv(LABELING_CONFIG_ENV, str(config))
     problem = labeling_problem(1)
     assert problem.true_params is None and problem.domain == "shp"
     assert len(problem.display.texts) == problem.source_items.shape[0]
     assert problem.learner("rho", n_samples=50, random_state=0).ask().shape == (2,)
+
+
+def test_the_offline_config_reads_only_what_ships(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """configs/shp-stackexchange.toml from another directory: the shipped communities and classifiers."""
+    from alignpref.domains.shp import PretrainedTweetEvalScorer, load_shp, offline_backend
+
+    config = tomllib.loads((Path(__file__).resolve().parents[3] / "configs" / "shp-stackexchange.toml").read_text())
+    settings = SHPSettings(**config["settings"])
+    assert config["experiment"] == "shp" and settings.data == "stackexchange" and settings.tweeteval_data == ""
+    monkeypatch.chdir(tmp_path)
+    assert load_shp(settings.data, subreddit=settings.source).n_comments == 405
+    assert load_shp(settings.data, subreddit=settings.target).n_comments == 245
+    assert isinstance(offline_backend(settings.tweeteval_data or None).scorers[0], PretrainedTweetEvalScorer)
