@@ -105,7 +105,8 @@ def _coerce(value: Any, spec: dataclasses.Field, key: str) -> Any:
         if isinstance(default, float):
             return float(value)
     except ValueError as error:
-        raise InvalidInputError("settings", f"{key}={value!r} is not a {type(default).__name__}") from error
+        kind = "an integer" if isinstance(default, int) else "a number"
+        raise InvalidInputError("settings", f"{key}={value!r} is not {kind}") from error
     return value
 
 
