@@ -137,6 +137,22 @@ def test_a_killed_sweep_resumes_to_the_same_table(tmp_path):
     pd.testing.assert_frame_equal(load_metrics(tmp_path / "killed"), load_metrics(tmp_path / "whole"))
     resumed = pd.read_parquet(tmp_path / "killed" / "queries.parquet")
     pd.testing.assert_frame_equal(resumed, pd.read_parquet(tmp_path / "whole" / "queries.parquet"))
+    assert not list((tmp_path / "killed").rglob("*.tmp"))
+
+
+def test_a_sweep_removes_the_temporary_files_a_killed_writer_left(tmp_path):
+    spec = _spec(seeds=1, policies=["mi"])
+    run_sweep(spec, tmp_path, workers=1, progress=False)
+    orphans = [tmp_path / ".metrics.parquet.4242.0123456789ab.tmp", tmp_path / "runs" / "mutual_information" / ".x.tmp"]
+    for orphan in orphans:
+        orphan.write_bytes(b"half a file")
+    run_sweep(spec, tmp_path, workers=1, progress=False)
+    assert not any(orphan.exists() for orphan in orphans)
+
+
+def test_run_sweep_refuses_zero_workers(tmp_path):
+    with pytest.raises(InvalidInputError, match="workers: must be >= 1, got 0"):
+        run_sweep(_spec(), tmp_path, workers=0, progress=False)
 
 
 def _toy_table(rng):
@@ -235,7 +251,7 @@ def test_cli_run_plot_summarize(tmp_path):
 def test_cli_errors_are_one_clear_line(tmp_path, arguments, message, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = CliRunner().invoke(main, arguments)
-    assert result.exit_code != 0
+    assert isinstance(result.exception, SystemExit) and result.exit_code != 0, result.exception
     assert message in result.output and "Traceback" not in result.output
 
 

@@ -1,11 +1,23 @@
-"""``alignpref run``, ``alignpref plot`` and ``alignpref summarize``."""
+"""``alignpref run``, ``alignpref plot`` and ``alignpref summarize``.
+
+Every error a user can cause (a bad option or config file, a folder that is not
+a results folder, a results folder in use, read-only or full) is one line on
+stderr naming the bad value, with exit code 1 (2 for a bad option), never a
+traceback. Ctrl-C on ``alignpref run`` exits with code 130 (see :func:`run`).
+"""
 
 from __future__ import annotations
 
 import functools
+import os
+import re
+import shlex
+import signal
+import threading
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -13,12 +25,15 @@ import click
 
 from alignpref.errors import AlignprefError
 from alignpref.experiments.registry import EXPERIMENTS
+from alignpref.experiments.results import SETTINGS_FILE
 
 DEFAULT_RESULTS = Path("results")
+#: Exit code after Ctrl-C (128 + SIGINT), as shells report it.
+INTERRUPTED = 130
 
 
 def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn alignpref's own errors into one-line command-line errors (no traceback)."""
+    """Turn alignpref's own errors, and the file system's, into one-line command-line errors (no traceback)."""
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -26,23 +41,91 @@ def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
             return command(*args, **kwargs)
         except AlignprefError as error:
             raise click.ClickException(str(error)) from error
+        except OSError as error:  # e.g. a figure or summary written into a read-only or full folder
+            where = f"{error.filename}: " if error.filename else ""
+            raise click.ClickException(f"{where}{error.strerror or error}") from error
 
     return wrapper
 
 
-def _parse_seeds(text: str | None) -> int | list[int] | None:
-    """``"50"`` (seeds 0..49), ``"3-7"`` or ``"0,4,9"``."""
+def _parse_seeds(text: str | None) -> int | range | list[int] | None:
+    """``"50"`` (seeds 0..49), ``"3-7"`` (seeds 3..7) or ``"0,4,9"``."""
     if text is None:
         return None
+    compact = "".join(text.split())
+    if re.fullmatch(r"[0-9]+", compact):
+        return int(compact)
+    if match := re.fullmatch(r"([0-9]+)-([0-9]+)", compact):
+        low, high = int(match[1]), int(match[2])
+        if low > high:
+            raise click.BadParameter(f"{text!r} is a reversed range; write {high}-{low}", param_hint="'--seeds'")
+        return range(low, high + 1)
+    if re.fullmatch(r"[0-9]+(,[0-9]+)+", compact):
+        return [int(part) for part in compact.split(",")]
+    raise click.BadParameter(
+        f"{text!r}: expected a count (50), a range (0-9) or a list (0,4,9)", param_hint="'--seeds'"
+    )
+
+
+def _count(number: int, singular: str, plural: str | None = None) -> str:
+    """``"1 seed"``, ``"3 seeds"``."""
+    return f"{number} {singular if number == 1 else plural or singular + 's'}"
+
+
+def _read_config(path: Path | None) -> dict[str, Any] | None:
+    if path is None:
+        return None
     try:
-        if "," in text:
-            return [int(part) for part in text.split(",") if part.strip()]
-        if "-" in text.strip("-"):
-            low, high = text.split("-", 1)
-            return list(range(int(low), int(high) + 1))
-        return int(text)
-    except ValueError as error:
-        raise click.BadParameter(f"{text!r}: expected a count (50), a range (0-9) or a list (0,4,9)") from error
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as error:  # its message ends with "(at line L, column C)"
+        raise click.BadParameter(f"{path}: {error}", param_hint="'--config'") from error
+    except UnicodeDecodeError as error:
+        raise click.BadParameter(f"{path} is not a UTF-8 text file", param_hint="'--config'") from error
+
+
+def _resume_command(experiment: str, folder: Path, workers: int | None, scheduler: str | None) -> str:
+    """The command that completes the sweep stored in ``folder`` (its settings file pins every setting)."""
+    words = ["alignpref", "run", experiment, "--config", str(folder / SETTINGS_FILE), "--out", str(folder)]
+    if workers is not None:
+        words += ["--workers", str(workers)]
+    if scheduler is not None:
+        words += ["--scheduler", scheduler]
+    return shlex.join(words)
+
+
+class _ExitAtOnce:
+    """SIGINT handler of ``alignpref run`` wherever the sweep's own is not installed (so also for a second Ctrl-C).
+
+    It says what is kept and exits with code 130 at once, skipping the interpreter's exit handlers (which may wait
+    for worker threads): every stored run is whole on disk, and local workers exit with the driver.
+
+    Attributes:
+        resume: the command that resumes the sweep, once it is known.
+        stays: keep the handler installed when the command ends (it ends by exiting after a Ctrl-C).
+    """
+
+    def __init__(self) -> None:
+        self.resume: str | None = None
+        self.stays = False
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        advice = f"resume with: {self.resume}" if self.resume else "nothing was running"
+        os.write(2, f"\nInterrupted: exiting at once; the stored runs are kept ({advice})\n".encode())
+        os._exit(INTERRUPTED)
+
+
+@contextmanager
+def _ctrl_c_exits_at_once() -> Iterator[_ExitAtOnce]:
+    """Install :class:`_ExitAtOnce` for the block (not where SIGINT is ignored, nor outside the main thread)."""
+    handler = _ExitAtOnce()
+    main_thread = threading.current_thread() is threading.main_thread()
+    installed = main_thread and signal.getsignal(signal.SIGINT) not in (signal.SIG_IGN, None)
+    previous = signal.signal(signal.SIGINT, handler) if installed else None
+    try:
+        yield handler
+    finally:
+        if installed and not handler.stays:
+            signal.signal(signal.SIGINT, previous)
 
 
 def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
@@ -76,7 +159,7 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
     type=click.Path(file_okay=False, path_type=Path),
     help="Results folder. Default: results/EXPERIMENT (results/EXPERIMENT-quick with --quick).",
 )
-@click.option("--workers", type=int, help="Local worker processes (default: all cores).")
+@click.option("--workers", type=click.IntRange(min=1), help="Local worker processes (default: all cores).")
 @click.option("--scheduler", help="Run on a Dask distributed cluster at this address (tcp://host:8786).")
 @click.option("--progress/--no-progress", default=True, help="Progress bar over runs.")
 @friendly_errors
@@ -95,28 +178,45 @@ def run(
     scheduler: str | None,
     progress: bool,
 ) -> None:
-    """Run EXPERIMENT's sweep over seeds and policies (finished runs are kept and skipped)."""
-    from alignpref.experiments.sweep import build_spec, run_sweep
+    """Run EXPERIMENT's sweep over seeds and policies.
 
-    config = tomllib.loads(config_file.read_text()) if config_file else None
-    spec = build_spec(
-        experiment,
-        config=config,
-        quick=quick,
-        seeds=_parse_seeds(seeds),
-        policies=[p.strip() for p in policies.split(",") if p.strip()] if policies else None,
-        n_queries=n_queries,
-        n_samples=n_samples,
-        pool_size=pool_size,
-        settings=_parse_settings(settings),
-    )
-    folder = results_dir or DEFAULT_RESULTS / (f"{experiment}-quick" if quick else experiment)
-    click.echo(
-        f"{experiment}: {len(spec.seeds)} seeds x {len(spec.policies)} policies ({', '.join(spec.policies)}), "
-        f"K = {spec.n_queries} queries, M = {spec.n_samples} samples -> {folder}"
-    )
-    start = time.perf_counter()
-    metrics = run_sweep(spec, folder, workers=workers, scheduler=scheduler, progress=progress)
+    Each finished run is stored in the results folder and skipped when the same
+    command runs again. Ctrl-C stops the sweep within seconds: the pending runs
+    are cancelled, the finished ones are kept, the number saved and the command
+    that resumes are printed, and the exit code is 130; a second Ctrl-C exits at
+    once. One sweep at a time uses a results folder: a second `alignpref run` on
+    a folder in use stops at once with an error (exit code 1).
+    """
+    from alignpref.experiments.sweep import SweepInterrupted, build_spec, run_sweep
+
+    with _ctrl_c_exits_at_once() as ctrl_c:
+        spec = build_spec(
+            experiment,
+            config=_read_config(config_file),
+            quick=quick,
+            seeds=_parse_seeds(seeds),
+            policies=[p.strip() for p in policies.split(",") if p.strip()] if policies else None,
+            n_queries=n_queries,
+            n_samples=n_samples,
+            pool_size=pool_size,
+            settings=_parse_settings(settings),
+        )
+        folder = results_dir or DEFAULT_RESULTS / (f"{experiment}-quick" if quick else experiment)
+        ctrl_c.resume = _resume_command(experiment, folder, workers, scheduler)
+        click.echo(
+            f"{experiment}: {_count(len(spec.seeds), 'seed')} x {_count(len(spec.policies), 'policy', 'policies')} "
+            f"({', '.join(spec.policies)}), "
+            f"K = {spec.n_queries} queries, M = {spec.n_samples} samples -> {folder}"
+        )
+        start = time.perf_counter()
+        try:
+            metrics = run_sweep(spec, folder, workers=workers, scheduler=scheduler, progress=progress)
+        except SweepInterrupted as stop:
+            ctrl_c.stays = True
+            click.echo(f"Interrupted: saved {stop.saved} of {stop.total} runs in {stop.results_dir}.", err=True)
+            if (folder / SETTINGS_FILE).exists():
+                click.echo(f"Resume with: {ctrl_c.resume}", err=True)
+            raise click.exceptions.Exit(INTERRUPTED) from None
     click.echo(
         f"done in {time.perf_counter() - start:.1f} s: {len(metrics)} metric rows in {folder / 'metrics.parquet'}"
     )

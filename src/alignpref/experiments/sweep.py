@@ -8,17 +8,33 @@ one BLAS thread wherever it runs, so a sweep gives the same table whether it
 runs in one process, on the local cores or on a Dask cluster, and whether or
 not it was interrupted: finished runs are stored one file each and skipped
 when the same command runs again.
+
+Ctrl-C (SIGINT) during :func:`run_sweep` stops the sweep within a moment and
+keeps the work. The driver alone handles it: local workers ignore SIGINT (the
+terminal sends it to the whole process group) and exit if the driver dies. On
+the first SIGINT the driver stores every run that has finished, cancels the
+pending ones, ends the workers that are mid-run (a run cut short is simply run
+again on resume; on a Dask cluster its futures are cancelled) and raises
+:class:`SweepInterrupted`, all within a fraction of a second. A second SIGINT
+gives that at most :data:`SECOND_CTRL_C_GRACE` seconds to finish, then goes to
+the handler that was there before the sweep (``KeyboardInterrupt``; the command
+line exits at once).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import multiprocessing
+import numbers
 import os
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence, Sized
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +46,7 @@ from threadpoolctl import threadpool_limits
 from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
-from alignpref.errors import AlignprefError, InvalidInputError
+from alignpref.errors import AlignprefError, InvalidInputError, ResourceUnavailableError
 from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.results import ResultStore
 from alignpref.metrics.target import METRIC_NAMES
@@ -40,6 +56,14 @@ from alignpref.response import SimulatedHuman
 HUMAN_STREAM, LEARNER_STREAM = 1001, 1002
 #: A belief summary reported next to the alignment metrics: distance of the posterior mean to the truth.
 MEAN_DISTANCE = "mean_distance"
+#: More seeds than any sweep needs: a bound that turns a typo (``--seeds 5000000000``) into an error, not a hang.
+MAX_SEEDS = 100_000
+#: The keys of a ``--config`` file (those :meth:`SweepSpec.to_toml_dict` writes).
+CONFIG_KEYS = ("experiment", "seeds", "policies", "n_queries", "n_samples", "fingerprint", "settings")
+#: How often (seconds) the driver looks for finished runs and for Ctrl-C while the runs go on elsewhere.
+POLL_INTERVAL = 0.1
+#: Seconds a second Ctrl-C leaves the sweep to finish stopping before it exits without waiting.
+SECOND_CTRL_C_GRACE = 1.0
 
 
 @dataclass(frozen=True)
@@ -99,7 +123,7 @@ def build_spec(
 ) -> SweepSpec:
     """Combine the experiment's defaults, ``--quick``, a config file and explicit options (later wins)."""
     experiment = get_experiment(experiment_name)
-    config = dict(config or {})
+    config = _checked_config(config)
     if config.get("experiment", experiment_name) != experiment_name:
         raise InvalidInputError("config", f"is for experiment {config['experiment']!r}, not {experiment_name!r}")
     quick_overrides = dict(experiment.quick) if quick else {}
@@ -110,14 +134,9 @@ def build_spec(
     domain.update(settings or {})
     if pool_size is not None:
         domain[experiment.pool_size_setting] = pool_size
-    chosen_seeds = _first_given(seeds, config.get("seeds"), quick_overrides.get("n_seeds"), experiment.n_seeds)
-    seed_list = (
-        tuple(range(positive_int(chosen_seeds, "seeds")))
-        if isinstance(chosen_seeds, int)
-        else tuple(int(s) for s in chosen_seeds)
+    seed_list = _seed_list(
+        _first_given(seeds, config.get("seeds"), quick_overrides.get("n_seeds"), experiment.n_seeds)
     )
-    if not seed_list or len(set(seed_list)) != len(seed_list) or min(seed_list) < 0:
-        raise InvalidInputError("seeds", f"expected distinct non-negative seeds, got {list(seed_list)}")
     chosen_policies = tuple(
         map(canonical_policy_name, _first_given(policies, config.get("policies"), experiment.policies))
     )
@@ -141,6 +160,40 @@ def build_spec(
         ),
         settings=resolved,
     )
+
+
+def _checked_config(config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The contents of a ``--config`` file, refused when a key is unknown or a table is not one."""
+    config = dict(config or {})
+    unknown = sorted(set(config) - set(CONFIG_KEYS))
+    if unknown:
+        raise InvalidInputError("config", f"unknown key {unknown[0]!r}; the keys are {', '.join(CONFIG_KEYS)}")
+    if not isinstance(config.get("settings", {}), Mapping):
+        raise InvalidInputError("config", f"'settings' must be a table ([settings]), got {config['settings']!r}")
+    policies = config.get("policies", [])
+    if not isinstance(policies, list) or not all(isinstance(policy, str) for policy in policies):
+        raise InvalidInputError("config", f"'policies' must be a list of policy names, got {policies!r}")
+    return config
+
+
+def _seed_list(seeds: Any) -> tuple[int, ...]:
+    """A count ``n`` (seeds ``0 .. n-1``) or an iterable of distinct non-negative seeds, as a tuple."""
+    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+        count = positive_int(seeds, "seeds")
+        if count > MAX_SEEDS:
+            raise InvalidInputError("seeds", f"{count} seeds are more than the {MAX_SEEDS} a sweep may have")
+        return tuple(range(count))
+    if isinstance(seeds, str | bytes | Mapping | bool) or not isinstance(seeds, Iterable):
+        raise InvalidInputError("seeds", f"expected a count or a list of seeds, got {seeds!r}")
+    if isinstance(seeds, Sized) and len(seeds) > MAX_SEEDS:
+        raise InvalidInputError("seeds", f"{len(seeds)} seeds are more than the {MAX_SEEDS} a sweep may have")
+    seed_list = list(seeds)
+    bad = [seed for seed in seed_list if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0]
+    if bad:
+        raise InvalidInputError("seeds", f"a seed must be a non-negative integer, got {bad[0]!r}")
+    if not seed_list or len(set(seed_list)) != len(seed_list):
+        raise InvalidInputError("seeds", f"expected distinct seeds, got {seed_list}")
+    return tuple(int(seed) for seed in seed_list)
 
 
 def _first_given(*values: Any) -> Any:
@@ -202,6 +255,77 @@ class RunFailedError(AlignprefError):
     """Some runs of a sweep raised; the others were stored."""
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a sweep: the pending runs were cancelled, every finished run is stored.
+
+    Attributes:
+        saved: runs of the sweep stored in the results folder.
+        total: runs of the sweep.
+        results_dir: the results folder.
+    """
+
+    def __init__(self, saved: int, total: int, results_dir: Path) -> None:
+        self.saved, self.total, self.results_dir = saved, total, results_dir
+        super().__init__(f"interrupted: saved {saved} of {total} runs in {results_dir}")
+
+
+class _CtrlC:
+    """SIGINT while a sweep runs (installed only in the main thread, and only where SIGINT is not ignored).
+
+    The first SIGINT sets :attr:`requested`. Inside :meth:`deferred` that is all it does, and the driver stops the
+    sweep where it is safe to (between two files, after ending its workers); elsewhere (a run computing in this
+    process) it also raises ``KeyboardInterrupt`` at once. Stopping takes a moment (ending the workers), so a second
+    SIGINT lets it finish if it can within :data:`SECOND_CTRL_C_GRACE` seconds, and otherwise goes to the handler
+    that was there before the sweep (the command line's exits at once). Any later SIGINT goes there directly.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._deferred = False
+        self._previous: Any = None
+        self._grace: threading.Timer | None = None
+
+    def __enter__(self) -> _CtrlC:
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.getsignal(signal.SIGINT)
+            if previous not in (signal.SIG_IGN, None):
+                self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self._grace is not None:
+            self._grace.cancel()
+        self._restore()
+
+    def _restore(self) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            self._restore()
+            self._grace = threading.Timer(SECOND_CTRL_C_GRACE, os.kill, (os.getpid(), signal.SIGINT))
+            self._grace.daemon = True
+            self._grace.start()
+            return
+        self.requested = True
+        if not self._deferred:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Inside, the first SIGINT only sets :attr:`requested`; leaving the outermost block then raises it."""
+        outer = self._deferred
+        self._deferred = True
+        try:
+            yield
+        finally:
+            self._deferred = outer
+        if self.requested and not outer:
+            raise KeyboardInterrupt
+
+
 def run_sweep(
     spec: SweepSpec,
     results_dir: str | Path,
@@ -213,6 +337,8 @@ def run_sweep(
 ) -> pd.DataFrame:
     """Run every unfinished (seed, policy) of ``spec`` and combine the results.
 
+    The sweep holds the results folder's lock while it runs (see :mod:`alignpref.experiments.results`).
+
     Args:
         spec: the sweep.
         results_dir: results folder; finished runs found there are skipped.
@@ -223,13 +349,37 @@ def run_sweep(
 
     Returns:
         The combined tidy metrics table.
+
+    Raises:
+        SweepInterrupted: Ctrl-C (SIGINT) stopped the sweep; the finished runs are stored.
+        FolderInUseError: another sweep is using ``results_dir``.
+        ResultsWriteError: a file of ``results_dir`` cannot be written (the finished runs are stored).
+        RunFailedError: some runs raised (the others are stored).
     """
+    n_workers = positive_int(workers, "workers") if workers is not None else os.cpu_count() or 1
     store = ResultStore(results_dir)
+    with store.lock(), _CtrlC() as ctrl_c:
+        try:
+            return _run_holding_the_folder(spec, store, n_workers, scheduler, progress, on_run_finished, ctrl_c)
+        except KeyboardInterrupt:
+            saved = store.count_finished(spec.seeds, spec.policies)
+            raise SweepInterrupted(saved, len(spec.seeds) * len(spec.policies), store.root) from None
+
+
+def _run_holding_the_folder(
+    spec: SweepSpec,
+    store: ResultStore,
+    workers: int,
+    scheduler: str | None,
+    progress: bool,
+    on_run_finished: Callable[[int, str], None] | None,
+    ctrl_c: _CtrlC,
+) -> pd.DataFrame:
     previous = store.read_settings()
     if previous is not None and previous.get("fingerprint") != spec.fingerprint():
         raise InvalidInputError(
             "results_dir",
-            f"{results_dir} holds a sweep with other settings (fingerprint {previous.get('fingerprint')} vs "
+            f"{store.root} holds a sweep with other settings (fingerprint {previous.get('fingerprint')} vs "
             f"{spec.fingerprint()}); choose another results folder",
         )
     store.write_settings(spec.to_toml_dict())
@@ -244,19 +394,20 @@ def run_sweep(
         if isinstance(outcome, BaseException):
             failures.append(f"seed={seed} policy={policy}: {type(outcome).__name__}: {outcome}")
         else:
-            store.write_run(seed, policy, *outcome)
+            with ctrl_c.deferred():  # a run's two files are written whole before a Ctrl-C is acted on
+                store.write_run(seed, policy, *outcome)
             if on_run_finished is not None:
                 on_run_finished(seed, policy)
         bar.update(1)
 
     try:
         if scheduler is not None:
-            _run_on_dask(spec, pending, prepared, scheduler, record)
-        elif (workers or os.cpu_count() or 1) == 1 or len(pending) <= 1:
+            _run_on_dask(spec, pending, prepared, scheduler, record, ctrl_c)
+        elif workers == 1 or len(pending) <= 1:
             for seed, policy in pending:
                 record(seed, policy, _outcome(run_single, spec, seed, policy, prepared))
         else:
-            _run_on_processes(spec, pending, prepared, positive_int(workers or os.cpu_count() or 1, "workers"), record)
+            _run_on_processes(spec, pending, prepared, workers, record, ctrl_c)
     finally:
         bar.close()
     if failures:
@@ -272,26 +423,108 @@ def _outcome(function: Callable[..., Any], *args: Any) -> Any:
         return error
 
 
+def _future_outcome(future: Any) -> Any:
+    """The result of a finished future (concurrent.futures or Dask), or the exception it raised."""
+    error = future.exception()
+    return error if error is not None else future.result()
+
+
+def _collect(futures: dict[Any, tuple[int, str]], record: Callable, ctrl_c: _CtrlC) -> dict[Any, tuple[int, str]]:
+    """Record each run as its future finishes, until all have or Ctrl-C is pressed; returns the futures left."""
+    left = dict(futures)
+    while left and not ctrl_c.requested:
+        finished = [future for future in left if future.done()]
+        for future in finished:
+            record(*left.pop(future), _future_outcome(future))
+        if not finished:
+            time.sleep(POLL_INTERVAL)
+    return left
+
+
+def _record_finished(futures: dict[Any, tuple[int, str]], record: Callable) -> None:
+    """Record the runs among ``futures`` that finished without error (the others are run again on resume)."""
+    for future, (seed, policy) in futures.items():
+        if future.done() and not future.cancelled() and future.exception() is None:
+            record(seed, policy, future.result())
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread while it starts worker processes and threads, which inherit the mask.
+
+    A Ctrl-C that comes before a worker's initializer has ignored SIGINT then waits (pending) instead of raising
+    inside the starting worker; the driver receives it when the block ends.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # Windows has no signal masks (nor process-group SIGINT)
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _start_worker() -> None:
+    """Initializer of the local workers: leave SIGINT to the driver, which ends them, and exit if the driver dies."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    driver = multiprocessing.parent_process()
+    threading.Thread(target=_exit_with, args=(driver,), name="exit-with-driver", daemon=True).start()
+
+
+def _exit_with(driver: Any) -> None:
+    driver.join()  # returns once the driver process has ended, however it ended
+    os._exit(1)
+
+
 def _run_on_processes(
-    spec: SweepSpec, pending: Iterable[tuple[int, str]], prepared: Any, workers: int, record: Callable
+    spec: SweepSpec,
+    pending: Iterable[tuple[int, str]],
+    prepared: Any,
+    workers: int,
+    record: Callable,
+    ctrl_c: _CtrlC,
 ) -> None:
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = {pool.submit(run_single, spec, seed, policy, prepared): (seed, policy) for seed, policy in pending}
-        for future in as_completed(futures):
-            error = future.exception()
-            record(*futures[future], error if error is not None else future.result())
+    with ctrl_c.deferred():
+        with _sigint_blocked():
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker)
+            futures = {pool.submit(run_single, spec, *run, prepared): run for run in pending}
+            # The pool starts its workers on submit. ProcessPoolExecutor has no public way to end calls that are
+            # running (before Python 3.14), so keep its processes to end them on Ctrl-C or on an error.
+            processes = list(pool._processes.values())
+        try:
+            left = _collect(futures, record, ctrl_c)
+        except BaseException:
+            _end_pool(pool, processes)
+            raise
+        if left:  # Ctrl-C
+            _end_pool(pool, processes)
+            _record_finished(left, record)
+        pool.shutdown()
+
+
+def _end_pool(pool: ProcessPoolExecutor, processes: list[multiprocessing.process.BaseProcess]) -> None:
+    """End the workers at once (their runs are redone on resume), then let the pool fail what is left and close."""
+    for process in processes:
+        process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_on_dask(
-    spec: SweepSpec, pending: Sequence[tuple[int, str]], prepared: Any, address: str, record: Callable
+    spec: SweepSpec, pending: Sequence[tuple[int, str]], prepared: Any, address: str, record: Callable, ctrl_c: _CtrlC
 ) -> None:
     try:
         from distributed import Client
-        from distributed import as_completed as dask_completed
     except ImportError as error:
         raise InvalidInputError("scheduler", "needs Dask distributed: pip install 'alignpref[cluster]'") from error
-    with Client(address, timeout="30s") as client:
+    try:
+        client = Client(address, timeout="30s")
+    except (OSError, ValueError) as error:
+        raise ResourceUnavailableError(f"cannot reach the Dask scheduler at {address!r}: {error}") from error
+    with client, ctrl_c.deferred():
         shared = client.scatter(prepared, broadcast=True) if prepared is not None else None
         futures = {
             client.submit(
@@ -305,9 +538,14 @@ def _run_on_dask(
             ): (seed, policy)
             for seed, policy in pending
         }
-        for future in dask_completed(list(futures)):
-            error = future.exception()
-            record(*futures[future], error if error is not None else future.result())
+        try:
+            left = _collect(futures, record, ctrl_c)
+        except BaseException:
+            client.cancel(list(futures))
+            raise
+        if left:  # Ctrl-C
+            _record_finished(left, record)
+            client.cancel(list(left))
 
 
 def _progress_bar(total: int, done: int, spec: SweepSpec, *, enabled: bool) -> Any:
