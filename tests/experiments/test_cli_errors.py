@@ -7,6 +7,7 @@ import errno
 import os
 import pwd
 import resource
+import shlex
 import shutil
 import stat
 import subprocess
@@ -117,7 +118,11 @@ def test_plot_and_summarize_refuse_what_is_not_a_results_folder(tmp_path, finish
     unfinished = tmp_path / "unfinished"
     shutil.copytree(finished, unfinished)
     (unfinished / "metrics.parquet").unlink()
-    assert f"the sweep in {unfinished} has not finished" in _error_line(_invoke(command, str(unfinished)), 1)
+    line = _error_line(_invoke(command, str(unfinished)), 1)
+    resume = f"alignpref run synthetic --config {unfinished / 'settings.toml'} --out {unfinished}"
+    assert line.endswith(f"the sweep in {unfinished} has not finished (no metrics.parquet); complete it with: {resume}")
+    assert _invoke(*shlex.split(resume)[1:]).exit_code == 0 and (unfinished / "metrics.parquet").exists()
+    (unfinished / "metrics.parquet").unlink()
     (unfinished / "metrics.parquet").write_bytes(b"PAR1 torn")
     assert "is not a results folder nor a Parquet metrics table" in _error_line(_invoke(command, str(unfinished)), 1)
     queries = unfinished / "queries.parquet"

@@ -33,6 +33,7 @@ import contextlib
 import io
 import os
 import secrets
+import shlex
 import tomllib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -199,9 +200,14 @@ def load_metrics(results: str | Path) -> pd.DataFrame:
     given = Path(results)
     path = given / METRICS_FILE if given.is_dir() else given
     if given.is_dir() and not path.exists():
-        if (given / SETTINGS_FILE).exists():
+        settings = ResultStore(given).read_settings()
+        if settings is not None:
+            resume = shlex.join(
+                ["alignpref", "run", str(settings.get("experiment")), "--config", str(given / SETTINGS_FILE)]
+                + ["--out", str(given)]
+            )
             raise InvalidInputError(
-                "results", f"the sweep in {given} has not finished (no {METRICS_FILE}); run it again to complete it"
+                "results", f"the sweep in {given} has not finished (no {METRICS_FILE}); complete it with: {resume}"
             )
         raise InvalidInputError("results", f"{given} is not a results folder (no {METRICS_FILE}); run `alignpref run`")
     if not path.exists():
