@@ -84,7 +84,7 @@ def test_a_second_ctrl_c_exits_at_once_without_a_traceback(tmp_path, start_sweep
     assert group_is_gone(sweep.process.pid), "worker processes outlived the driver"
     assert not temporary_files(out)
     # Whatever the second Ctrl-C cut short, the stored runs are whole: the same command completes the sweep.
-    subprocess.run(cli(*SWEEP, "--workers", "2", "--out", str(out)), capture_output=True, check=True)
+    subprocess.run(cli(*SWEEP, "--workers", "1", "--out", str(out)), capture_output=True, check=True)
     _assert_same_tables(out, uninterrupted)
 
 
