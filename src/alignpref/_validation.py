@@ -16,6 +16,10 @@ from alignpref.errors import InvalidInputError
 
 RandomState = int | np.random.Generator | np.random.SeedSequence | None
 
+#: numpy dtype kinds taken as real numbers: signed and unsigned integers, floats, and objects (converted one by one).
+_REAL_KINDS = frozenset("iufO")
+_KIND_NAMES = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes", "M": "dates", "m": "time spans"}
+
 
 def _describe_shape(shape: tuple[int, ...]) -> str:
     return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
@@ -29,11 +33,30 @@ def as_float_array(
     finite: bool = True,
     min_size: int = 0,
 ) -> NDArray[np.float64]:
-    """Return ``value`` as a float64 array, checking rank and finiteness."""
+    """Return ``value`` as a float64 array, checking rank and finiteness.
+
+    Only real numbers are accepted: integer, unsigned and floating dtypes, or
+    objects that convert to float. Complex arrays are refused (converting them
+    would silently drop the imaginary part), and so are booleans, strings and
+    dates (``True`` is not a reward of 1).
+    """
     try:
-        array = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(name, f"expected an array of numbers, got {type(value).__name__}") from exc
+    if raw.dtype.kind not in _REAL_KINDS:
+        kind = _KIND_NAMES.get(raw.dtype.kind, "not numbers")
+        raise InvalidInputError(name, f"expected real numbers, got an array of dtype {raw.dtype} ({kind})")
+    if raw.dtype.kind == "O":
+        for item in raw.flat:
+            if isinstance(item, (bool, np.bool_, str, bytes)) or (
+                isinstance(item, numbers.Complex) and not isinstance(item, numbers.Real)
+            ):
+                raise InvalidInputError(name, f"expected real numbers, got an entry {item!r}")
+    try:
+        array = raw.astype(np.float64, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(name, f"expected an array of real numbers, got {type(value).__name__}: {exc}") from exc
     if ndim is not None:
         allowed = (ndim,) if isinstance(ndim, int) else ndim
         if array.ndim not in allowed:

@@ -40,6 +40,7 @@ from alignpref._validation import (
     as_index_array,
     fraction,
     positive_int,
+    positive_scalar,
 )
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.priors import Prior
@@ -90,17 +91,19 @@ class PreferenceLikelihood:
     """
 
     def __init__(self, reward: RewardFamily, items: Any, queries: Any, answers: Any, beta: float) -> None:
+        if not isinstance(reward, RewardFamily):
+            raise InvalidInputError("reward", f"expected a RewardFamily, got {type(reward).__name__}")
         self.reward = reward
-        self.items = items
-        self.queries = as_index_array(queries, "queries", n_items=len(items), ndim=2)
+        self.items = reward.check_items(items, "items")
+        self.queries = as_index_array(queries, "queries", n_items=len(self.items), ndim=2)
         self.answers = as_index_array(answers, "answers", n_items=max(self.queries.shape[1], 1), ndim=1)
         if self.answers.shape[0] != self.queries.shape[0]:
             raise InvalidInputError("answers", f"expected {self.queries.shape[0]} answers, got {self.answers.shape[0]}")
-        self.beta = beta
+        self.beta = positive_scalar(beta, "beta")
         # Only the items that occur in the data are ever evaluated.
         self._used, inverse = np.unique(self.queries, return_inverse=True)
         self._local_queries = inverse.reshape(self.queries.shape)
-        self._used_items = items[self._used] if len(self._used) else items[:0]
+        self._used_items = self.items[self._used] if len(self._used) else self.items[:0]
         if self.queries.shape[1] == 2:
             answered = np.arange(self.queries.shape[0])
             self._chosen = self._local_queries[answered, self.answers]
@@ -255,7 +258,7 @@ class SMCPosterior:
         """
         self._check_initialized()
         previous = self._log_likelihood
-        new_ll = np.asarray(log_likelihood(self.samples_), dtype=np.float64)
+        new_ll = self._checked_log_likelihood(log_likelihood, self.samples_)
         old_ll = self.log_likelihood_
         temperature = 0.0
         for _ in range(self.max_stages):
@@ -277,6 +280,15 @@ class SMCPosterior:
         self.log_likelihood_ = new_ll
         self._log_likelihood = log_likelihood
         return self
+
+    def _checked_log_likelihood(self, log_likelihood: LogLikelihood, params: FloatArray) -> FloatArray:
+        """``log_likelihood(params)`` as ``(n,)`` float64 values in ``[-inf, inf)``, or an error naming it."""
+        values = as_float_array(log_likelihood(params), "log_likelihood output", ndim=1, finite=False)
+        if values.shape != (params.shape[0],):
+            raise InvalidInputError("log_likelihood output", f"expected shape {(params.shape[0],)}, got {values.shape}")
+        if np.isnan(values).any() or np.isposinf(values).any():
+            raise InvalidInputError("log_likelihood output", "contains NaN or +inf")
+        return values
 
     def _tempering_step(self, increment: FloatArray, remaining: float) -> float:
         """Largest step in ``(0, remaining]`` whose conditional ESS stays >= threshold * M."""

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alignpref._validation import as_float_array
+from alignpref.errors import InvalidInputError
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -45,8 +46,14 @@ class AlignmentMetric(ABC):
         return self.matrix(samples, truth[:1])[:, 0]
 
     def expected(self, params: Any, weights: Any, true_params: Any) -> float:
-        """Posterior expectation ``sum_i weights_i f(R_{w_i}, R_true)``."""
-        return float(np.asarray(weights, dtype=np.float64) @ self.evaluate(params, true_params))
+        """Posterior expectation ``sum_i weights_i f(R_{w_i}, R_true)``; ``weights (M,)`` one per sample."""
+        values = self.evaluate(params, true_params)
+        checked = as_float_array(weights, "weights", ndim=1)
+        if checked.shape != values.shape:
+            raise InvalidInputError(
+                "weights", f"expected {values.shape[0]} weights (one per sample), got {checked.shape[0]}"
+            )
+        return float(checked @ values)
 
     def _params(self, params: Any, name: str) -> FloatArray:
         array = as_float_array(params, name, ndim=(1, 2), min_size=1)
