@@ -14,24 +14,47 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from alignpref._validation import as_float_array, positive_int
+from alignpref._validation import RandomState, as_float_array, as_generator, positive_int
 from alignpref.errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
 
 
 class Prior(ABC):
-    """A prior over ``p``-dimensional reward parameters."""
+    """A prior over ``p``-dimensional reward parameters.
+
+    :meth:`sample` and :meth:`log_density` check their arguments and delegate
+    to :meth:`_sample` and :meth:`_log_density`, which subclasses implement.
+    """
 
     dimension: int
 
-    @abstractmethod
-    def sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
-        """Draw ``(n_samples, p)`` independent parameters."""
+    def sample(self, n_samples: int, rng: RandomState = None) -> FloatArray:
+        """Draw ``(n_samples, p)`` independent parameters.
+
+        Args:
+            n_samples: number of draws, ``>= 0``.
+            rng: a ``numpy.random.Generator`` (used and advanced), a seed, or
+                ``None`` for fresh entropy.
+        """
+        return self._sample(positive_int(n_samples, "n_samples", minimum=0), as_generator(rng, "rng"))
+
+    def log_density(self, params: Any) -> FloatArray:
+        """Unnormalized log-density ``(n,)`` of ``params (n, p)``; ``-inf`` outside the support."""
+        array = as_float_array(params, "params", ndim=2, finite=False)
+        if array.shape[1] != self.dimension:
+            raise InvalidInputError(
+                "params", f"expected {self.dimension} parameters per row for this prior, got shape {array.shape}"
+            )
+        return self._log_density(array)
 
     @abstractmethod
-    def log_density(self, params: FloatArray) -> FloatArray:
-        """Unnormalized log-density ``(n,)`` of ``params (n, p)``; ``-inf`` outside the support."""
+    def _sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
+        """Draw ``(n_samples, p)`` independent parameters (arguments already checked)."""
+
+    @abstractmethod
+    def _log_density(self, params: FloatArray) -> FloatArray:
+        """Log-density ``(n,)`` of a checked ``(n, p)`` float64 batch."""
 
     def proposal_scale(self, params: FloatArray) -> FloatArray:
         """Random-walk scale ``(p,)`` matched to the spread of a particle cloud ``(n, p)``."""
@@ -52,10 +75,10 @@ class UnitSpherePrior(Prior):
     def __init__(self, dimension: int) -> None:
         self.dimension = positive_int(dimension, "dimension", minimum=2)
 
-    def sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
+    def _sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
         return _normalize(rng.standard_normal((n_samples, self.dimension)))
 
-    def log_density(self, params: FloatArray) -> FloatArray:
+    def _log_density(self, params: FloatArray) -> FloatArray:
         on_sphere = np.abs(np.linalg.norm(params, axis=1) - 1.0) < 1e-6
         return np.where(on_sphere, 0.0, -np.inf)
 
@@ -94,10 +117,10 @@ class BoxPrior(Prior):
         half = np.broadcast_to(as_float_array(half_width, "half_width", ndim=(0, 1)), centre.shape)
         return cls(centre - half, centre + half)
 
-    def sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
+    def _sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
         return rng.uniform(self.low, self.high, size=(n_samples, self.dimension))
 
-    def log_density(self, params: FloatArray) -> FloatArray:
+    def _log_density(self, params: FloatArray) -> FloatArray:
         inside = ((params >= self.low) & (params <= self.high)).all(axis=1)
         return np.where(inside, 0.0, -np.inf)
 
@@ -127,7 +150,7 @@ class CustomPrior(Prior):
         self._sampler = sampler
         self.dimension = positive_int(dimension, "dimension")
 
-    def sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
+    def _sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
         draws = as_float_array(self._sampler(n_samples, rng), "sampler output", ndim=2)
         if draws.shape != (n_samples, self.dimension):
             raise InvalidInputError(
@@ -135,7 +158,7 @@ class CustomPrior(Prior):
             )
         return draws
 
-    def log_density(self, params: FloatArray) -> FloatArray:
+    def _log_density(self, params: FloatArray) -> FloatArray:
         values = np.asarray(self._log_density(params), dtype=np.float64)
         if values.shape != (params.shape[0],):
             raise InvalidInputError("log_density output", f"expected shape {(params.shape[0],)}, got {values.shape}")

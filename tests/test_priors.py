@@ -1,0 +1,63 @@
+"""Priors: argument checks of sampling and of the log-density (the sampler itself is tested in test_posterior)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import alignpref as ap
+from alignpref.errors import InvalidInputError
+
+PRIORS = {
+    "sphere": ap.UnitSpherePrior(3),
+    "box": ap.BoxPrior(-np.ones(3), np.ones(3)),
+    "custom": ap.CustomPrior(lambda p: -0.5 * (p**2).sum(axis=1), lambda n, rng: rng.standard_normal((n, 3)), 3),
+}
+
+
+@pytest.mark.parametrize("prior", PRIORS.values(), ids=PRIORS.keys())
+def test_sample_takes_a_generator_a_seed_or_nothing(prior):
+    draws = prior.sample(5, np.random.default_rng(4))
+    assert draws.shape == (5, 3) and np.isfinite(prior.log_density(draws)).all()
+    np.testing.assert_array_equal(prior.sample(5, 4), draws)  # a seed means default_rng(seed)
+    assert prior.sample(5).shape == (5, 3)
+    assert prior.sample(5, rng=None).shape == (5, 3)
+    assert prior.sample(0, 1).shape == (0, 3)
+
+
+@pytest.mark.parametrize("prior", PRIORS.values(), ids=PRIORS.keys())
+@pytest.mark.parametrize(
+    ("n_samples", "rng", "argument"),
+    [
+        (-1, 0, "n_samples"),
+        (2.5, 0, "n_samples"),
+        ("3", 0, "n_samples"),
+        (True, 0, "n_samples"),
+        (3, "seed", "rng"),
+        (3, -2, "rng"),
+    ],
+)
+def test_bad_sample_requests_are_named(prior, n_samples, rng, argument):
+    with pytest.raises(InvalidInputError) as error:
+        prior.sample(n_samples, rng)
+    assert error.value.argument == argument
+
+
+@pytest.mark.parametrize("prior", PRIORS.values(), ids=PRIORS.keys())
+@pytest.mark.parametrize("params", [np.zeros((2, 4)), np.zeros((2, 2)), np.zeros(3), np.zeros((1, 1, 3))])
+def test_log_density_refuses_parameters_of_another_dimension(prior, params):
+    with pytest.raises(InvalidInputError) as error:
+        prior.log_density(params)
+    assert error.value.argument == "params"
+
+
+def test_a_unit_vector_of_more_dimensions_is_not_on_a_smaller_sphere():
+    with pytest.raises(InvalidInputError, match="3 parameters"):
+        ap.UnitSpherePrior(3).log_density(np.array([[0.5, 0.5, 0.5, 0.5]]))
+
+
+def test_log_density_is_minus_infinity_outside_the_support_even_for_non_finite_parameters():
+    sphere, box = PRIORS["sphere"], PRIORS["box"]
+    params = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0]])
+    np.testing.assert_array_equal(sphere.log_density(params), [0.0, -np.inf, -np.inf, -np.inf])
+    np.testing.assert_array_equal(box.log_density(params), [0.0, -np.inf, -np.inf, -np.inf])
