@@ -65,6 +65,8 @@ def test_candidate_queries_with_groups():
     ("call", "argument"),
     [
         (lambda: ap.all_queries(0), "n_items"),
+        (lambda: ap.all_queries(1), "n_items"),
+        (lambda: ap.all_queries(1, 3), "n_items"),
         (lambda: ap.all_queries(3, 1), "k"),
         (lambda: ap.all_queries(3, 4), "k"),
         (lambda: ap.subsample_queries(ap.all_queries(4), 0), "max_queries"),

@@ -142,12 +142,30 @@ def test_calibrate_beta_rejects_unreachable_targets():
         (np.ones((2, 3)), [[1, 1]], 1.0, "queries"),
         (np.ones((2, 3)), [[0.5, 1]], 1.0, "queries"),
         (np.ones((2, 3)), [0, 1], 1.0, "queries"),
+        (np.empty(0), [[0, 1]], 1.0, "rewards"),
+        (np.empty((2, 0)), [[0, 1]], 1.0, "rewards"),
+        ([], [[0, 1]], 1.0, "rewards"),
     ],
 )
 def test_bad_input_is_named(rewards, queries, beta, argument):
     with pytest.raises(InvalidInputError) as error:
         ap.choice_probabilities(rewards, queries, beta)
     assert error.value.argument == argument
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: ap.agreement([], [[0, 1]], 1.0),
+        lambda: ap.calibrate_beta([], [[0, 1]]),
+        lambda: ap.SimulatedHuman([], 1.0),
+    ],
+    ids=["agreement", "calibrate_beta", "SimulatedHuman"],
+)
+def test_empty_true_rewards_are_named(call):
+    with pytest.raises(InvalidInputError) as error:
+        call()
+    assert error.value.argument == "true_rewards"
 
 
 def test_simulated_human_rejects_an_invalid_query():

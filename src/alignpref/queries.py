@@ -23,6 +23,9 @@ def all_queries(n_items: int, k: int = 2) -> IndexArray:
     """Every k-subset of ``range(n_items)``: ``(comb(n_items, k), k)``, rows in lexicographic order."""
     n_items = positive_int(n_items, "n_items")
     k = positive_int(k, "k", minimum=2)
+    # Blame the argument that can be fixed: a pool of one item has no query of any size.
+    if n_items < 2:
+        raise InvalidInputError("n_items", f"a query needs at least 2 items in the pool, got {n_items}")
     if k > n_items:
         raise InvalidInputError("k", f"a query of {k} items needs at least {k} items in the pool, got {n_items}")
     if k == 2:

@@ -31,7 +31,7 @@ IndexArray = NDArray[np.intp]
 
 
 def _reward_matrix(rewards: Any, name: str = "rewards") -> FloatArray:
-    array = as_float_array(rewards, name, ndim=(1, 2))
+    array = as_float_array(rewards, name, ndim=(1, 2), min_size=1)
     return array[None, :] if array.ndim == 1 else array
 
 
@@ -137,7 +137,7 @@ def agreement(true_rewards: Any, queries: Any, beta: float) -> float:
         queries: ``(N, k)`` item indices.
         beta: rationality coefficient, > 0.
     """
-    rewards = as_float_array(true_rewards, "true_rewards", ndim=1)
+    rewards = as_float_array(true_rewards, "true_rewards", ndim=1, min_size=1)
     checked = as_queries(queries, "queries", n_items=rewards.shape[0])
     return _agreement(rewards, checked, positive_scalar(beta, "beta"))
 
@@ -174,7 +174,7 @@ def calibrate_beta(
     Returns:
         beta > 0 with ``|agreement(beta) - target| <= tolerance``.
     """
-    rewards = as_float_array(true_rewards, "true_rewards", ndim=1)
+    rewards = as_float_array(true_rewards, "true_rewards", ndim=1, min_size=1)
     checked = as_queries(queries, "queries", n_items=rewards.shape[0])
     target = fraction(target, "target")
     chance = float(np.mean(1.0 / checked.shape[1]))
@@ -216,7 +216,7 @@ class SimulatedHuman:
     """
 
     def __init__(self, true_rewards: Any, beta: float, random_state: RandomState = None) -> None:
-        self.true_rewards = as_float_array(true_rewards, "true_rewards", ndim=1)
+        self.true_rewards = as_float_array(true_rewards, "true_rewards", ndim=1, min_size=1)
         self.beta = positive_scalar(beta, "beta")
         self.random_state = random_state
         self._rng = as_generator(random_state)
