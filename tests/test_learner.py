@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 
@@ -170,27 +171,77 @@ def test_tell_checks_the_answer_and_the_query(problem):
         ({"beta": 0.0}, "beta"),
         ({"beta": -1.0}, "beta"),
         ({"prior": ap.UnitSpherePrior(D + 1)}, "prior"),
+        ({"prior": "sphere"}, "prior"),
         ({"candidates": np.empty((0, 2), dtype=int)}, "candidates"),
         ({"candidates": [[0, 30]]}, "candidates"),
-        ({"acquisition": "entropy"}, "policy"),
+        ({"acquisition": "entropy"}, "acquisition"),
+        ({"acquisition": "nosuch"}, "acquisition"),
+        ({"acquisition": 3}, "acquisition"),
         ({"items": np.full((5, D), np.nan)}, "items"),
         ({"n_samples": 1}, "n_samples"),
+        ({"n_moves": -1}, "n_moves"),
+        ({"ess_threshold": 2.0}, "ess_threshold"),
+        ({"random_state": -3}, "random_state"),
     ],
 )
-def test_bad_settings_are_named(problem, settings, argument):
+def test_bad_settings_are_named_where_the_learner_is_built(problem, settings, argument):
     source, target, _, beta = problem
     config = {"items": source, "prior": ap.UnitSpherePrior(D), "beta": beta, "target": target, **settings}
-    learner = ap.Learner(ap.LinearReward(), config.pop("items"), **config)
+    with pytest.raises(InvalidInputError) as error:
+        ap.Learner(ap.LinearReward(), config.pop("items"), **config)
+    assert error.value.argument == argument
+
+
+def test_a_setting_changed_after_construction_is_checked_by_reset(problem):
+    learner = _learner(problem)
+    learner.acquisition = "nosuch"
     with pytest.raises(InvalidInputError) as error:
         learner.ask()
-    assert error.value.argument == argument
+    assert error.value.argument == "acquisition"
 
 
 def test_policies_that_need_a_target_say_so(problem):
     source, _, _, beta = problem
-    learner = ap.Learner(ap.LinearReward(), source, prior=ap.UnitSpherePrior(D), beta=beta, acquisition="rho")
     with pytest.raises(InvalidInputError, match="target"):
-        learner.ask()
+        ap.Learner(ap.LinearReward(), source, prior=ap.UnitSpherePrior(D), beta=beta, acquisition="rho")
+
+
+@pytest.mark.parametrize(
+    "data",
+    [b"garbage", b"", b"PK\x03\x04 truncated zip", "not bytes", None],
+    ids=["text", "empty", "zip", "str", "none"],
+)
+def test_restoring_from_bytes_that_are_no_state_names_the_data(problem, data):
+    learner = _learner(problem)
+    learner.tell([0, 1], 1)
+    with pytest.raises(InvalidInputError) as error:
+        learner.from_bytes(data)
+    assert error.value.argument == "data"
+    assert learner.answers_.tolist() == [1]
+
+
+def test_an_archive_without_a_learner_state_is_refused(problem):
+    buffer = io.BytesIO()
+    np.savez(buffer, weights=np.ones(3))
+    with pytest.raises(InvalidInputError, match="data"):
+        _learner(problem).from_bytes(buffer.getvalue())
+
+
+def test_a_refused_state_leaves_the_learner_and_its_answers_as_they_were(problem):
+    other = _learner(problem, n_samples=300)
+    other.tell([2, 3], 3)
+    learner = _learner(problem)
+    learner.tell([0, 1], 1)
+    samples = learner.belief().samples.copy()
+    with pytest.raises(StateError, match="other items"):
+        learner.load_state_dict(other.state_dict())
+    assert learner.answers_.tolist() == [1]
+    np.testing.assert_array_equal(learner.belief().samples, samples)
+    state = learner.state_dict()
+    del state["posterior"]
+    with pytest.raises(StateError, match="posterior"):
+        learner.load_state_dict(state)
+    assert learner.answers_.tolist() == [1]
 
 
 def test_readme_example_runs():

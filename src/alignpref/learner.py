@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import zipfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -32,13 +33,19 @@ FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
 
 _STATE_FORMAT = 1
+_STATE_KEYS = ("format", "fingerprint", "queries", "answers", "rng_state", "posterior")
 
 
 class Learner:
     """Active preference-based reward learner with an ask/tell interface.
 
-    Constructor arguments are settings only; the posterior and the data are
-    created by :meth:`reset` (called by the first :meth:`ask` or :meth:`tell`).
+    The constructor stores its arguments unchanged (scikit-learn's convention:
+    no derived state) and checks them at once with :meth:`_validate_params`,
+    which computes nothing it keeps, so that a misspelled policy or a prior of
+    the wrong dimension is an error where the learner is built, not at the
+    first :meth:`ask`. :meth:`reset` runs the same checks again (settings may
+    be reassigned after construction) and then creates the posterior and the
+    data; the first :meth:`ask` or :meth:`tell` calls it.
 
     Args:
         reward: reward family ``R_w``.
@@ -88,33 +95,48 @@ class Learner:
         self.ess_threshold = ess_threshold
         self.n_moves = n_moves
         self.random_state = random_state
+        self._validate_params()
 
     # ------------------------------------------------------------- lifecycle
-    def reset(self) -> Learner:
-        """Validate the settings, draw the posterior from the prior and forget every answer."""
+    def _validate_params(self) -> tuple[float, Any, IndexArray, AcquisitionFunction]:
+        """Check every setting; return the checked ``beta``, items, candidates and acquisition function."""
         if not isinstance(self.reward, RewardFamily):
             raise InvalidInputError("reward", f"expected a RewardFamily, got {type(self.reward).__name__}")
         if not isinstance(self.prior, Prior):
             raise InvalidInputError("prior", f"expected a Prior, got {type(self.prior).__name__}")
-        self.beta_ = positive_scalar(self.beta, "beta")
-        self.items_ = self.reward.check_items(self.items, "items")
-        expected_dimension = self.reward.parameter_dimension(self.items_)
+        beta = positive_scalar(self.beta, "beta")
+        items = self.reward.check_items(self.items, "items")
+        expected_dimension = self.reward.parameter_dimension(items)
         if expected_dimension is not None and expected_dimension != self.prior.dimension:
             raise InvalidInputError(
                 "prior",
                 f"has dimension {self.prior.dimension}, but the reward on these items needs {expected_dimension}",
             )
-        n_items = len(self.items_)
-        self.candidates_ = (
-            all_queries(n_items, 2)
-            if self.candidates is None
-            else as_queries(self.candidates, "candidates", n_items=n_items)
-        )
-        self.acquisition_ = (
-            self.acquisition
-            if isinstance(self.acquisition, AcquisitionFunction)
-            else make_acquisition(str(self.acquisition), reward=self.reward, target=self.target, beta=self.beta_)
-        )
+        n_items = len(items)
+        if self.candidates is None:
+            candidates = all_queries(n_items, 2)
+        else:
+            candidates = as_queries(self.candidates, "candidates", n_items=n_items)
+        acquisition = self.acquisition
+        if not isinstance(acquisition, AcquisitionFunction):
+            if not isinstance(acquisition, str):
+                raise InvalidInputError(
+                    "acquisition", f"expected a policy name or an AcquisitionFunction, got {type(acquisition).__name__}"
+                )
+            try:
+                acquisition = make_acquisition(acquisition, reward=self.reward, target=self.target, beta=beta)
+            except InvalidInputError as error:
+                if error.argument != "policy":
+                    raise
+                raise InvalidInputError("acquisition", str(error).removeprefix("policy: ")) from None
+        # The posterior's own settings: its constructor checks them and draws nothing.
+        SMCPosterior(self.prior, self.n_samples, ess_threshold=self.ess_threshold, n_moves=self.n_moves)
+        _check_random_state(self.random_state)
+        return beta, items, candidates, acquisition
+
+    def reset(self) -> Learner:
+        """Validate the settings, draw the posterior from the prior and forget every answer."""
+        self.beta_, self.items_, self.candidates_, self.acquisition_ = self._validate_params()
         posterior_seed, learner_seed = _spawn_seeds(self.random_state)
         self.rng_ = np.random.default_rng(learner_seed)
         self.posterior_ = SMCPosterior(
@@ -240,18 +262,35 @@ class Learner:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> Learner:
-        """Continue from a :meth:`state_dict` taken from a learner with the same settings and data."""
-        self.reset()
-        if state.get("format") != _STATE_FORMAT:
-            raise StateError(f"unsupported learner state format {state.get('format')!r}")
-        if state["fingerprint"] != self._fingerprint():
-            raise StateError("the saved state belongs to a learner with other items, candidates or settings")
-        self.queries_ = as_index_array(state["queries"], "state['queries']", n_items=len(self.items_), ndim=2)
-        self.answers_ = as_index_array(state["answers"], "state['answers']", n_items=len(self.items_), ndim=1)
-        pending = state.get("pending")
-        self._pending = None if pending is None else as_index_array(pending, "state['pending']", ndim=1)
-        self.rng_.bit_generator.state = state["rng_state"]
-        self.posterior_.load_state_dict(dict(state["posterior"]), self._likelihood() if len(self.answers_) else None)
+        """Continue from a :meth:`state_dict` taken from a learner with the same settings and data.
+
+        If the state is refused, the learner is left exactly as it was (its answers are kept).
+        """
+        if not isinstance(state, Mapping):
+            raise InvalidInputError("state", f"expected the mapping of Learner.state_dict, got {type(state).__name__}")
+        missing = [key for key in _STATE_KEYS if key not in state]
+        if missing:
+            raise StateError(f"the saved learner state lacks {', '.join(missing)}")
+        if state["format"] != _STATE_FORMAT:
+            raise StateError(f"unsupported learner state format {state['format']!r}")
+        previous = dict(self.__dict__)
+        try:
+            self.reset()
+            if state["fingerprint"] != self._fingerprint():
+                raise StateError("the saved state belongs to a learner with other items, candidates or settings")
+            n_items = len(self.items_)
+            self.queries_ = as_index_array(state["queries"], "state['queries']", n_items=n_items, ndim=2)
+            self.answers_ = as_index_array(state["answers"], "state['answers']", n_items=n_items, ndim=1)
+            pending = state.get("pending")
+            self._pending = None if pending is None else as_index_array(pending, "state['pending']", ndim=1)
+            self.rng_.bit_generator.state = state["rng_state"]
+            likelihood = self._likelihood() if len(self.answers_) else None
+            self.posterior_.load_state_dict(dict(state["posterior"]), likelihood)
+        except BaseException:
+            # reset() replaced the fitted attributes by new objects: putting the old ones back restores the learner.
+            self.__dict__.clear()
+            self.__dict__.update(previous)
+            raise
         return self
 
     def to_bytes(self) -> bytes:
@@ -267,15 +306,13 @@ class Learner:
         return buffer.getvalue()
 
     def from_bytes(self, data: bytes) -> Learner:
-        """Continue from :meth:`to_bytes` of a learner with the same settings and data."""
-        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
-            meta = json.loads(str(archive["meta"]))
-            posterior = dict(meta.pop("posterior"))
-            posterior.update(
-                {key.split(".", 1)[1]: archive[key] for key in archive.files if key.startswith("posterior.")}
-            )
-            state = dict(meta, queries=archive["queries"], answers=archive["answers"], posterior=posterior)
-        return self.load_state_dict(state)
+        """Continue from :meth:`to_bytes` of a learner with the same settings and data.
+
+        Raises:
+            InvalidInputError: ``data`` is not a state written by :meth:`to_bytes`.
+            StateError: the state belongs to a learner with other settings or data.
+        """
+        return self.load_state_dict(_state_from_bytes(data, "data"))
 
     def save(self, path: str | Path) -> Path:
         """Write the learner's state to ``path`` (an ``.npz`` archive; no pickle)."""
@@ -285,7 +322,7 @@ class Learner:
 
     def restore(self, path: str | Path) -> Learner:
         """Continue from a state written by :meth:`save`."""
-        return self.from_bytes(Path(path).read_bytes())
+        return self.load_state_dict(_state_from_bytes(Path(path).read_bytes(), f"path {str(path)!r}"))
 
     def _fingerprint(self) -> str:
         digest = hashlib.sha256()
@@ -296,16 +333,38 @@ class Learner:
         return digest.hexdigest()
 
 
-def _spawn_seeds(random_state: RandomState) -> list[np.random.SeedSequence] | list[np.random.Generator]:
-    """Independent streams for the posterior and for the learner's own draws."""
-    if isinstance(random_state, np.random.Generator):
-        return random_state.spawn(2)
-    if isinstance(random_state, np.random.SeedSequence):
-        return random_state.spawn(2)
-    if random_state is None or (
-        isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool) and random_state >= 0
-    ):
-        return np.random.SeedSequence(None if random_state is None else int(random_state)).spawn(2)
+def _state_from_bytes(data: Any, name: str) -> dict[str, Any]:
+    """The state dictionary inside the bytes of :meth:`Learner.to_bytes`, or an error naming ``name``."""
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise InvalidInputError(name, f"expected the bytes of a saved learner state, got {type(data).__name__}")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+            meta = json.loads(str(archive["meta"]))
+            posterior = dict(meta.pop("posterior"))
+            posterior.update(
+                {key.split(".", 1)[1]: archive[key] for key in archive.files if key.startswith("posterior.")}
+            )
+            return dict(meta, queries=archive["queries"], answers=archive["answers"], posterior=posterior)
+    except (OSError, EOFError, ValueError, KeyError, TypeError, AttributeError, zipfile.BadZipFile) as error:
+        raise InvalidInputError(
+            name, f"is not a learner state written by Learner.to_bytes ({type(error).__name__}: {error})"
+        ) from error
+
+
+def _check_random_state(random_state: RandomState) -> None:
+    """Refuse anything but ``None``, a non-negative int, a SeedSequence or a Generator (consumes nothing)."""
+    if random_state is None or isinstance(random_state, (np.random.Generator, np.random.SeedSequence)):
+        return
+    if isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool) and random_state >= 0:
+        return
     raise InvalidInputError(
         "random_state", f"expected None, a non-negative int or a numpy Generator, got {random_state!r}"
     )
+
+
+def _spawn_seeds(random_state: RandomState) -> list[np.random.SeedSequence] | list[np.random.Generator]:
+    """Independent streams for the posterior and for the learner's own draws."""
+    _check_random_state(random_state)
+    if isinstance(random_state, (np.random.Generator, np.random.SeedSequence)):
+        return random_state.spawn(2)
+    return np.random.SeedSequence(None if random_state is None else int(random_state)).spawn(2)
