@@ -126,6 +126,56 @@ def test_calibrate_beta_rejects_unreachable_targets():
 
 
 @pytest.mark.parametrize(
+    ("settings", "argument"),
+    [
+        ({"max_iterations": 0}, "max_iterations"),
+        ({"max_iterations": -3}, "max_iterations"),
+        ({"max_iterations": "200"}, "max_iterations"),
+        ({"max_iterations": 20.0}, "max_iterations"),
+        ({"max_iterations": 1}, "max_iterations"),  # one step cannot reach 0.95 +- 1e-4 on these rewards
+        ({"tolerance": "small"}, "tolerance"),
+        ({"tolerance": 0.0}, "tolerance"),
+        ({"tolerance": -1e-4}, "tolerance"),
+        ({"tolerance": 1.0}, "tolerance"),
+        ({"tolerance": float("nan")}, "tolerance"),
+        ({"tolerance": None}, "tolerance"),
+    ],
+)
+def test_calibrate_beta_checks_its_tolerance_and_iterations(settings, argument):
+    rewards = np.linspace(-1.0, 1.0, 20)
+    with pytest.raises(InvalidInputError) as error:
+        ap.calibrate_beta(rewards, ap.all_queries(20), 0.95, **settings)
+    assert error.value.argument == argument
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    target=st.floats(0.55, 0.995),
+    tolerance=st.floats(1e-12, 0.05),
+    max_iterations=st.integers(1, 60),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_calibrate_beta_meets_its_tolerance_or_says_it_cannot(target, tolerance, max_iterations, seed):
+    rewards = np.random.default_rng(seed).standard_normal(12)
+    queries = ap.all_queries(12)
+    try:
+        beta = ap.calibrate_beta(rewards, queries, target, tolerance=tolerance, max_iterations=max_iterations)
+    except InvalidInputError as error:
+        assert error.argument in ("max_iterations", "tolerance")
+        return
+    assert abs(ap.agreement(rewards, queries, beta) - target) <= tolerance
+
+
+def test_a_tolerance_below_float_resolution_is_an_error_not_a_wrong_beta():
+    # One pair with reward gap 1: agreement = sigmoid(beta); no float64 beta gives exactly 0.8 (see below).
+    with pytest.raises(InvalidInputError, match="float64 resolution") as error:
+        ap.calibrate_beta([0.0, 1.0], [[0, 1]], 0.8, tolerance=1e-300)
+    assert error.value.argument == "tolerance"
+    beta = ap.calibrate_beta([0.0, 1.0], [[0, 1]], 0.8, tolerance=1e-15)
+    assert abs(ap.agreement([0.0, 1.0], [[0, 1]], beta) - 0.8) <= 1e-15
+
+
+@pytest.mark.parametrize(
     ("rewards", "queries", "beta", "argument"),
     [
         (np.ones((2, 3)), [[0, 1]], 0.0, "beta"),

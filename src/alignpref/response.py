@@ -22,6 +22,7 @@ from alignpref._validation import (
     as_generator,
     as_queries,
     fraction,
+    positive_int,
     positive_scalar,
 )
 from alignpref.errors import InvalidInputError
@@ -161,22 +162,31 @@ def calibrate_beta(
     The expected agreement (mean over queries of the probability of the answer
     the true reward prefers) increases monotonically with beta, from ``1/k``
     at beta -> 0 to 1 as beta -> infinity (for queries without ties), so it is
-    solved by bisection on ``log(beta)``.
+    solved by bisection on ``log(beta)`` in ``[-30, 30]``. The returned beta
+    always meets the tolerance: when the bisection cannot get there, an error
+    says why instead.
 
     Args:
         true_rewards: ``(n_items,)`` rewards of the items under the true reward.
         queries: ``(N, k)`` item indices of the queries to calibrate on.
         target: wanted agreement, strictly between the chance level and the
             largest agreement reachable (ties cap it below 1).
-        tolerance: absolute tolerance on the agreement.
-        max_iterations: bisection steps before giving up.
+        tolerance: absolute tolerance on the agreement, in ``(0, 1)``.
+        max_iterations: bisection steps before giving up, ``>= 1``.
 
     Returns:
         beta > 0 with ``|agreement(beta) - target| <= tolerance``.
+
+    Raises:
+        InvalidInputError: a bad argument, an unreachable ``target``, or no beta
+            within ``tolerance`` after ``max_iterations`` steps (naming
+            ``max_iterations``) or at the resolution of float64 (naming ``tolerance``).
     """
     rewards = as_float_array(true_rewards, "true_rewards", ndim=1, min_size=1)
     checked = as_queries(queries, "queries", n_items=rewards.shape[0])
     target = fraction(target, "target")
+    tolerance = fraction(tolerance, "tolerance")
+    max_iterations = positive_int(max_iterations, "max_iterations")
     chance = float(np.mean(1.0 / checked.shape[1]))
     values = rewards[checked]
     n_best = (values == values.max(axis=1, keepdims=True)).sum(axis=1)
@@ -190,16 +200,28 @@ def calibrate_beta(
     low, high = -30.0, 30.0  # bracket in log(beta)
     if _agreement(rewards, checked, np.exp(high)) < target:
         raise InvalidInputError("target", f"agreement {target!r} needs beta > exp(30); rewards are nearly tied")
+    closest = (np.inf, np.nan)  # (|agreement - target|, log beta)
     for _ in range(max_iterations):
         middle = 0.5 * (low + high)
+        if not low < middle < high:
+            raise InvalidInputError(
+                "tolerance",
+                f"no beta gives agreement within {tolerance!r} of {target!r} at float64 resolution; the closest is "
+                f"{_agreement(rewards, checked, np.exp(closest[1])):.17g} at beta = {float(np.exp(closest[1]))!r}",
+            )
         value = _agreement(rewards, checked, np.exp(middle))
         if abs(value - target) <= tolerance:
             return float(np.exp(middle))
+        closest = min(closest, (abs(value - target), middle))
         if value < target:
             low = middle
         else:
             high = middle
-    return float(np.exp(0.5 * (low + high)))
+    raise InvalidInputError(
+        "max_iterations",
+        f"{max_iterations} bisection steps did not reach agreement within {tolerance!r} of {target!r}; the closest was "
+        f"{_agreement(rewards, checked, np.exp(closest[1])):.6f} at beta = {np.exp(closest[1]):.6g}",
+    )
 
 
 class SimulatedHuman:
