@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
+import exact_reference as exact
+import mpmath
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -24,6 +28,7 @@ from alignpref.acquisition import (
 from alignpref.acquisition.baselines import _favourites, _max_regret_by_sample_pairs, _max_regret_by_staircase
 from alignpref.errors import InvalidInputError
 from alignpref.metrics import LogLikelihoodAlignment, RhoAlignment
+from alignpref.metrics.base import AlignmentMetric
 from alignpref.posterior import Belief
 
 
@@ -406,3 +411,160 @@ def test_bad_input_is_named(call, argument):
     with pytest.raises(InvalidInputError) as error:
         call()
     assert error.value.argument == argument
+
+
+# ------------------------------------------------------------ any magnitude (issue 11, item 9)
+class FixedAlignment(AlignmentMetric):
+    """A metric whose matrix among the current samples is a given ``F``."""
+
+    name = "fixed"
+
+    def __init__(self, F: np.ndarray) -> None:
+        self.F = F
+
+    def matrix(self, params_a, params_b):
+        return self.F[: len(params_a), : len(params_b)]
+
+
+@st.composite
+def extreme_problems(draw):
+    """Rewards of every magnitude, all queries of k items over them, sample weights and a beta up to 1e10."""
+    k = draw(st.integers(2, 3))
+    n_items = draw(st.integers(k, 4))
+    n_samples = draw(st.integers(1, 4))
+    rewards = exact.rows(draw, n_samples, n_items)
+    raw = np.array(draw(st.lists(st.floats(0.05, 1.0), min_size=n_samples, max_size=n_samples)))
+    return rewards, ap.all_queries(n_items, k), raw / raw.sum(), draw(exact.betas)
+
+
+def _exact_probabilities(rewards, queries, beta):
+    """``P[n][a][i]`` as mpmath numbers."""
+    per_sample = [[exact.softmax(row[query], beta) for query in queries] for row in rewards]
+    n_samples, k = len(rewards), queries.shape[1]
+    return [[[per_sample[i][n][a] for i in range(n_samples)] for a in range(k)] for n in range(len(queries))]
+
+
+def _context_of(rewards, queries, weights, beta):
+    belief = Belief(np.arange(len(rewards), dtype=float)[:, None], weights, np.zeros(len(rewards)))
+    return QueryContext(queries, rewards, belief, beta, np.random.default_rng(0))
+
+
+def _entropy(probabilities):
+    return -mpmath.fsum(p * mpmath.log(p) for p in probabilities if p > 0)
+
+
+@settings(max_examples=150, deadline=None)
+@given(problem=extreme_problems())
+def test_acquisitions_match_exact_arithmetic_for_any_finite_rewards(problem):
+    rewards, queries, weights, beta = problem
+    context = _context_of(rewards, queries, weights, beta)
+    exact_w = [mpmath.mpf(float(w)) for w in weights]
+    F = -np.random.default_rng(len(rewards)).random((len(rewards), len(rewards)))
+    F = (F + F.T) / 2
+    with np.errstate(all="raise", under="ignore"):
+        scores = {
+            "mi": MutualInformation()(context),
+            "worst_case": VolumeRemoval()(context),
+            "expected": VolumeRemoval("expected")(context),
+            "alignment": ExpectedAlignment(FixedAlignment(F), precision="float64")(context),
+        }
+        P = ap.choice_probabilities(rewards, queries, beta)  # the float64 definitions, for the public functions
+        definitions = {
+            "mi": mutual_information(P, weights),
+            "worst_case": volume_removal(P, weights),
+            "expected": volume_removal(P, weights, "expected"),
+            "alignment": expected_alignment(P, F, weights),
+        }
+    references = {name: [] for name in scores}
+    for answers in _exact_probabilities(rewards, queries, beta):
+        mean_answer = [mpmath.fsum(w * p for w, p in zip(exact_w, answer, strict=True)) for answer in answers]
+        conditional = mpmath.fsum(
+            exact_w[i] * _entropy([answer[i] for answer in answers]) for i in range(len(rewards))
+        )
+        references["mi"].append(float(_entropy(mean_answer) - conditional))
+        references["worst_case"].append(float(min(1 - p for p in mean_answer)))
+        references["expected"].append(float(1 - mpmath.fsum(p**2 for p in mean_answer)))
+        total = 0
+        for answer, probability in zip(answers, mean_answer, strict=True):
+            if probability > 0:
+                x = [w * p for w, p in zip(exact_w, answer, strict=True)]
+                quadratic = mpmath.fsum(x[i] * F[i, j] * x[j] for i in range(len(x)) for j in range(len(x)))
+                total += quadratic / probability
+        references["alignment"].append(float(total))
+    for name, values in scores.items():
+        assert np.isfinite(values).all(), name
+        np.testing.assert_allclose(values, references[name], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(values, definitions[name], rtol=0, atol=1e-12, err_msg=name)
+
+
+def max_regret_exact(rewards, queries, log_density):
+    """:func:`max_regret_slow` in exact arithmetic: rational regrets, mpmath logarithms."""
+    n_items = rewards.shape[1]
+    parent = list(range(n_items))
+
+    def find(x):
+        while parent[x] != x:
+            x = parent[x]
+        return x
+
+    for i, j in queries:
+        parent[find(i)] = find(j)
+    groups = {}
+    for item in sorted(set(queries.ravel().tolist())):
+        groups.setdefault(find(item), []).append(item)
+    scores = np.full(len(queries), -np.inf)
+    for members in groups.values():
+        for a in range(rewards.shape[0]):
+            for b in range(rewards.shape[0]):
+                best_a = members[int(np.argmax(rewards[a, members]))]
+                best_b = members[int(np.argmax(rewards[b, members]))]
+                value = [Fraction(rewards[s, t]) for s, t in ((a, best_a), (a, best_b), (b, best_b), (b, best_a))]
+                regret = value[0] - value[1] + value[2] - value[3]
+                if best_a == best_b or regret <= 0:
+                    continue
+                log_score = float(
+                    mpmath.mpf(log_density[a]) + mpmath.mpf(log_density[b])
+                    + mpmath.log(mpmath.mpf(regret.numerator) / regret.denominator)
+                )
+                for n, query in enumerate(queries.tolist()):
+                    if sorted(query) == sorted((best_a, best_b)):
+                        scores[n] = max(scores[n], log_score)
+    return scores
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    data=st.data(),
+    layout=st.sampled_from(["all pairs", "groups of two"]),
+    n_samples=st.integers(1, 5),
+)
+def test_max_regret_matches_exact_arithmetic_for_any_finite_rewards(data, layout, n_samples):
+    n_items = 4
+    rewards = exact.rows(data.draw, n_samples, n_items)
+    log_density = np.array(
+        data.draw(
+            st.lists(
+                st.one_of(st.floats(-50.0, 0.0), st.sampled_from([-1e308, -exact.FLOAT_MAX])),
+                min_size=n_samples,
+                max_size=n_samples,
+            )
+        )
+    )
+    # All pairs of one pool take the sample-pairs algorithm; pairs within groups take the staircase (M >= 4).
+    queries = ap.all_queries(n_items) if layout == "all pairs" else np.array([[0, 1], [2, 3]])
+    with np.errstate(all="raise", under="ignore"):
+        scores = max_regret(rewards, queries, log_density)
+    reference = max_regret_exact(rewards, queries, log_density)
+    assert not np.isnan(scores).any() and not np.isposinf(scores).any()
+    np.testing.assert_array_equal(np.isneginf(scores), np.isneginf(reference))
+    finite = np.isfinite(reference)
+    # Three roundings of the log-densities' sum, and of log(regret) with a regret rounded to a relative 3 eps.
+    tolerance = 8 * exact.EPS * np.abs(log_density).max() + 4 * exact.EPS * (np.abs(reference[finite]) + 1.0)
+    assert (np.abs(scores[finite] - reference[finite]) <= tolerance).all(), (scores, reference)
+
+
+def test_a_regret_beyond_the_range_keeps_a_finite_log():
+    # Regret 4e308 (beyond float64) for the pair (0, 1): log(4e308) = 710.0, finite.
+    rewards = np.array([[1e308, -1e308], [-1e308, 1e308]])
+    score = max_regret(rewards, [[0, 1]], np.zeros(2))[0]
+    assert score == pytest.approx(np.log(4.0) + np.log(1e308), rel=1e-15)

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
+import exact_reference as exact
+import mpmath
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -24,7 +28,9 @@ from alignpref.metrics import (
     epic_distance_matrix,
     loglikelihood_matrix,
     rho_matrix,
+    rho_projection,
 )
+from alignpref.metrics._distances import RELATIVE_ERROR, row_distances
 
 
 def loglikelihood_slow(a: np.ndarray, b: np.ndarray, queries: np.ndarray, beta: float) -> np.ndarray:
@@ -274,3 +280,114 @@ def test_bad_input_is_named(call, argument):
     with pytest.raises(InvalidInputError) as error:
         call()
     assert error.value.argument == argument
+
+
+# ------------------------------------------------------------ any magnitude (issue 11, item 9)
+@st.composite
+def reward_batches(draw):
+    """Two batches of rewards of every magnitude on the same items, target queries over them, and beta."""
+    k = draw(st.integers(2, 3))
+    n_items = draw(st.integers(k, 4))
+    values = exact.rows(draw, draw(st.integers(2, 4)), n_items)
+    split = draw(st.integers(1, values.shape[0] - 1))
+    queries = draw(st.lists(st.permutations(range(n_items)).map(lambda p: list(p[:k])), min_size=1, max_size=3))
+    return values[:split], values[split:], np.array(queries), draw(exact.betas)
+
+
+@settings(max_examples=150, deadline=None)
+@given(batches=reward_batches())
+def test_loglikelihood_matrix_matches_exact_arithmetic_for_any_finite_rewards(batches):
+    a, b, queries, beta = batches
+    with np.errstate(all="raise", under="ignore"):
+        F = loglikelihood_matrix(a, b, queries, beta)
+    assert not np.isnan(F).any() and (F <= 0).all()
+
+    def g(scorer, chooser):
+        terms, bound = [], 0.0
+        for query in queries:
+            preferred = int(np.argmax(chooser[query]))  # ties: the first item of the query
+            reference, gaps = exact.log_softmax(scorer[query], beta), exact.gaps(scorer[query], beta)
+            terms.append(reference[preferred])
+            bound += exact.log_tolerance(reference[preferred], gaps, preferred)
+        return terms, bound
+
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            forward, backward = g(x, y), g(y, x)
+            total = mpmath.fsum(forward[0] + backward[0])
+            if exact.to_float(total) == -np.inf or F[i, j] == -np.inf:
+                assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12) and F[i, j] / exact.FLOAT_MAX < -(1 - 1e-12)
+            else:
+                bound = forward[1] + backward[1] + 4 * exact.EPS * 2 * len(queries) * abs(float(total))
+                assert abs(F[i, j] - exact.to_float(total)) <= bound
+
+
+@settings(max_examples=150, deadline=None)
+@given(batches=reward_batches())
+def test_rho_matrix_matches_exact_arithmetic_for_any_finite_rewards(batches):
+    a, b, _, beta = batches
+    with np.errstate(all="raise", under="ignore"):
+        F = rho_matrix(a, b, beta)
+        projection = rho_projection(a, beta)
+    assert np.isfinite(F).all() and (F <= 0).all() and (F >= -np.sqrt(2) - 1e-15).all()
+    rho_a = [exact.softmax(x, beta) for x in a]
+    rho_b = [exact.softmax(y, beta) for y in b]
+    for i, p in enumerate(rho_a):
+        np.testing.assert_allclose(projection[i], [float(v) for v in p], rtol=1e-12, atol=1e-300)
+        for j, q in enumerate(rho_b):
+            distance = float(mpmath.sqrt(mpmath.fsum((x - y) ** 2 for x, y in zip(p, q, strict=True))))
+            # The documented bound of row_distances, plus the rounding of the probabilities themselves.
+            assert abs(-F[i, j] - distance) <= RELATIVE_ERROR * distance + 1e-13
+
+
+def test_the_issues_examples_are_finite_and_exact():
+    # Were NaN: beta * 1e308 overflows, and inf - inf is NaN.
+    second = 1 / (1 + np.exp(-10.0))  # rho of [0, 1] at beta 10 is (1 - second, second); of [1e308, 0], (1, 0)
+    assert rho_matrix([[1e308, 0]], [[0, 1]], 10)[0, 0] == pytest.approx(-np.sqrt(2) * second, rel=1e-14)
+    assert loglikelihood_matrix([[1e308, 0]], [[1e308, 0]], [[0, 1]], 10)[0, 0] == 0.0
+    # The exact value, -10 * 1e308, is beyond the range: -inf, the float64 rounding, not NaN.
+    assert loglikelihood_matrix([[1e308, 0]], [[0, 1]], [[0, 1]], 10)[0, 0] == -np.inf
+
+
+# ------------------------------------------------- distances without cancellation (issue 11, item 12)
+def _exact_distances(x, y):
+    def distance(u, v):
+        return float(mpmath.sqrt(mpmath.fsum((Fraction(p) - Fraction(q)) ** 2 for p, q in zip(u, v, strict=True))))
+
+    return np.array([[distance(u, v) for v in y] for u in x])
+
+
+def test_the_rho_distance_of_a_reward_with_itself_is_exactly_zero(rng):
+    a = rng.standard_normal((40, 100))
+    a[7] = a[3]  # a resampled particle: the same reward at two positions
+    F = rho_matrix(a, a)
+    np.testing.assert_array_equal(np.diag(F), 0.0)  # was -1e-8 from |x|^2 + |y|^2 - 2 x.y
+    assert F[3, 7] == 0.0 and F[7, 3] == 0.0
+    assert rho_matrix(a, a[::-1].copy())[3, 32] == 0.0  # equal rows of two different arrays
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), offset=st.sampled_from([0.0, 1e-14, 1e-10, 1e-6, 1e-3, 1.0]))
+def test_row_distances_have_the_documented_relative_accuracy(seed, offset):
+    generator = np.random.default_rng(seed)
+    x = generator.random((6, 30))
+    y = x[generator.integers(0, 6, 5)] + offset * generator.standard_normal((5, 30))  # near copies of x's rows
+    computed = row_distances(x, y)
+    reference = _exact_distances(x, y)
+    np.testing.assert_array_less(np.abs(computed - reference), RELATIVE_ERROR * reference + 1e-300)
+    among, among_reference = row_distances(x, x), _exact_distances(x, x)
+    np.testing.assert_array_equal(np.diag(among), 0.0)
+    np.testing.assert_array_less(np.abs(among - among_reference), RELATIVE_ERROR * among_reference + 1e-300)
+
+
+def test_many_copies_of_few_rows_are_at_distance_exactly_zero(rng):
+    distinct = rng.random((3, 20))
+    which_x, which_y = rng.integers(0, 3, 200), rng.integers(0, 3, 150)
+    x = distinct[which_x]  # a posterior collapsed onto three particles
+    shifted = distinct + np.array([0.0] * 19 + [1e-13])  # near copies, recomputed directly
+    distances = row_distances(x, x)
+    same = which_x[:, None] == which_x[None, :]
+    assert (distances[same] == 0.0).all() and (distances[~same] > 0.1).all()
+    cross = row_distances(x, shifted[which_y])
+    reference = _exact_distances(distinct, shifted)[which_x][:, which_y]
+    np.testing.assert_array_less(np.abs(cross - reference), RELATIVE_ERROR * reference)

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import exact_reference as exact
+import mpmath
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import alignpref as ap
 from alignpref.errors import InvalidInputError, StateError
@@ -184,3 +188,63 @@ def test_the_pairwise_likelihood_equals_the_softmax_definition(rng, beta):
     reference = np.take_along_axis(log_p, positions[None, :, None], axis=2)[:, :, 0].sum(axis=1)
     likelihood = PreferenceLikelihood(ap.LinearReward(), items, queries, positions, beta)
     np.testing.assert_allclose(likelihood(params), reference, rtol=1e-12)
+
+
+# ------------------------------------------------------------ any magnitude (issue 11, item 9)
+def _table_reward(table: np.ndarray) -> ap.FunctionReward:
+    """Rewards ``table[sample, item]``: params are ``(M, 1)`` sample numbers, items ``(n, 1)`` item numbers."""
+    return ap.FunctionReward(lambda params, items: table[params[:, 0].astype(int)][:, items[:, 0].astype(int)])
+
+
+@st.composite
+def answered_data(draw):
+    k = draw(st.integers(2, 3))
+    n_items = draw(st.integers(k, 5))
+    table = exact.rows(draw, draw(st.integers(1, 3)), n_items)
+    queries = draw(st.lists(st.permutations(range(n_items)).map(lambda p: list(p[:k])), min_size=1, max_size=4))
+    answers = draw(st.lists(st.integers(0, k - 1), min_size=len(queries), max_size=len(queries)))
+    return table, np.array(queries), np.array(answers), draw(exact.betas)
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=answered_data())
+def test_the_likelihood_matches_exact_arithmetic_for_any_finite_rewards(data):
+    table, queries, answers, beta = data
+    items = np.arange(table.shape[1], dtype=float)[:, None]
+    params = np.arange(table.shape[0], dtype=float)[:, None]
+    with np.errstate(all="raise", under="ignore"):
+        values = PreferenceLikelihood(_table_reward(table), items, queries, answers, beta)(params)
+    for sample, row in enumerate(table):
+        terms, bound = [], 0.0
+        for query, answer in zip(queries, answers, strict=True):
+            reference, gaps = exact.log_softmax(row[query], beta), exact.gaps(row[query], beta)
+            terms.append(reference[answer])
+            bound += exact.log_tolerance(reference[answer], gaps, answer)
+        total = mpmath.fsum(terms)
+        if exact.to_float(total) == -np.inf or values[sample] == -np.inf:
+            assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12) and values[sample] / exact.FLOAT_MAX < -(1 - 1e-12)
+        else:
+            assert abs(values[sample] - exact.to_float(total)) <= bound + 4 * exact.EPS * len(terms) * abs(float(total))
+
+
+def test_answers_of_probability_zero_leave_the_other_particles_and_no_nan():
+    items = np.array([[1e300, 0.0], [-1e300, 0.0], [0.0, 1e300], [0.0, -1e300]])
+    posterior = SMCPosterior(ap.UnitSpherePrior(2), 300, random_state=0).initialize()
+    with np.errstate(all="raise", under="ignore"):
+        for k in (1, 2):
+            likelihood = PreferenceLikelihood(ap.LinearReward(), items, [[0, 1], [2, 3]][:k], [0, 0][:k], 1e10)
+            posterior.update(likelihood)
+    # Only the quarter circle with w_0 > 0 and w_1 > 0 is possible; the particles hold finite, normalized weights.
+    assert (posterior.samples_ > 0).all()
+    assert np.isfinite(posterior.log_weights_).all()
+    assert posterior.weights_.sum() == pytest.approx(1.0)
+
+
+def test_data_impossible_under_every_particle_is_an_error_that_keeps_the_posterior():
+    items = np.array([[1e300, 0.0], [-1e300, 0.0]])
+    posterior = SMCPosterior(ap.BoxPrior([0.5, -1.0], [1.0, 1.0]), 50, random_state=0).initialize()  # w_0 > 0
+    samples = posterior.samples_.copy()
+    with pytest.raises(StateError, match="probability 0"):
+        posterior.update(PreferenceLikelihood(ap.LinearReward(), items, [[0, 1]], [1], 1e10))
+    np.testing.assert_array_equal(posterior.samples_, samples)
+    assert np.isfinite(posterior.log_weights_).all()

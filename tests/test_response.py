@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import exact_reference as exact
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -167,12 +168,14 @@ def test_calibrate_beta_meets_its_tolerance_or_says_it_cannot(target, tolerance,
 
 
 def test_a_tolerance_below_float_resolution_is_an_error_not_a_wrong_beta():
-    # One pair with reward gap 1: agreement = sigmoid(beta); no float64 beta gives exactly 0.8 (see below).
+    # One pair with reward gap 1e12: agreement = sigmoid(1e12 beta), reached near log(beta) = -27.3, where
+    # neighbouring floats of log(beta) move the agreement by about 7 of its ulps: 0.8 +- 1e-300 is skipped.
+    rewards, queries = [0.0, 1e12], [[0, 1]]
     with pytest.raises(InvalidInputError, match="float64 resolution") as error:
-        ap.calibrate_beta([0.0, 1.0], [[0, 1]], 0.8, tolerance=1e-300)
+        ap.calibrate_beta(rewards, queries, 0.8, tolerance=1e-300)
     assert error.value.argument == "tolerance"
-    beta = ap.calibrate_beta([0.0, 1.0], [[0, 1]], 0.8, tolerance=1e-15)
-    assert abs(ap.agreement([0.0, 1.0], [[0, 1]], beta) - 0.8) <= 1e-15
+    beta = ap.calibrate_beta(rewards, queries, 0.8, tolerance=1e-14)
+    assert abs(ap.agreement(rewards, queries, beta) - 0.8) <= 1e-14
 
 
 @pytest.mark.parametrize(
@@ -245,3 +248,78 @@ def test_pairwise_margins_give_the_first_answers_probabilities(rng):
     np.testing.assert_allclose(ap.response.sigmoid(margins), first, rtol=1e-13)
     buffer = np.empty((len(queries), 6))
     assert ap.response.pairwise_margins(np.ascontiguousarray(rewards.T), queries, 1.7, out=buffer) is buffer
+
+
+# ------------------------------------------------------------ any magnitude (issue 11, item 9)
+@st.composite
+def reward_rows(draw):
+    """``(M, k)`` rewards of every magnitude up to the float64 limit, with ties likely, and a beta up to 1e10."""
+    k = draw(st.integers(2, 4))
+    return exact.rows(draw, draw(st.integers(1, 3)), k), draw(exact.betas)
+
+
+@settings(max_examples=400, deadline=None)
+@given(case=reward_rows(), reverse=st.booleans())
+def test_log_probabilities_match_exact_arithmetic_for_any_finite_rewards(case, reverse):
+    rewards, beta = case
+    k = rewards.shape[1]
+    query = list(range(k))[::-1] if reverse else list(range(k))
+    with np.errstate(all="raise", under="ignore"):  # no overflow, invalid operation or division by 0 escapes
+        log_p = ap.choice_log_probabilities(rewards, [query], beta)[0]  # (k, M)
+        P = ap.choice_probabilities(rewards, [query], beta)[0]
+    assert not np.isnan(log_p).any() and (log_p <= 0).all()
+    assert np.isfinite(P).all() and (P >= 0).all() and (P <= 1).all()
+    np.testing.assert_allclose(P.sum(axis=0), 1.0, rtol=0, atol=1e-13)
+    for sample, row in enumerate(rewards):
+        values = row[query]
+        reference, gaps = exact.log_softmax(values, beta), exact.gaps(values, beta)
+        for answer in range(k):
+            exact.assert_close_log(log_p[answer, sample], reference[answer], gaps, answer)
+
+
+@pytest.mark.parametrize(
+    ("rewards", "beta", "expected"),
+    [
+        ([1e300, 1e300, 0.0], 1e10, [0.5, 0.5, 0.0]),  # the issue's case: was [nan, nan, 0]
+        ([1e308, -1e308, 0.0], 1e10, [1.0, 0.0, 0.0]),
+        ([-1e308, 1e308], 1e10, [0.0, 1.0]),
+        ([1.7976931348623157e308] * 3, 1e10, [1 / 3] * 3),
+        ([1.0, -1.0], 1e-300, [0.5, 0.5]),  # beta * difference underflows: the limit is a tie
+    ],
+)
+def test_the_limit_probabilities_where_beta_times_a_difference_overflows(rewards, beta, expected):
+    queries = [list(range(len(rewards)))]
+    np.testing.assert_allclose(ap.choice_probabilities([rewards], queries, beta)[0, :, 0], expected, rtol=1e-15)
+
+
+def test_a_difference_beyond_the_range_is_finite_after_a_small_beta():
+    # 1e308 - (-1e308) overflows, but 1e-10 times it is -2e298: finite, and exact.
+    log_p = ap.choice_log_probabilities([[1e308, -1e308, 0.0]], [[0, 1, 2]], 1e-10)[0, :, 0]
+    np.testing.assert_allclose(log_p, [0.0, -2e298, -1e298], rtol=1e-15)
+    pairwise = ap.choice_log_probabilities([[1e308, -1e308]], [[0, 1]], 1e-10)[0, :, 0]
+    np.testing.assert_allclose(pairwise, [0.0, -2e298], rtol=1e-15)
+
+
+def test_a_near_certain_answer_keeps_the_relative_precision_of_its_log_probability():
+    # log P(first) = -log(1 + 2 e^-50): log(1 + 4e-22) would round to 0.
+    log_p = ap.choice_log_probabilities([[50.0, 0.0, 0.0]], [[0, 1, 2]], 1.0)[0, 0, 0]
+    assert log_p == pytest.approx(-np.log1p(2 * np.exp(-50.0)), rel=1e-14, abs=0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(case=reward_rows())
+def test_agreement_and_simulated_answers_stay_exact_at_any_magnitude(case):
+    rewards, beta = case
+    true_rewards = rewards[0]
+    queries = ap.all_queries(len(true_rewards), 2)
+    with np.errstate(all="raise", under="ignore"):
+        value = ap.agreement(true_rewards, queries, beta)
+        answers = ap.SimulatedHuman(true_rewards, beta, random_state=0).answer_all(np.repeat(queries, 20, axis=0))
+    # The item the true reward ranks first has the largest probability of its query (ties: equal ones).
+    reference = np.mean([float(max(exact.softmax(true_rewards[query], beta))) for query in queries])
+    assert value == pytest.approx(reference, rel=1e-12)
+    chosen_probability = [
+        float(exact.softmax(true_rewards[query], beta)[list(query).index(answer)])
+        for query, answer in zip(np.repeat(queries, 20, axis=0), answers, strict=True)
+    ]
+    assert min(chosen_probability) > 0.0  # never an answer of probability 0

@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import log_softmax
 
 from alignpref._validation import (
     RandomState,
@@ -44,6 +43,7 @@ from alignpref._validation import (
 )
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.priors import Prior
+from alignpref.response import scale_halved, scaled_log_softmax
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -113,14 +113,15 @@ class PreferenceLikelihood:
         """Log-likelihood ``(M,)`` of the data under each row of ``params (M, p)``."""
         if self.queries.shape[0] == 0:
             return np.zeros(params.shape[0])
-        rewards = self.reward(params, self._used_items)  # (M, n_used)
+        # Halved before the gathers, so that no reward difference overflows (see alignpref.response).
+        halves = 0.5 * self.reward(params, self._used_items)  # (M, n_used)
         if self.queries.shape[1] == 2:
             # log P(chosen) = -softplus(m), m = beta (r_other - r_chosen), softplus(m) = max(m, 0) + log1p(exp(-|m|)).
-            margin = self.beta * (rewards[:, self._other] - rewards[:, self._chosen])  # (M, K)
+            margin = scale_halved(halves[:, self._other] - halves[:, self._chosen], self.beta)  # (M, K)
             softplus = np.log1p(np.exp(-np.abs(margin)))
             softplus += np.maximum(margin, 0.0)
             return -softplus.sum(axis=1)
-        log_p = log_softmax(self.beta * rewards[:, self._local_queries], axis=2)  # (M, K, k)
+        log_p = scaled_log_softmax(halves[:, self._local_queries], self.beta, axis=2, halved=True)  # (M, K, k)
         chosen = np.take_along_axis(log_p, self.answers[None, :, None], axis=2)[:, :, 0]
         return chosen.sum(axis=1)
 
@@ -259,10 +260,21 @@ class SMCPosterior:
         self._check_initialized()
         previous = self._log_likelihood
         new_ll = self._checked_log_likelihood(log_likelihood, self.samples_)
+        if np.isneginf(self.log_weights_ + new_ll).all():
+            raise StateError(
+                "the data have probability 0 (log-likelihood -inf) under every particle; the posterior is unchanged"
+            )
+        with np.errstate(over="ignore"):  # log-weights beyond -1.8e308 round to -inf: weight 0, as they should
+            self._absorb(previous, log_likelihood, new_ll)
+        self._log_likelihood = log_likelihood
+        return self
+
+    def _absorb(self, previous: LogLikelihood | None, log_likelihood: LogLikelihood, new_ll: FloatArray) -> None:
+        """Temper, reweight, resample and move until the new log-likelihood is absorbed."""
         old_ll = self.log_likelihood_
         temperature = 0.0
         for _ in range(self.max_stages):
-            increment = new_ll - old_ll
+            increment = _increment(new_ll, old_ll)
             step = self._tempering_step(increment, 1.0 - temperature)
             self.log_weights_ = _normalize_log(self.log_weights_ + step * increment)
             temperature = 1.0 if step >= 1.0 - temperature else temperature + step
@@ -278,8 +290,6 @@ class SMCPosterior:
                 "the likelihood is too sharp for this number of particles"
             )
         self.log_likelihood_ = new_ll
-        self._log_likelihood = log_likelihood
-        return self
 
     def _checked_log_likelihood(self, log_likelihood: LogLikelihood, params: FloatArray) -> FloatArray:
         """``log_likelihood(params)`` as ``(n,)`` float64 values in ``[-inf, inf)``, or an error naming it."""
@@ -363,6 +373,12 @@ def logsumexp(values: FloatArray) -> float:
     if not np.isfinite(top):
         return float(top)
     return float(top + np.log(np.exp(values - top).sum()))
+
+
+def _increment(new_ll: FloatArray, old_ll: FloatArray) -> FloatArray:
+    """``new_ll - old_ll``, and ``-inf`` where the new log-likelihood is ``-inf`` (not ``-inf - -inf = NaN``)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isneginf(new_ll), -np.inf, new_ll - old_ll)
 
 
 def _normalize_log(log_weights: FloatArray) -> FloatArray:

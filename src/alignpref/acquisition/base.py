@@ -79,18 +79,21 @@ class AcquisitionFunction(ABC):
     ) -> Iterator[tuple[slice, tuple[FloatArray, ...]]]:
         """Chunks of pairwise candidates as ``(rows, (margins, *scratch))``.
 
-        ``margins = beta (R[q_0] - R[q_1])`` of the chunk's candidates, ``(rows, M)``;
+        ``margins = beta (R[q_0] - R[q_1])`` of the chunk's candidates, ``(rows, M)``
+        (``+-inf`` where the exact margin is beyond the float64 range);
         ``scratch`` are ``n_scratch`` more arrays of that shape for the caller's
         intermediates. All of them are buffers reused by every chunk.
         """
         queries = context.queries
-        scaled = context.beta * context.item_major_rewards
-        n_samples = scaled.shape[1]
+        # Halved once for all chunks: the margins are differences of halves times 2 beta, which cannot
+        # overflow before the scaling (beta R alone does for large rewards, and inf - inf is NaN).
+        halves = 0.5 * context.item_major_rewards
+        n_samples = halves.shape[1]
         most_rows = min(queries.shape[0], self._chunk_rows(2, n_samples))
         buffers = [np.empty((most_rows, n_samples)) for _ in range(1 + n_scratch)]
         for rows in self._chunks(queries.shape[0], 2, n_samples):
             views = tuple(buffer[: rows.stop - rows.start] for buffer in buffers)
-            pairwise_margins(scaled, queries[rows], 1.0, out=views[0])
+            pairwise_margins(halves, queries[rows], context.beta, out=views[0], halved=True)
             yield rows, views
 
 

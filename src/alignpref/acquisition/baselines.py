@@ -160,6 +160,25 @@ def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArra
     return _max_regret_by_staircase(rewards, queries, log_density, component, favourite)
 
 
+def _log_regret(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray) -> FloatArray:
+    """``log((a - b) + (c - d))`` for ``a >= b`` and ``c >= d`` (``-inf`` for a regret of 0), never overflowing.
+
+    A regret of rewards beyond a quarter of the float64 range can overflow
+    although its logarithm is finite: those entries are summed in quarters
+    (exact for values that large) and ``log 4`` is added back. The others keep
+    their plain float64 sum, subnormal bits included.
+    """
+    with np.errstate(over="ignore"):
+        regret = (a - b) + (c - d)
+    with np.errstate(divide="ignore"):
+        log_regret = np.log(np.maximum(regret, 0.0))
+    overflow = np.isposinf(regret)
+    if overflow.any():
+        a, b, c, d = (np.broadcast_to(x, regret.shape)[overflow] for x in (a, b, c, d))
+        log_regret[overflow] = np.log((0.25 * a - 0.25 * b) + (0.25 * c - 0.25 * d)) + np.log(4.0)
+    return log_regret
+
+
 def _max_regret_by_sample_pairs(
     rewards: FloatArray, queries: IndexArray, log_density: FloatArray, favourites: NDArray[np.intp]
 ) -> FloatArray:
@@ -177,10 +196,10 @@ def _max_regret_by_sample_pairs(
         fav = favourite[order]
         best_value = rewards[order, fav]  # R_a(xi^A)
         cross = rewards[order][:, fav]  # cross[a, b] = R_a(xi^B)
-        regret = best_value[:, None] - cross + best_value[None, :] - cross.T
+        log_regret = _log_regret(best_value[:, None], cross, best_value[None, :], cross.T)
         density = log_density[order]
-        with np.errstate(divide="ignore"):
-            log_score = density[:, None] + density[None, :] + np.log(np.maximum(regret, 0.0))
+        with np.errstate(over="ignore"):  # log-densities below the range sum to -inf
+            log_score = density[:, None] + density[None, :] + log_regret
         starts = np.searchsorted(group_of_sample[order], np.arange(distinct.shape[0]))
         block_max = np.maximum.reduceat(np.maximum.reduceat(log_score, starts, axis=0), starts, axis=1)
         first, second = np.triu_indices(distinct.shape[0], k=1)
@@ -222,7 +241,12 @@ def _max_regret_by_staircase(
     for start in range(0, queries.shape[0], rows_per_chunk):
         block = queries[start : start + rows_per_chunk]
         first, second = block[:, 0], block[:, 1]
-        margin = item_major[first] - item_major[second]  # (n, M): D
+        with np.errstate(over="ignore"):
+            margin = item_major[first] - item_major[second]  # (n, M): D
+        # A candidate whose margins overflow is ranked by quarter margins (exact for rewards that large).
+        quarter_rows = np.isinf(margin).any(axis=1)
+        if quarter_rows.any():
+            margin[quarter_rows] = 0.25 * item_major[first[quarter_rows]] - 0.25 * item_major[second[quarter_rows]]
         group_favourite = favourite_major[component[first]]  # (n, M)
         front_first = _staircase(group_favourite == first[:, None], margin)
         front_second = _staircase(group_favourite == second[:, None], -margin)
@@ -235,9 +259,12 @@ def _max_regret_by_staircase(
         offset = np.arange(len(pair_a)) - np.repeat(np.cumsum(repeats) - repeats, repeats)
         pair_b = start_b[rows_a[pair_a]] + offset
         rows = rows_a[pair_a]
-        regret = margin[rows, samples_a[pair_a]] - margin[rows, samples_b[pair_b]]
-        with np.errstate(divide="ignore"):
-            values = log_density[samples_a[pair_a]] + log_density[samples_b[pair_b]] + np.log(np.maximum(regret, 0.0))
+        side_a, side_b = samples_a[pair_a], samples_b[pair_b]
+        # D_a - D_b with D_a >= 0 >= D_b; quartered candidates add log 4 back.
+        log_regret = _log_regret(margin[rows, side_a], 0.0, 0.0, margin[rows, side_b])
+        log_regret[quarter_rows[rows]] += np.log(4.0)
+        with np.errstate(over="ignore"):  # log-densities below the range sum to -inf
+            values = log_density[side_a] + log_density[side_b] + log_regret
         block_scores = np.full(len(block), -np.inf)
         np.maximum.at(block_scores, rows, values)
         scores[start : start + len(block)] = block_scores

@@ -16,6 +16,7 @@ from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_
 from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
+_FLOAT_MAX = float(np.finfo(np.float64).max)
 
 
 def mutual_information(P: Any, weights: Any = None) -> FloatArray:
@@ -53,7 +54,8 @@ class MutualInformation(AcquisitionFunction):
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             log_p = query_log_probabilities(context.item_major_rewards, queries[rows], context.beta)
             P = np.exp(log_p)
-            scores[rows] = _mutual_information(P, P * log_p, weights)
+            # P log P -> 0 as P -> 0: a log-probability of -inf (beyond the range) must not give 0 * -inf.
+            scores[rows] = _mutual_information(P, P * np.maximum(log_p, -_FLOAT_MAX), weights)
         return scores
 
     def _pairwise(self, context: QueryContext) -> FloatArray:
@@ -64,7 +66,7 @@ class MutualInformation(AcquisitionFunction):
         for rows, (margins, low, high) in self._pairwise_margin_chunks(context, n_scratch=2):
             # Rounding can put the weighted mean a few ulps outside [0, 1] (weights summing to 1 + 1e-16).
             first = np.clip(sigmoid(margins, out=low) @ weights, 0.0, 1.0)
-            size = np.abs(margins, out=margins)
+            size = np.minimum(np.abs(margins, out=margins), _FLOAT_MAX, out=margins)  # |m| sigmoid(-|m|): not inf * 0
             np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
             np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
             size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)

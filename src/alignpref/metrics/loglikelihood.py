@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import log_softmax
 
 from alignpref._validation import as_float_array, as_queries, positive_scalar
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
+from alignpref.response import scaled_log_softmax
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -52,21 +52,35 @@ def _loglikelihood_matrix(a: FloatArray, b: FloatArray, queries: NDArray[np.intp
     n_queries, k = queries.shape
     chunk = max(1, _BLOCK_ENTRIES // (max(a.shape[0], b.shape[0]) * k))
     total = np.zeros((a.shape[0], b.shape[0]))
-    for start in range(0, n_queries, chunk):
-        block = queries[start : start + chunk]
-        forward = _g(a, b, block, beta)
-        total += forward + (forward if b is a else _g(b, a, block, beta)).T
+    with np.errstate(over="ignore"):  # sums below -1.8e308 round to -inf, their float64 value
+        for start in range(0, n_queries, chunk):
+            block = queries[start : start + chunk]
+            forward = _g(a, b, block, beta)
+            total += forward + (forward if b is a else _g(b, a, block, beta)).T
     return total
 
 
 def _g(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
-    """``g[i, j] = sum_Q log P(argmax_Q R_chooser_j | Q, R_scorer_i)``, shape ``(M_scorer, M_chooser)``."""
-    return _answer_log_probabilities(scorer, queries, beta) @ _preferred_answers(chooser, queries).T
+    """``g[i, j] = sum_Q log P(argmax_Q R_chooser_j | Q, R_scorer_i)``, shape ``(M_scorer, M_chooser)``.
+
+    A log-probability of ``-inf`` (its exact value is below ``-1.8e308``) must
+    not meet a 0 of the one-hot in the product (``0 * -inf`` is NaN): such
+    entries are summed as 0 and the pairs that prefer one of them get ``-inf``.
+    """
+    log_p = _answer_log_probabilities(scorer, queries, beta)
+    preferred = _preferred_answers(chooser, queries).T
+    impossible = np.isneginf(log_p)
+    if not impossible.any():
+        return log_p @ preferred
+    total = np.where(impossible, 0.0, log_p) @ preferred
+    total[impossible.astype(np.float64) @ preferred > 0] = -np.inf
+    return total
 
 
 def _answer_log_probabilities(rewards: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
-    """``(M, n_queries k)`` log-probability of every answer of every query (all <= 0)."""
-    return log_softmax(beta * rewards[:, queries], axis=2).reshape(rewards.shape[0], -1)
+    """``(M, n_queries k)`` log-probability of every answer of every query (all <= 0, ``-inf`` below the range)."""
+    halves = 0.5 * rewards  # halved before the gather: see alignpref.response
+    return scaled_log_softmax(halves[:, queries], beta, axis=2, halved=True).reshape(rewards.shape[0], -1)
 
 
 def _preferred_answers(rewards: FloatArray, queries: NDArray[np.intp]) -> FloatArray:
@@ -100,7 +114,10 @@ class LogLikelihoodAlignment(AlignmentMetric):
         if 2 * self.queries.size >= params.shape[0]:
             return None
         rewards = self.reward(params, self.items)
-        return _answer_log_probabilities(rewards, self.queries, self.beta), _preferred_answers(rewards, self.queries)
+        log_p = _answer_log_probabilities(rewards, self.queries, self.beta)
+        if np.isneginf(log_p).any():
+            return None  # no finite factors: matrix() gives the -inf entries
+        return log_p, _preferred_answers(rewards, self.queries)
 
     def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
         rewards_a = self.reward(params_a, self.items)

@@ -2,8 +2,10 @@
 
 ``rho(R) = softmax(beta R(xi_1..xi_N))`` over a set of target trajectories
 and ``f^rho(w, w') = -||rho(R_w) - rho(R_w')||_2``. The paper writes the
-softmax without a beta (``beta = 1``); here beta is a parameter. Softmax is
-computed by log-sum-exp, so rewards of any magnitude stay finite.
+softmax without a beta (``beta = 1``); here beta is a parameter. The softmax
+is taken from the scaled gaps to the row maximum
+(:func:`alignpref.response.scaled_softmax`), so any finite rewards and beta
+give finite probabilities.
 """
 
 from __future__ import annotations
@@ -12,11 +14,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import softmax
 
 from alignpref._validation import as_float_array, positive_scalar
 from alignpref.errors import InvalidInputError
+from alignpref.metrics._distances import row_distances
 from alignpref.metrics.base import AlignmentMetric
+from alignpref.response import scaled_softmax
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -25,7 +28,7 @@ FloatArray = NDArray[np.float64]
 def rho_projection(rewards: Any, beta: float = 1.0) -> FloatArray:
     """``rho(R)`` of shape ``(M, n_items)``: each row a distribution over the items."""
     matrix = as_float_array(rewards, "rewards", ndim=2, min_size=1)
-    return softmax(positive_scalar(beta, "beta") * matrix, axis=1)
+    return scaled_softmax(matrix, positive_scalar(beta, "beta"), axis=1)
 
 
 def rho_matrix(rewards_a: Any, rewards_b: Any, beta: float = 1.0) -> FloatArray:
@@ -44,13 +47,13 @@ def rho_matrix(rewards_a: Any, rewards_b: Any, beta: float = 1.0) -> FloatArray:
     if a.shape[1] != b.shape[1]:
         raise InvalidInputError("rewards_b", f"expected {a.shape[1]} items like rewards_a, got {b.shape[1]}")
     beta = positive_scalar(beta, "beta")
-    return _distance_alignment(softmax(beta * a, axis=1), softmax(beta * b, axis=1))
+    return _distance_alignment(scaled_softmax(a, beta, axis=1), scaled_softmax(b, beta, axis=1))
 
 
 def _distance_alignment(rho_a: FloatArray, rho_b: FloatArray) -> FloatArray:
-    """``-||x_i - y_j||`` for all rows, via ``|x|^2 + |y|^2 - 2 x.y`` (one matrix product)."""
-    squared = (rho_a * rho_a).sum(axis=1)[:, None] + (rho_b * rho_b).sum(axis=1)[None, :] - 2.0 * rho_a @ rho_b.T
-    return -np.sqrt(np.maximum(squared, 0.0))
+    """``-||x_i - y_j||`` for all rows: one matrix product, and exactly 0 for equal rows (see ``_distances``)."""
+    distances = row_distances(rho_a, rho_b)
+    return np.subtract(0.0, distances, out=distances)  # 0 - d: +0.0 for equal rows, not -0.0
 
 
 class RhoAlignment(AlignmentMetric):
@@ -70,6 +73,6 @@ class RhoAlignment(AlignmentMetric):
         self.beta = positive_scalar(beta, "beta")
 
     def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
-        rho_a = softmax(self.beta * self.reward(params_a, self.items), axis=1)
-        rho_b = rho_a if params_b is params_a else softmax(self.beta * self.reward(params_b, self.items), axis=1)
+        rho_a = scaled_softmax(self.reward(params_a, self.items), self.beta, axis=1)
+        rho_b = rho_a if params_b is params_a else scaled_softmax(self.reward(params_b, self.items), self.beta, axis=1)
         return _distance_alignment(rho_a, rho_b)
