@@ -568,3 +568,16 @@ def test_a_regret_beyond_the_range_keeps_a_finite_log():
     rewards = np.array([[1e308, -1e308], [-1e308, 1e308]])
     score = max_regret(rewards, [[0, 1]], np.zeros(2))[0]
     assert score == pytest.approx(np.log(4.0) + np.log(1e308), rel=1e-15)
+
+
+def test_alignments_beyond_the_float64_range_are_a_clear_error_not_nan(rng):
+    # f^LL between rewards 1e300 apart at beta 1e10 is about -1e310: -inf in float64, no score to compute.
+    items = np.array([[1e300, 0.0], [-1e300, 0.0], [0.0, 1.0]])
+    samples = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])
+    belief = Belief(samples, np.full(3, 1 / 3), np.zeros(3))
+    context = QueryContext(ap.all_queries(3), samples @ items.T, belief, 1e10, np.random.default_rng(0))
+    acquisition = ExpectedAlignment(LogLikelihoodAlignment(ap.LinearReward(), items, [[0, 1]], 1e10))
+    with pytest.raises(InvalidInputError, match="beyond the float64 range") as error:
+        acquisition(context)
+    assert error.value.argument == "metric"
+    assert np.isfinite(ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))(context)).all()  # rho is bounded

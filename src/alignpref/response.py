@@ -3,17 +3,19 @@
 ``P(q = xi | Q, R) = exp(beta R(xi)) / sum_{xi' in Q} exp(beta R(xi'))`` (the
 paper's human response model).
 
-Numerics: every result is exact to rounding for any finite rewards and any
-finite beta > 0, and never NaN. The softmax is taken from the gaps
-``beta (R(xi) - max_Q R)`` <= 0: the difference is taken before the scaling
-(``beta R`` alone overflows for large rewards, and ``inf - inf`` is NaN), from
-halved rewards so that the difference of two finite rewards cannot overflow
-either (halving is exact above ``2^-1021``). A gap whose exact value is below
-``-1.8e308`` (for example ``beta = 1e10`` and a reward difference of ``1e300``)
-rounds to ``-inf``: its probability is the exact limit 0, and its
-log-probability ``-inf``, the float64 rounding of a value below the range.
-The answer the reward ranks first gets ``-log1p(sum of the others)``, so a
-near-certain answer keeps its log-probability's relative precision
+Numerics: for any finite rewards and any finite beta > 0 every result is
+accurate to a few roundings (tests check it against exact arithmetic for
+rewards up to 1.8e308 and beta up to 1e10), and never NaN. The softmax is
+taken from the gaps ``beta (R(xi) - max_Q R) <= 0``: the difference is taken
+before the scaling (``beta R`` alone overflows for large rewards, and
+``inf - inf`` is NaN), of halved rewards so that the difference of two finite
+rewards cannot overflow either (halving is exact above ``2^-1021``). A gap
+whose exact value is below ``-1.8e308`` (for example ``beta = 1e10`` and a
+reward difference of ``1e300``) rounds to ``-inf``: its probability is the
+exact limit 0, and its log-probability ``-inf``, the float64 rounding of a
+value below the range (sums of such log-probabilities, f^LL, are ``-inf``
+too). The answer the reward ranks first gets ``-log1p(sum of the others)``,
+so a near-certain answer keeps the relative precision of its log-probability
 (``log(1 + 1e-20)`` would round to 0).
 
 Shapes: ``M`` reward samples (parameter vectors), ``n_items`` items
@@ -89,7 +91,7 @@ def _log_normalizer(gaps: FloatArray, axis: int) -> tuple[FloatArray, FloatArray
 
 
 def scaled_log_softmax(values: FloatArray, beta: float, axis: int, *, halved: bool = False) -> FloatArray:
-    """``log softmax(beta * values)`` along ``axis``, exact to rounding for finite values and beta (see module doc).
+    """``log softmax(beta * values)`` along ``axis``, accurate for any finite values and beta (see the module doc).
 
     ``halved`` as in :func:`scaled_gaps`.
     """

@@ -96,7 +96,9 @@ def max_regret(item_rewards: Any, queries: Any, log_density: Any) -> FloatArray:
         log_density: ``(M,)`` unnormalized log posterior density of each sample.
 
     Returns:
-        ``(N,)`` log-scores; the argmax is the paper's max-regret query.
+        ``(N,)`` log-scores; the argmax is the paper's max-regret query. They
+        are finite for any finite rewards: a regret beyond the float64 range
+        keeps its (finite) logarithm.
     """
     rewards = as_float_array(item_rewards, "item_rewards", ndim=2, min_size=1)
     checked = as_queries(queries, "queries", n_items=rewards.shape[1])

@@ -224,9 +224,17 @@ class ExpectedAlignment(AcquisitionFunction):
     def alignment_matrix(self, context: QueryContext) -> FloatArray:
         """``F (M, M)`` among the current samples."""
         samples = context.belief.samples
-        matrix = np.asarray(self.metric.matrix(samples, samples), dtype=np.float64)
-        if matrix.shape != (samples.shape[0],) * 2 or not np.isfinite(matrix).all():
-            raise InvalidInputError("metric", f"{self.metric.name} returned a non-finite or mis-shaped matrix {matrix.shape}")
+        matrix = as_float_array(self.metric.matrix(samples, samples), f"{self.metric.name} matrix", finite=False)
+        if matrix.shape != (samples.shape[0],) * 2:
+            raise InvalidInputError("metric", f"{self.metric.name} returned a matrix of shape {matrix.shape}")
+        if not np.isfinite(matrix).all():
+            # f^LL of rewards whose log-likelihoods are below -1.8e308 is -inf: there is no float64 score.
+            raise InvalidInputError(
+                "metric",
+                f"{self.metric.name} returned {int((~np.isfinite(matrix)).sum())} non-finite alignments "
+                f"(for example {matrix[~np.isfinite(matrix)][0]!r}): values beyond the float64 range cannot be "
+                "scored; rescale the rewards or lower beta",
+            )
         return matrix
 
     def alignment_factors(self, context: QueryContext) -> tuple[FloatArray, FloatArray] | None:

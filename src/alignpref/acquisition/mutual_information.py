@@ -66,11 +66,15 @@ class MutualInformation(AcquisitionFunction):
         for rows, (margins, low, high) in self._pairwise_margin_chunks(context, n_scratch=2):
             # Rounding can put the weighted mean a few ulps outside [0, 1] (weights summing to 1 + 1e-16).
             first = np.clip(sigmoid(margins, out=low) @ weights, 0.0, 1.0)
-            size = np.minimum(np.abs(margins, out=margins), _FLOAT_MAX, out=margins)  # |m| sigmoid(-|m|): not inf * 0
+            size = np.abs(margins, out=margins)
             np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
             np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
-            size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
+            with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range) gives inf * 0 = NaN, mended below
+                size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
             size -= np.log(high, out=high)
+            conditional_entropy = size @ weights
+            if np.isnan(conditional_entropy).any():  # an answer certain beyond the float64 range: entropy 0
+                conditional_entropy = np.where(np.isnan(size), 0.0, size) @ weights
             marginal_entropy = -(xlogy(first, first) + xlogy(1.0 - first, 1.0 - first))
-            scores[rows] = np.maximum(marginal_entropy - size @ weights, 0.0)
+            scores[rows] = np.maximum(marginal_entropy - conditional_entropy, 0.0)
         return scores
