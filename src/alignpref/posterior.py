@@ -120,10 +120,12 @@ class PreferenceLikelihood:
             margin = scale_halved(halves[:, self._other] - halves[:, self._chosen], self.beta)  # (M, K)
             softplus = np.log1p(np.exp(-np.abs(margin)))
             softplus += np.maximum(margin, 0.0)
-            return -softplus.sum(axis=1)
+            with np.errstate(over="ignore"):  # a log-likelihood below -1.8e308 is -inf, its float64 rounding
+                return -softplus.sum(axis=1)
         log_p = scaled_log_softmax(halves[:, self._local_queries], self.beta, axis=2, halved=True)  # (M, K, k)
         chosen = np.take_along_axis(log_p, self.answers[None, :, None], axis=2)[:, :, 0]
-        return chosen.sum(axis=1)
+        with np.errstate(over="ignore"):
+            return chosen.sum(axis=1)
 
 
 class SMCPosterior:

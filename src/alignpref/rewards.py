@@ -22,6 +22,11 @@ from alignpref.errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
 
+#: Coordinates between 1 / this and this have squares (and sums of a few) in the normal float64 range.
+_SQUARABLE = 1e150
+#: Entries of the differences taken at once by the direct distance computation.
+_BLOCK_ENTRIES = 1 << 20
+
 
 class RewardFamily(ABC):
     """A parametric family of rewards over items."""
@@ -76,16 +81,42 @@ class GoalDistanceReward(RewardFamily):
         positions = items[:, -1:, :] if self.final_step_only else items
         n_items, n_steps, dim = positions.shape
         flat = positions.reshape(n_items * n_steps, dim)
-        # ||p - w||^2 = |p|^2 - 2 p.w + |w|^2 as one matrix product; clipped against rounding below zero.
-        squared = (flat * flat).sum(axis=1)[None, :] - 2.0 * params @ flat.T + (params * params).sum(axis=1)[:, None]
-        distances = np.sqrt(np.maximum(squared, 0.0))
-        return -distances.reshape(params.shape[0], n_items, n_steps).sum(axis=2)
+        largest = max(float(np.abs(flat).max(initial=0.0)), float(np.abs(params).max(initial=0.0)))
+        smallest_nonzero = min(_smallest_nonzero(flat), _smallest_nonzero(params))
+        if largest <= _SQUARABLE and smallest_nonzero >= 1.0 / _SQUARABLE:
+            # ||p - w||^2 = |p|^2 - 2 p.w + |w|^2 as one matrix product; clipped against rounding below zero.
+            squared = (flat * flat).sum(axis=1)[None, :] - 2.0 * params @ flat.T
+            squared += (params * params).sum(axis=1)[:, None]
+            distances = np.sqrt(np.maximum(squared, 0.0))
+        else:
+            # Squares beyond 1e300 overflow and below 1e-300 underflow: differences, with each norm scaled.
+            distances = _direct_distances(params, flat)
+        with np.errstate(over="ignore"):  # a sum beyond the range is -inf, its float64 rounding
+            return -distances.reshape(params.shape[0], n_items, n_steps).sum(axis=2)
 
     def check_items(self, items: Any, name: str = "items") -> FloatArray:
         return as_float_array(items, name, ndim=3, min_size=1)
 
     def parameter_dimension(self, items: Any) -> int:
         return int(np.shape(items)[2])
+
+
+def _smallest_nonzero(values: FloatArray) -> float:
+    magnitudes = np.abs(values)
+    return float(magnitudes[magnitudes > 0].min(initial=np.inf))
+
+
+def _direct_distances(params: FloatArray, points: FloatArray) -> FloatArray:
+    """``||w_i - p_j||`` ``(M, n)`` from the differences, each scaled by a power of two before squaring (exact)."""
+    distances = np.empty((params.shape[0], points.shape[0]))
+    rows = max(1, _BLOCK_ENTRIES // max(points.size, 1))
+    with np.errstate(over="ignore"):  # a difference or a distance beyond the range is inf, its rounding
+        for start in range(0, params.shape[0], rows):
+            difference = params[start : start + rows, None, :] - points[None, :, :]
+            exponent = np.frexp(np.abs(difference).max(axis=2, keepdims=True))[1]
+            norm = np.sqrt((np.ldexp(difference, -exponent) ** 2).sum(axis=2))
+            distances[start : start + rows] = np.ldexp(norm, exponent[:, :, 0])
+    return distances
 
 
 class FunctionReward(RewardFamily):

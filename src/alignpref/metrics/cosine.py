@@ -24,9 +24,20 @@ def cosine_matrix(params_a: Any, params_b: Any) -> FloatArray:
 
 
 def _cosine(a: FloatArray, b: FloatArray) -> FloatArray:
-    norm_a = np.linalg.norm(a, axis=1, keepdims=True)
-    norm_b = np.linalg.norm(b, axis=1, keepdims=True)
-    return np.clip((a / np.where(norm_a > 0, norm_a, 1.0)) @ (b / np.where(norm_b > 0, norm_b, 1.0)).T, -1.0, 1.0)
+    return np.clip(_unit_rows(a) @ _unit_rows(b).T, -1.0, 1.0)
+
+
+def _unit_rows(vectors: FloatArray) -> FloatArray:
+    """Rows divided by their norms (zero rows stay zero), for any finite values.
+
+    Each row is first scaled by a power of two that brings its largest entry
+    into ``[0.5, 1)``: exact, so the result equals the plain ``v / |v|`` where
+    that does not overflow (beyond about ``1e154``) or underflow (subnormal rows).
+    """
+    largest = np.abs(vectors).max(axis=1, keepdims=True)
+    scaled = np.ldexp(vectors, -np.frexp(largest)[1])
+    norms = np.linalg.norm(scaled, axis=1, keepdims=True)
+    return scaled / np.where(norms > 0, norms, 1.0)
 
 
 class CosineAlignment(AlignmentMetric):
