@@ -145,9 +145,15 @@ def test_bad_settings_are_refused_by_name(sqlite_database: str) -> None:
         ({"budget": 0}, "budget"),
         ({"policy": "epic"}, "epic"),
         ({"name": "  "}, "name"),
+        ({"budget": 10**30}, r"budget: must be at most 10000, got 1000000000000000000000000000000$"),
+        ({"budget": 10**5000}, "budget: must be at most 10000, got a number of about 5000 digits"),
+        ({"n_samples": 10**8}, "n_samples: must be at most 5000, got 100000000"),
+        ({"seed": 2**64}, r"seed: must be at most 4294967295, got 18446744073709551616"),
+        ({"learner_seed": 2**63}, r"learner_seed: must be at most 4294967295"),
+        ({"policy": "x" * 10**6}, r"policy: unknown policy 'xxxxxxxxxxxxxxxxxxxxxxxx'\.\.\. \(1000000 characters\)$"),
     ]
     for change, message in cases:
-        settings = {"name": "s", "domain": DOMAIN, "policy": "mi", "budget": 3} | change
+        settings = {"name": "s", "domain": DOMAIN, "policy": "mi", "budget": 3, "n_samples": 100} | change
         with pytest.raises(InvalidInputError, match=message):
             labeling.create_session(**settings)
     with pytest.raises(InvalidInputError, match="cannot import module 'no_such_module'"):

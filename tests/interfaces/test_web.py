@@ -13,57 +13,15 @@ from pathlib import Path
 
 import pytest
 from conftest import alignpref_executable, subprocess_env
-from flask.testing import FlaskClient
-from werkzeug.test import TestResponse
+from sites import FEATURES, OPERATOR_TOKEN, TEXT, TRAJECTORIES, Site, answer
 
 from alignpref.interfaces.session import Labeling
-from alignpref.interfaces.store import QueryRecord, Store
-from alignpref.interfaces.web import OPERATOR_COOKIE, OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
-
-TEXT = "tiny_problems:text_problem"
-FEATURES = "tiny_problems:feature_problem"
-TRAJECTORIES = "tiny_problems:trajectory_problem"
-OPERATOR_TOKEN = "operator-token-for-tests"
-
-
-class Site:
-    """An app over a fresh database, with one session per tiny domain and a link per annotator."""
-
-    def __init__(self, database: str) -> None:
-        self.store = Store(database)
-        self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
-        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES))
-        self.app = create_app(self.labeling, (TEXT, FEATURES, TRAJECTORIES))
-        self.tokens: dict[str, str] = {}
-        self.sessions: dict[str, int] = {}
-        for domain, people in ((TEXT, ["ann", "ben"]), (FEATURES, ["cat"]), (TRAJECTORIES, ["dan"])):
-            session = self.labeling.create_session(
-                domain, domain, "mutual_information", 3, learner_seed=1, n_samples=100
-            )
-            self.sessions[domain] = session.id
-            for person in people:
-                self.tokens[person] = new_token()
-                self.store.add_annotator(session.id, person, token_hash(self.tokens[person]))
-
-    def client(self) -> FlaskClient:
-        return self.app.test_client()
-
-    def pending(self, domain: str) -> QueryRecord | None:
-        return self.labeling.progress(self.sessions[domain]).query
-
-    def operator(self) -> FlaskClient:
-        client = self.client()
-        client.set_cookie(OPERATOR_COOKIE, OPERATOR_TOKEN, path="/operator")
-        return client
+from alignpref.interfaces.web import OPERATOR_COOKIE, create_app, new_token
 
 
 @pytest.fixture
 def site(sqlite_database: str) -> Site:
     return Site(sqlite_database)
-
-
-def answer(client: FlaskClient, token: str, query_id: int, choice: int | str) -> TestResponse:
-    return client.post(f"/label/{token}/answer", data={"query_id": str(query_id), "choice": str(choice)})
 
 
 def test_annotator_page_shows_the_query_the_way_the_terminal_does(site: Site) -> None:
@@ -200,10 +158,21 @@ def test_operator_creates_a_session_with_one_link_per_annotator(site: Site) -> N
         ({"domain": "os:system"}, "unknown domain &#39;os:system&#39;"),
         ({"name": "study"}, "already exists"),
         ({"annotators": ""}, "at least one annotator"),
-        ({"budget": "two"}, "expected a whole number, got &#39;two&#39;"),
+        ({"budget": "two"}, "budget: expected a whole number from 1 to 10000, got &#39;two&#39;"),
+        ({"budget": "10001"}, "budget: expected a whole number from 1 to 10000, got &#39;10001&#39;"),
+        ({"samples": "5001"}, "samples: expected a whole number from 2 to 5000, got &#39;5001&#39;"),
+        ({"samples": "100000000"}, "samples: expected a whole number from 2 to 5000"),
+        ({"seed": str(2**32)}, f"seed: expected a whole number from 0 to {2**32 - 1}"),
+        ({"name": "n" * 201}, f"name: expected 1 to 200 printable characters, got &#39;{'n' * 24}&#39;..."),
+        ({"annotators": "a" * 201}, "annotators: expected 1 to 200 printable characters"),
+        ({"annotators": ",".join(f"p{i}" for i in range(101))}, "annotators: at most 100 names at once, got 101"),
+        ({"policy": "p" * 100_000}, f"policy: unknown policy &#39;{'p' * 24}&#39;... (100000 characters)"),
+        ({"domain": "d" * 100_000}, f"domain: unknown domain &#39;{'d' * 24}&#39;... (100000 characters)"),
     ]:
         response = operator.post("/operator/sessions", data=form | {"name": "other"} | change)
-        assert response.status_code == 400 and message in response.get_data(as_text=True), change
+        page = response.get_data(as_text=True)
+        assert response.status_code == 400 and message in page, change
+        assert len(page) < 5_000 + len(change.get("annotators", "")), "the page repeats a huge value"
 
 
 def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:

@@ -13,6 +13,7 @@ import click
 from alignpref.acquisition import canonical_policy_name
 from alignpref.cache import cache_dir
 from alignpref.errors import AlignprefError
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_SAMPLES, MAX_SEED
 from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
 
 if TYPE_CHECKING:
@@ -93,10 +94,14 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
 @click.option(
     "--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...)."
 )
-@click.option("--budget", type=click.IntRange(min=1), default=20, show_default=True, help="Answers to collect.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the domain instance.")
-@click.option("--learner-seed", type=click.IntRange(min=0), help="Seed of the learner [default: random, stored].")
-@click.option("--samples", type=click.IntRange(min=2), default=500, show_default=True, help="Posterior samples.")
+@click.option("--budget", type=click.IntRange(1, MAX_BUDGET), default=20, show_default=True, help="Answers to collect.")
+@click.option(
+    "--seed", type=click.IntRange(0, MAX_SEED), default=0, show_default=True, help="Seed of the domain instance."
+)
+@click.option("--learner-seed", type=click.IntRange(0, MAX_SEED), help="Seed of the learner [default: random, stored].")
+@click.option(
+    "--samples", type=click.IntRange(2, MAX_SAMPLES), default=500, show_default=True, help="Posterior samples."
+)
 @click.option("--annotator", default="terminal", show_default=True, help="Your name in the session's records.")
 @click.option("--image-dir", type=click.Path(file_okay=False, path_type=Path), help="Where trajectory plots are saved.")
 @_database_option

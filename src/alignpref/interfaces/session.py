@@ -21,12 +21,14 @@ from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
 from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_NAME_LENGTH, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.parsing import shown_number, shown_value
 from alignpref.interfaces.problems import load_problem
 from alignpref.interfaces.render import parameter_names
 from alignpref.interfaces.store import AnswerRecord, ConflictError, QueryRecord, SessionRecord, SessionState, Store
 from alignpref.learner import Learner
 
-MAX_NAME_LENGTH = 200
+_MAX_POLICY_LENGTH = 64
 _MAX_ATTEMPTS = 20
 
 
@@ -70,9 +72,21 @@ class _CachedLearner:
 
 def check_name(name: str, argument: str = "name") -> str:
     """A session or annotator name: 1 to 200 printable characters, not only blanks."""
-    if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME_LENGTH or not name.isprintable():
+    if not isinstance(name, str):
         raise InvalidInputError(argument, f"expected 1 to {MAX_NAME_LENGTH} printable characters, got {name!r}")
+    if not name.strip() or len(name) > MAX_NAME_LENGTH or not name.isprintable():
+        raise InvalidInputError(
+            argument, f"expected 1 to {MAX_NAME_LENGTH} printable characters, got {shown_value(name)}"
+        )
     return name.strip()
+
+
+def bounded_int(value: int, argument: str, minimum: int, maximum: int) -> int:
+    """``value`` as an int in ``[minimum, maximum]``, else an error naming ``argument`` and both bounds."""
+    number = positive_int(value, argument, minimum=minimum)
+    if number > maximum:
+        raise InvalidInputError(argument, f"must be at most {maximum}, got {shown_number(number)}")
+    return number
 
 
 class Labeling:
@@ -126,16 +140,18 @@ class Labeling:
     ) -> SessionRecord:
         """Check the settings by building the problem and the learner, then store a new session."""
         name = check_name(name)
-        budget = positive_int(budget, "budget", minimum=1)
-        seed = positive_int(seed, "seed", minimum=0)
-        n_samples = positive_int(n_samples, "n_samples", minimum=2)
+        budget = bounded_int(budget, "budget", 1, MAX_BUDGET)
+        seed = bounded_int(seed, "seed", 0, MAX_SEED)
+        n_samples = bounded_int(n_samples, "n_samples", 2, MAX_SAMPLES)
         learner_seed = (
-            secrets.randbits(32) if learner_seed is None else positive_int(learner_seed, "learner_seed", minimum=0)
+            secrets.randbits(32) if learner_seed is None else bounded_int(learner_seed, "learner_seed", 0, MAX_SEED)
         )
+        if not isinstance(policy, str) or len(policy) > _MAX_POLICY_LENGTH:
+            raise InvalidInputError("policy", f"unknown policy {shown_value(str(policy))}")
         policy = canonical_policy_name(policy)
         if self.allowed_domains is not None and domain not in self.allowed_domains:
             raise InvalidInputError(
-                "domain", f"unknown domain {domain!r}; choose one of {', '.join(self.allowed_domains)}"
+                "domain", f"unknown domain {shown_value(str(domain))}; choose one of {', '.join(self.allowed_domains)}"
             )
         if self.store.session_by_name(name) is not None:
             raise InvalidInputError("name", f"a session named {name!r} already exists")

@@ -25,11 +25,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from flask import Flask, Response, abort, make_response, redirect, render_template, request, url_for
+from werkzeug.routing import BaseConverter, ValidationError
 from werkzeug.wrappers.response import Response as BaseResponse
 
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
 from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
 from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, items_json
@@ -96,6 +99,21 @@ def chart_rows(estimate: Estimate, ranges: list[tuple[float, float]]) -> list[Ch
     return rows
 
 
+class IdConverter(BaseConverter):
+    """A row id in a URL (``<id:name>``): ASCII digits up to :data:`~alignpref.interfaces.parsing.MAX_ID`, else 404."""
+
+    regex = "[0-9]{1,19}"
+
+    def to_python(self, value: str) -> int:
+        try:
+            return parse_whole_number(value, "id")
+        except InvalidInputError:
+            raise ValidationError() from None
+
+    def to_url(self, value: int) -> str:
+        return str(int(value))
+
+
 class _ImageCache:
     """PNG bytes of recently shown trajectory queries."""
 
@@ -125,6 +143,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         domains: the domains the operator may create sessions with.
     """
     app = Flask(__name__)
+    app.url_map.converters["id"] = IdConverter
     store = labeling.store
 
     def render_image(session: SessionRecord, items: tuple[int, ...]) -> bytes:
@@ -202,8 +221,8 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.post("/label/<token>/answer")
     def annotator_answer(token: str) -> BaseResponse | tuple[str, int]:
         annotator = annotator_for(token)
-        query_id = _form_int("query_id")
-        choice = _form_int("choice")
+        query_id = _form_number("query_id")
+        choice = _form_number("choice")
         if query_id is None or choice is None:
             return annotator_page(token, annotator, "The answer was not understood; choose again.", 400)
         query = store.query(query_id)
@@ -228,7 +247,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             return annotator_page(token, annotator, f"Nothing undone: {error}.", 409)
         return redirect(url_for("annotator_home", token=token), code=303)
 
-    @app.get("/label/<token>/queries/<int:query_id>.png")
+    @app.get("/label/<token>/queries/<id:query_id>.png")
     def annotator_image(token: str, query_id: int) -> Response:
         annotator = annotator_for(token)
         query = store.query(query_id)
@@ -310,28 +329,20 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")
         }
         try:
-            names = [
-                check_name(name, "annotators")
-                for name in form["annotators"].replace(",", "\n").splitlines()
-                if name.strip()
-            ]
-            if not names:
-                raise InvalidInputError("annotators", "give at least one annotator name")
-            if len(set(names)) != len(names):
-                raise InvalidInputError("annotators", "annotator names must differ")
+            names = annotator_names(form["annotators"])
             session = labeling.create_session(
                 form["name"],
                 form["domain"],
                 form["policy"],
-                _parse_int(form["budget"], "budget"),
-                seed=_parse_int(form["seed"] or "0", "seed"),
-                n_samples=_parse_int(form["samples"] or "500", "samples"),
+                parse_whole_number(form["budget"], "budget", minimum=1, maximum=MAX_BUDGET),
+                seed=parse_whole_number(form["seed"] or "0", "seed", maximum=MAX_SEED),
+                n_samples=parse_whole_number(form["samples"] or "500", "samples", minimum=2, maximum=MAX_SAMPLES),
             )
         except AlignprefError as error:
             return sessions_page(str(error), 400, form)
         return render_template("operator_links.html", session=session, links=new_links(session, names)), 201
 
-    @app.get("/operator/sessions/<int:session_id>")
+    @app.get("/operator/sessions/<id:session_id>")
     def operator_session(session_id: int) -> tuple[str, int]:
         require_operator()
         session = session_or_404(session_id)
@@ -355,7 +366,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             200,
         )
 
-    @app.post("/operator/sessions/<int:session_id>/annotators")
+    @app.post("/operator/sessions/<id:session_id>/annotators")
     def operator_add_annotator(session_id: int) -> tuple[str, int]:
         require_operator()
         session = session_or_404(session_id)
@@ -365,7 +376,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             return render_template("message.html", title="Annotator not added", message=str(error)), 400
         return render_template("operator_links.html", session=session, links=links), 201
 
-    @app.get("/operator/sessions/<int:session_id>/answers.csv")
+    @app.get("/operator/sessions/<id:session_id>/answers.csv")
     def operator_export_csv(session_id: int) -> Response:
         require_operator()
         session = session_or_404(session_id)
@@ -392,7 +403,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             writer.writerow(["" if record[field] is None else record[field] for field in fields])
         return _download(buffer.getvalue(), f"{_file_stem(session)}-answers.csv", "text/csv")
 
-    @app.get("/operator/sessions/<int:session_id>/answers.jsonl")
+    @app.get("/operator/sessions/<id:session_id>/answers.jsonl")
     def operator_export_jsonl(session_id: int) -> Response:
         require_operator()
         session = session_or_404(session_id)
@@ -406,16 +417,25 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     return app
 
 
-def _form_int(key: str) -> int | None:
-    value = request.form.get(key, "")
-    return int(value) if value.isdigit() else None
-
-
-def _parse_int(text: str, argument: str) -> int:
+def _form_number(key: str, maximum: int = MAX_ID) -> int | None:
+    """The form field ``key`` as a whole number, or ``None`` when it is missing or anything else."""
     try:
-        return int(text.strip())
-    except ValueError:
-        raise InvalidInputError(argument, f"expected a whole number, got {text!r}") from None
+        return parse_whole_number(request.form.get(key, ""), key, maximum=maximum)
+    except InvalidInputError:
+        return None
+
+
+def annotator_names(text: str) -> list[str]:
+    """The names of a create form's annotators field: one per line or comma, 1 to :data:`MAX_NEW_ANNOTATORS`."""
+    given = [name for name in text.replace(",", "\n").splitlines() if name.strip()]
+    if not given:
+        raise InvalidInputError("annotators", "give at least one annotator name")
+    if len(given) > MAX_NEW_ANNOTATORS:
+        raise InvalidInputError("annotators", f"at most {MAX_NEW_ANNOTATORS} names at once, got {len(given)}")
+    names = [check_name(name, "annotators") for name in given]
+    if len(set(names)) != len(names):
+        raise InvalidInputError("annotators", "annotator names must differ")
+    return names
 
 
 def _file_stem(session: SessionRecord) -> str:

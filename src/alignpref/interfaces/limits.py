@@ -1,0 +1,23 @@
+"""Upper bounds on what an operator, an annotator or a request may ask of the labeling server.
+
+They keep one request from allocating gigabytes or filling the database, and they keep every
+number within the database's integer columns. Measurements on an Intel Xeon, 2 cores.
+"""
+
+from __future__ import annotations
+
+MAX_NAME_LENGTH = 200
+"""Longest session or annotator name (characters)."""
+
+MAX_BUDGET = 10_000
+"""Most answers a session may ask for: each answer keeps a learner snapshot (74 KB at 500 samples, synthetic)."""
+
+MAX_SAMPLES = 5_000
+"""Most posterior samples. One query of the ``rho`` policy on the synthetic domain takes 16 s and 670 MB with
+5,000 samples, 500 s and 9.3 GB with 20,000 (the cost grows with the square of the number)."""
+
+MAX_SEED = 2**32 - 1
+"""Largest problem or learner seed."""
+
+MAX_NEW_ANNOTATORS = 100
+"""Most annotator links one create form may make."""

@@ -1,0 +1,52 @@
+"""A labeling site for the web tests: an app over a fresh database, sessions of the tiny domains, annotator links."""
+
+from __future__ import annotations
+
+from flask.testing import FlaskClient
+from werkzeug.test import TestResponse
+
+from alignpref.interfaces.session import Labeling
+from alignpref.interfaces.store import QueryRecord, Store
+from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+
+TEXT = "tiny_problems:text_problem"
+FEATURES = "tiny_problems:feature_problem"
+TRAJECTORIES = "tiny_problems:trajectory_problem"
+OPERATOR_TOKEN = "operator-token-for-tests"
+
+
+class Site:
+    """An app over a fresh database, with one session per tiny domain and a link per annotator."""
+
+    def __init__(self, database: str, budget: int = 3) -> None:
+        self.store = Store(database)
+        self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
+        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES))
+        self.app = create_app(self.labeling, (TEXT, FEATURES, TRAJECTORIES))
+        self.tokens: dict[str, str] = {}
+        self.sessions: dict[str, int] = {}
+        for domain, people in ((TEXT, ["ann", "ben"]), (FEATURES, ["cat"]), (TRAJECTORIES, ["dan"])):
+            session = self.labeling.create_session(
+                domain, domain, "mutual_information", budget, learner_seed=1, n_samples=100
+            )
+            self.sessions[domain] = session.id
+            for person in people:
+                self.tokens[person] = new_token()
+                self.store.add_annotator(session.id, person, token_hash(self.tokens[person]))
+
+    def client(self) -> FlaskClient:
+        return self.app.test_client()
+
+    def pending(self, domain: str) -> QueryRecord | None:
+        return self.labeling.progress(self.sessions[domain]).query
+
+    def operator(self) -> FlaskClient:
+        """A client logged in as the operator (the way a browser is: through the login page)."""
+        client = self.client()
+        login = client.get(f"/operator/login?token={OPERATOR_TOKEN}")
+        assert login.status_code == 303, login.status_code
+        return client
+
+
+def answer(client: FlaskClient, token: str, query_id: int, choice: int | str) -> TestResponse:
+    return client.post(f"/label/{token}/answer", data={"query_id": str(query_id), "choice": str(choice)})
