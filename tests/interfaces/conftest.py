@@ -8,9 +8,12 @@ developer's machine and FAIL under CI (``$CI`` set), so a CI run can never pass 
 from __future__ import annotations
 
 import os
+import re
 import shutil
+import subprocess
 import sys
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +49,31 @@ def subprocess_env(**extra: str) -> dict[str, str]:
 def alignpref_executable() -> str:
     """The ``alignpref`` script of the Python running the tests."""
     return str(Path(sys.executable).with_name("alignpref"))
+
+
+@contextmanager
+def running_server(
+    database: Path, *options: str, operator_token: str = "server-test-operator-token"
+) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    """``alignpref serve`` on a free port: the process and its base URL (its errors go to a log beside the database)."""
+    with (database.parent / "server.log").open("a") as log:
+        process = subprocess.Popen(
+            [alignpref_executable(), "serve", "--port", "0", "--db", str(database), *options],
+            env=subprocess_env(ALIGNPREF_OPERATOR_TOKEN=operator_token),
+            stdout=subprocess.PIPE,
+            stderr=log,
+            text=True,
+        )
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()
+        found = re.search(r"on (http://127\.0\.0\.1:\d+) from", line)
+        assert found, f"server did not start: {line!r}; see {database.parent / 'server.log'}"
+        yield process, found.group(1)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.wait(30)
 
 
 def postgres_url() -> str:

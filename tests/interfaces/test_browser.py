@@ -6,7 +6,6 @@ browser here) against ``alignpref serve`` running in a subprocess that the test 
 
 from __future__ import annotations
 
-import re
 import signal
 import subprocess
 from collections.abc import Iterator
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import tiny_problems
-from conftest import alignpref_executable, subprocess_env
+from conftest import running_server
 from playwright.sync_api import Page, expect, sync_playwright
 
 from alignpref.interfaces.store import Store
@@ -36,25 +35,9 @@ CHROMIUM_FLAGS = [
 
 @contextmanager
 def server(database: Path) -> Iterator[tuple[subprocess.Popen[str], str]]:
-    """``alignpref serve`` on a free port: the process and its base URL (its errors go to a log beside the database)."""
-    with (database.parent / "server.log").open("a") as log:
-        process = subprocess.Popen(
-            [alignpref_executable(), "serve", "--port", "0", "--db", str(database), "--domain", DOMAIN],
-            env=subprocess_env(ALIGNPREF_OPERATOR_TOKEN=OPERATOR_TOKEN),
-            stdout=subprocess.PIPE,
-            stderr=log,
-            text=True,
-        )
-    try:
-        assert process.stdout is not None
-        line = process.stdout.readline()
-        found = re.search(r"on (http://127\.0\.0\.1:\d+) from", line)
-        assert found, f"server did not start: {line!r}; see {database.parent / 'server.log'}"
-        yield process, found.group(1)
-    finally:
-        if process.poll() is None:
-            process.kill()
-        process.wait(30)
+    """``alignpref serve`` of the test's domain on a free port: the process and its base URL."""
+    with running_server(database, "--domain", DOMAIN, operator_token=OPERATOR_TOKEN) as started:
+        yield started
 
 
 def shown_items(page: Page) -> tuple[int, ...]:

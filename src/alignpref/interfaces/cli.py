@@ -13,7 +13,7 @@ import click
 from alignpref.acquisition import canonical_policy_name
 from alignpref.cache import cache_dir
 from alignpref.errors import AlignprefError
-from alignpref.interfaces.limits import MAX_BUDGET, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
 from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
 
 if TYPE_CHECKING:
@@ -210,7 +210,8 @@ def serve(
     except AlignprefError as error:
         raise click.ClickException(str(error)) from error
     try:
-        server = create_server(app, host=host, port=port, threads=threads)
+        # waitress refuses a body of max_request_body_size bytes or more (413) before reading it.
+        server = create_server(app, host=host, port=port, threads=threads, max_request_body_size=MAX_REQUEST_BYTES + 1)
     except OSError as error:
         raise click.ClickException(f"cannot listen on {host}:{port}: {error.strerror or error}") from error
     base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]

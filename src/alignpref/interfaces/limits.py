@@ -21,3 +21,6 @@ MAX_SEED = 2**32 - 1
 
 MAX_NEW_ANNOTATORS = 100
 """Most annotator links one create form may make."""
+
+MAX_REQUEST_BYTES = 2**20
+"""Largest request body (1 MiB); a larger one is answered 413 as soon as its headers (or its first MiB) arrive."""

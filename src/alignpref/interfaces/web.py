@@ -31,7 +31,7 @@ from werkzeug.wrappers.response import Response as BaseResponse
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
-from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
 from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
 from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
@@ -143,6 +143,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         domains: the domains the operator may create sessions with.
     """
     app = Flask(__name__)
+    app.config["MAX_CONTENT_LENGTH"] = MAX_REQUEST_BYTES
     app.url_map.converters["id"] = IdConverter
     store = labeling.store
 
@@ -152,6 +153,8 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         return trajectory_png(display, items)
 
     images = _ImageCache(render_image)
+
+    app.before_request(refuse_large_bodies)
 
     @app.after_request
     def _headers(response: Response) -> Response:
@@ -173,6 +176,11 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         app.logger.error("session cannot continue: %s", error)
         message = "This session cannot continue right now; every answer given is saved. Please tell the operator."
         return render_template("message.html", title="Session unavailable", message=message), 500
+
+    @app.errorhandler(413)
+    def _too_large(_error: Exception) -> tuple[str, int]:
+        message = f"The request is too large: at most {MAX_REQUEST_BYTES // 1024} KiB."
+        return render_template("message.html", title="Too large", message=message), 413
 
     @app.errorhandler(404)
     def _not_found(_error: Exception) -> tuple[str, int]:
@@ -415,6 +423,16 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         return render_template("message.html", title="alignpref labeling", message="Open the link you were given."), 200
 
     return app
+
+
+def refuse_large_bodies() -> None:
+    """Answer 413 to a body declared larger than :data:`MAX_REQUEST_BYTES`, before any token or database is read.
+
+    Werkzeug's own check (``MAX_CONTENT_LENGTH``) runs only when the form is parsed, after the
+    token was looked up; it still catches a chunked body, which declares no length.
+    """
+    if request.content_length is not None and request.content_length > MAX_REQUEST_BYTES:
+        abort(413)
 
 
 def _form_number(key: str, maximum: int = MAX_ID) -> int | None:
