@@ -75,7 +75,7 @@ def test_a_new_process_resumes_with_the_same_next_query(database: str) -> None:
         pending = resumed.progress(session_id).query
         progress = resumed.answer(session_id, alice, pending.id, pending.items[0])
         assert progress.query.items == reference_queries([*given, pending.items[0]])[4]
-        resumed.undo(session_id, alice)
+        resumed.undo(session_id, alice, progress.last_answer.id)
 
 
 def test_a_crash_between_the_answer_and_the_next_query_loses_nothing(database: str) -> None:
@@ -95,7 +95,7 @@ def test_undo_withdraws_the_answer_and_replays_without_it(sqlite_database: str) 
     store = Store(sqlite_database)
     labeling, session_id, alice = start(store)
     given = answer_as_person(labeling, session_id, alice, 3)
-    progress = labeling.undo(session_id, alice)
+    progress = labeling.undo(session_id, alice, labeling.progress(session_id).last_answer.id)
     assert progress.n_answers == 2
     assert progress.query.items == reference_queries(given[:2])[2]
     other = next(i for i in progress.query.items if i != given[2])
@@ -110,7 +110,7 @@ def test_budget_ends_the_session_and_undo_reopens_it(sqlite_database: str) -> No
     answer_as_person(labeling, session_id, alice, 2)
     progress = labeling.progress(session_id)
     assert progress.complete and progress.query is None and progress.n_answers == 2
-    reopened = labeling.undo(session_id, alice)
+    reopened = labeling.undo(session_id, alice, progress.last_answer.id)
     assert not reopened.complete and reopened.query is not None
 
 

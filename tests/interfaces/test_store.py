@@ -15,6 +15,7 @@ from alignpref.errors import InvalidInputError, StateError
 from alignpref.interfaces.store import (
     ConflictError,
     StaleQueryError,
+    StaleUndoError,
     Store,
     answers,
     database_url,
@@ -104,7 +105,7 @@ def test_database_itself_refuses_a_second_answer_or_undo(store: Store) -> None:
         conn.execute(
             answers.insert().values(query_id=query.id, annotator_id=alice.id, choice=1, answered_at=store_now())
         )
-    store.record_undo(session_id, alice.id)
+    store.record_undo(session_id, alice.id, answer.id)
     with pytest.raises(IntegrityError), store.engine.begin() as conn:
         conn.execute(undos.insert().values(answer_id=answer.id, annotator_id=alice.id, undone_at=store_now()))
     with pytest.raises(IntegrityError), store.engine.begin() as conn:
@@ -127,14 +128,18 @@ def test_undo_is_an_event_and_shows_the_query_again(store: Store) -> None:
     session_id = new_session(store)
     alice = store.add_annotator(session_id, "alice", None)
     bob = store.add_annotator(session_id, "bob", None)
-    with pytest.raises(StateError, match="no answer to undo"):
-        store.record_undo(session_id, alice.id)
+    with pytest.raises(StaleUndoError, match="answer 1 is not the last answer in force"):
+        store.record_undo(session_id, alice.id, 1)
     first = store.record_query(session_id, 0, step=0, items=[0, 1])
-    store.record_answer(session_id, alice.id, first.id, 1)
+    given = store.record_answer(session_id, alice.id, first.id, 1)
     second = store.record_query(session_id, store.state(session_id).revision, step=1, items=[2, 3])
     with pytest.raises(StateError, match="another annotator"):
-        store.record_undo(session_id, bob.id)
-    again = store.record_undo(session_id, alice.id)
+        store.record_undo(session_id, bob.id, given.id)
+    with pytest.raises(StaleUndoError):
+        store.record_undo(session_id, alice.id, given.id + 1)
+    again = store.record_undo(session_id, alice.id, given.id)
+    with pytest.raises(StaleUndoError, match="already withdrawn"):
+        store.record_undo(session_id, alice.id, given.id)
     assert again.items == first.items and again.step == 0 and again.position == second.position + 1
     state = store.state(session_id)
     assert state.answers == () and state.pending == again
@@ -183,11 +188,11 @@ def _race_answer(url: str, session_id: int, annotator_id: int, query_id: int, ch
         results.put("refused")
 
 
-def _race_undo(url: str, session_id: int, annotator_id: int, barrier, results) -> None:
+def _race_undo(url: str, session_id: int, annotator_id: int, answer_id: int, barrier, results) -> None:
     store = Store(url)
     barrier.wait()
     try:
-        store.record_undo(session_id, annotator_id)
+        store.record_undo(session_id, annotator_id, answer_id)
         results.put("undone")
     except StateError:
         results.put("refused")
@@ -212,17 +217,38 @@ def test_processes_racing_to_answer_one_query_give_one_answer(store: Store, data
     assert len(store.state(session_id).answers) == 1
 
 
+def test_processes_racing_to_undo_one_answer_withdraw_it_once(store: Store, database: str) -> None:
+    session_id = new_session(store)
+    alice = store.add_annotator(session_id, "alice", None)
+    given = []
+    for step in range(3):
+        query = store.record_query(session_id, store.state(session_id).revision, step=step, items=[step, step + 1])
+        given.append(store.record_answer(session_id, alice.id, query.id, step))
+    context = multiprocessing.get_context("fork")
+    barrier, results = context.Barrier(4), context.Queue()
+    workers = [
+        context.Process(target=_race_undo, args=(database, session_id, alice.id, given[-1].id, barrier, results))
+        for _ in range(4)
+    ]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join(60)
+    assert sorted(results.get(timeout=5) for _ in workers) == ["refused", "refused", "refused", "undone"]
+    assert [answer.id for answer in store.state(session_id).answers] == [given[0].id, given[1].id]
+
+
 def test_undo_racing_an_answer_leaves_a_consistent_history(store: Store, database: str) -> None:
     session_id = new_session(store)
     alice = store.add_annotator(session_id, "alice", None)
     bob = store.add_annotator(session_id, "bob", None)
     first = store.record_query(session_id, 0, step=0, items=[0, 1])
-    store.record_answer(session_id, alice.id, first.id, 0)
+    given = store.record_answer(session_id, alice.id, first.id, 0)
     second = store.record_query(session_id, store.state(session_id).revision, step=1, items=[2, 3])
     context = multiprocessing.get_context("fork")
     barrier, results = context.Barrier(2), context.Queue()
     workers = [
-        context.Process(target=_race_undo, args=(database, session_id, alice.id, barrier, results)),
+        context.Process(target=_race_undo, args=(database, session_id, alice.id, given.id, barrier, results)),
         context.Process(target=_race_answer, args=(database, session_id, bob.id, second.id, 2, barrier, results)),
     ]
     for worker in workers:
@@ -242,8 +268,8 @@ def test_revision_counts_every_write(store: Store) -> None:
     session_id = new_session(store)
     alice = store.add_annotator(session_id, "alice", None)
     query = store.record_query(session_id, 0, step=0, items=[0, 1])
-    store.record_answer(session_id, alice.id, query.id, 0)
-    store.record_undo(session_id, alice.id)
+    given = store.record_answer(session_id, alice.id, query.id, 0)
+    store.record_undo(session_id, alice.id, given.id)
     with store.engine.connect() as conn:
         assert conn.scalar(select(sessions.c.revision).where(sessions.c.id == session_id)) == 3
     assert store.state(session_id).revision == 3

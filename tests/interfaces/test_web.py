@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 from conftest import alignpref_executable, subprocess_env
+from flask.testing import FlaskClient
 from sites import FEATURES, OPERATOR_TOKEN, TEXT, TRAJECTORIES, Site, answer
+from werkzeug.test import TestResponse
 
 from alignpref.interfaces.session import Labeling
 from alignpref.interfaces.web import OPERATOR_COOKIE, create_app, new_token
@@ -52,7 +54,7 @@ def test_no_token_a_wrong_token_or_another_sessions_token_gets_the_same_403(site
         client.get(f"/label/{new_token()}"),
         client.get(f"/label/{site.tokens['ann'][:-1]}"),
         answer(client, new_token(), text_query.id, text_query.items[0]),
-        client.post(f"/label/{new_token()}/undo"),
+        undo(client, new_token(), 1),
         answer(client, site.tokens["cat"], text_query.id, text_query.items[0]),  # cat labels the feature session
         client.get(f"/label/{site.tokens['ann']}/queries/{trajectory_query.id}.png"),
         client.get(f"/label/{new_token()}/queries/{trajectory_query.id}.png"),
@@ -101,17 +103,63 @@ def test_two_annotators_answering_one_query_at_once_give_one_answer(site: Site) 
     assert len(site.store.state(site.sessions[TEXT]).answers) == 1
 
 
+def undo(client: FlaskClient, token: str, answer_id: int | str) -> TestResponse:
+    return client.post(f"/label/{token}/undo", data={"answer_id": str(answer_id)})
+
+
+def undo_form_answer(page: TestResponse) -> int:
+    """The answer id the page's undo form names."""
+    found = re.search(r'<input type="hidden" name="answer_id" value="(\d+)">', page.get_data(as_text=True))
+    assert found, "the undo form names no answer"
+    return int(found.group(1))
+
+
 def test_undo_is_for_ones_own_last_answer(site: Site) -> None:
     client = site.client()
     first = site.pending(TEXT)
     answer(client, site.tokens["ann"], first.id, first.items[0])
-    refused = client.post(f"/label/{site.tokens['ben']}/undo")
+    last = site.labeling.progress(site.sessions[TEXT]).last_answer
+    assert undo_form_answer(client.get(f"/label/{site.tokens['ann']}")) == last.id
+    assert "answer_id" not in client.get(f"/label/{site.tokens['ben']}").get_data(as_text=True)
+    refused = undo(client, site.tokens["ben"], last.id)
     assert refused.status_code == 409 and "another annotator" in refused.get_data(as_text=True)
-    assert client.post(f"/label/{site.tokens['ann']}/undo").status_code == 303
+    for unnamed in ({}, {"answer_id": ""}, {"answer_id": "²"}):
+        assert client.post(f"/label/{site.tokens['ann']}/undo", data=unnamed).status_code == 400
+    assert undo(client, site.tokens["ann"], last.id).status_code == 303
     again = site.pending(TEXT)
     assert again.items == first.items and again.id != first.id
     page = client.get(f"/label/{site.tokens['ann']}").get_data(as_text=True)
     assert "Query <strong>1</strong> of 3" in page
+
+
+def test_identical_undos_sent_at_once_withdraw_one_answer(database: str) -> None:
+    site = Site(database, budget=8)
+    client = site.client()
+    for _ in range(5):
+        query = site.pending(FEATURES)
+        answer(client, site.tokens["cat"], query.id, query.items[0])
+    page = client.get(f"/label/{site.tokens['cat']}")
+    named = undo_form_answer(page)
+    before = site.store.state(site.sessions[FEATURES]).answers
+    assert named == before[-1].id
+    barrier = threading.Barrier(10)
+    statuses: list[int] = []
+
+    def send() -> None:
+        own = site.client()
+        barrier.wait()
+        statuses.append(undo(own, site.tokens["cat"], named).status_code)
+
+    threads = [threading.Thread(target=send) for _ in range(10)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert sorted(statuses) == [303] + [409] * 9
+    assert site.store.state(site.sessions[FEATURES]).answers == before[:-1]
+    retried = undo(client, site.tokens["cat"], named)  # a retry, later
+    assert retried.status_code == 409 and "already withdrawn" in retried.get_data(as_text=True)
+    assert site.store.state(site.sessions[FEATURES]).answers == before[:-1]
 
 
 def test_operator_pages_need_the_operator_token(site: Site) -> None:
@@ -180,7 +228,7 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     for _ in range(2):
         query = site.pending(FEATURES)
         answer(client, site.tokens["cat"], query.id, query.items[0])
-    client.post(f"/label/{site.tokens['cat']}/undo")
+    undo(client, site.tokens["cat"], site.labeling.progress(site.sessions[FEATURES]).last_answer.id)
     operator = site.operator()
     session_id = site.sessions[FEATURES]
     page = operator.get(f"/operator/sessions/{session_id}").get_data(as_text=True)

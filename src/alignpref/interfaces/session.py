@@ -189,9 +189,9 @@ class Labeling:
         self.store.record_answer(session_id, annotator_id, query_id, choice)
         return self.progress(session_id)
 
-    def undo(self, session_id: int, annotator_id: int) -> Progress:
-        """Withdraw the annotator's last answer, if it is the session's last; its query is shown again."""
-        self.store.record_undo(session_id, annotator_id)
+    def undo(self, session_id: int, annotator_id: int, answer_id: int) -> Progress:
+        """Withdraw answer ``answer_id`` if it is the session's last and the annotator's; its query is shown again."""
+        self.store.record_undo(session_id, annotator_id, answer_id)
         return self.progress(session_id)
 
     def estimate(self, session_id: int) -> Estimate:

@@ -143,6 +143,10 @@ class StaleQueryError(StateError):
     """The query is no longer the one waiting for an answer (answered, or withdrawn by an undo)."""
 
 
+class StaleUndoError(StateError):
+    """The answer to withdraw is no longer the last answer in force (withdrawn already, or answered after)."""
+
+
 @dataclass(frozen=True)
 class SessionRecord:
     """A labeling session's settings."""
@@ -618,11 +622,18 @@ class Store:
         query = QueryRecord(latest.id, session_id, latest.position, latest.step, items, _utc(latest.shown_at))
         return AnswerRecord(int(answer_id), query, annotator_id, choice, answered_at, None)
 
-    def record_undo(self, session_id: int, annotator_id: int) -> QueryRecord:
-        """Withdraw the session's last answer in force (it must be this annotator's) and show its query again.
+    def record_undo(self, session_id: int, annotator_id: int, answer_id: int) -> QueryRecord:
+        """Withdraw answer ``answer_id``, the session's last answer in force and this annotator's; show its query again.
+
+        Naming the answer makes an undo idempotent: a duplicated or retried request finds that
+        answer withdrawn and withdraws nothing more.
 
         Returns:
             The new shown-query row, with the withdrawn answer's items.
+
+        Raises:
+            StaleUndoError: ``answer_id`` is not the last answer in force.
+            StateError: the last answer is another annotator's.
         """
         undone_at = _now()
         with self.engine.begin() as conn:
@@ -638,8 +649,12 @@ class Store:
                 .order_by(queries.c.position.desc())
                 .limit(1)
             ).first()
-            if last is None:
-                raise StateError("there is no answer to undo")
+            if last is None or last.id != answer_id:
+                withdrawn = conn.scalar(select(undos.c.id).where(undos.c.answer_id == answer_id)) is not None
+                raise StaleUndoError(
+                    f"answer {answer_id} is not the last answer in force"
+                    + (" (it was already withdrawn)" if withdrawn else "")
+                )
             if last.annotator_id != annotator_id:
                 raise StateError("the last answer was given by another annotator; only they can undo it")
             conn.execute(undos.insert().values(answer_id=last.id, annotator_id=annotator_id, undone_at=undone_at))

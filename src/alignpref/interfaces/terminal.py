@@ -103,8 +103,11 @@ def run_terminal(
         if not key:
             continue
         if key == UNDO_KEY:
+            if progress.last_answer is None:
+                click.echo("Nothing undone: there is no answer to undo.")
+                continue
             try:
-                progress = labeling.undo(session.id, annotator.id)
+                progress = labeling.undo(session.id, annotator.id, progress.last_answer.id)
             except StateError as error:
                 click.echo(f"Nothing undone: {error}.")
                 continue

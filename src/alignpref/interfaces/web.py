@@ -249,8 +249,11 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.post("/label/<token>/undo")
     def annotator_undo(token: str) -> BaseResponse | tuple[str, int]:
         annotator = annotator_for(token)
+        answer_id = _form_number("answer_id")
+        if answer_id is None:
+            return annotator_page(token, annotator, "The undo was not understood; nothing was undone.", 400)
         try:
-            labeling.undo(annotator.session_id, annotator.id)
+            labeling.undo(annotator.session_id, annotator.id, answer_id)
         except StateError as error:
             return annotator_page(token, annotator, f"Nothing undone: {error}.", 409)
         return redirect(url_for("annotator_home", token=token), code=303)
