@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import io
+import unicodedata
 
 import numpy as np
 import tiny_problems
+from hypothesis import given
+from hypothesis import strategies as st
 
 from alignpref.domains.base import TextDisplay
 from alignpref.interfaces.render import (
@@ -13,6 +16,7 @@ from alignpref.interfaces.render import (
     parameter_names,
     parameter_ranges,
     query_terminal,
+    terminal_safe,
     text_query,
     trajectory_png,
     trajectory_terminal,
@@ -87,3 +91,29 @@ def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
     assert trajectory_png(problem.display, [0, 1])[:8] == b"\x89PNG\r\n\x1a\n"
     learner = problem.learner("loglikelihood", n_samples=50, random_state=0)
     assert learner.ask().shape == (2,)
+
+
+BIDI_CONTROLS = {chr(c) for c in [*range(0x202A, 0x202F), *range(0x2066, 0x206A)]}
+
+
+@given(st.text())
+def test_terminal_safe_text_has_no_control_character_but_tab_and_newline(text: str) -> None:
+    safe = terminal_safe(text)
+    assert all(c in "\t\n" or unicodedata.category(c) != "Cc" for c in safe)
+    assert not BIDI_CONTROLS & set(safe)
+
+
+@given(st.text(st.characters(blacklist_categories=["Cc", "Cs"]).filter(lambda c: c not in BIDI_CONTROLS)))
+def test_terminal_safe_keeps_text_without_controls_as_it_is(text: str) -> None:
+    assert terminal_safe(text) == text
+
+
+def test_terminal_safe_shows_each_control_as_its_escape() -> None:
+    assert terminal_safe("\x1b[31mred\x1b[0m") == "\\x1b[31mred\\x1b[0m"
+    assert terminal_safe("\x1b]8;;http://x\x07link\x1b]8;;\x07") == "\\x1b]8;;http://x\\x07link\\x1b]8;;\\x07"
+    assert terminal_safe("a\r\nb\rc\td\x00\x7f\x85\u202e") == "a\nb\\x0dc\td\\x00\\x7f\\x85\\u202e"
+    problem = tiny_problems.hostile_text_problem(0)
+    for raw, escaped in tiny_problems.HOSTILE_SEQUENCES:
+        assert escaped in terminal_safe(raw)
+        shown = query_terminal(problem, [0, 1], width=100)
+        assert raw not in shown and escaped in shown

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 from pathlib import Path
@@ -16,14 +17,14 @@ from alignpref.interfaces.store import Store
 DOMAIN = "tiny_problems:feature_problem"
 
 
-def spawn(database: Path, *options: str, domain: str = DOMAIN) -> pexpect.spawn:
+def spawn(database: Path, *options: str, domain: str = DOMAIN, budget: int = 4) -> pexpect.spawn:
     args = [
         "label",
         domain,
         "--db",
         str(database),
         "--budget",
-        "4",
+        str(budget),
         "--learner-seed",
         "5",
         "--samples",
@@ -64,6 +65,9 @@ def test_answer_undo_and_quit(tmp_path: Path) -> None:
     child.expect(r"query 2 of 4")
     child.send("x")
     child.expect("Unknown key 'x'")
+    for unicode_digit in ("²", "①", "٣"):  # str.isdigit() says yes to these, int() to the last
+        child.send(unicode_digit)
+        child.expect(f"Unknown key '{unicode_digit}'")
     child.send("1")
     child.expect(r"query 3 of 4")
     child.send("q")
@@ -113,6 +117,40 @@ def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Pa
     values = tiny_problems.feature_problem(0).display.values
     assert f"{values[expected[0], 0]:.3f}" in shown and f"{values[expected[1], 0]:.3f}" in shown
     assert [items for items, _ in history] == [reference([]), reference([history[0][1]])]
+
+
+def test_the_labeler_ends_when_the_budget_is_used_up(tmp_path: Path) -> None:
+    database = tmp_path / "labels.sqlite"
+    child = spawn(database, budget=2)
+    child.expect(r"query 1 of 2")
+    child.expect("> ")
+    child.send("1")
+    child.expect(r"query 2 of 2")
+    child.expect("> ")
+    child.send("2")
+    child.expect("all 2 answers are in. Thank you!")
+    child.expect("2 of 2 answers are saved.")
+    child.expect(pexpect.EOF, timeout=30)  # no prompt: the labeler has ended
+    child.close()
+    assert child.exitstatus == 0 and "> " not in child.before
+    child = spawn(database, budget=2)  # and so does a session resumed after its last answer
+    child.expect("Resuming session")
+    child.expect("all 2 answers are in")
+    child.expect(pexpect.EOF, timeout=30)
+    child.close()
+    assert child.exitstatus == 0 and len(answered(database)) == 2
+
+
+def test_text_from_the_data_cannot_drive_the_terminal(tmp_path: Path) -> None:
+    child = spawn(tmp_path / "labels.sqlite", domain="tiny_problems:hostile_text_problem")
+    child.expect("> ")
+    shown = child.before
+    child.send("q")
+    child.expect(pexpect.EOF)
+    for raw, escaped in tiny_problems.HOSTILE_SEQUENCES:
+        assert raw not in shown and escaped in shown, escaped
+    lines = shown.splitlines()  # newlines and tabs of the data are kept, readable
+    assert any(line.startswith("line one") for line in lines) and any(re.match(r"line two +end", l) for l in lines)
 
 
 def test_trajectory_queries_point_to_a_saved_plot(tmp_path: Path) -> None:

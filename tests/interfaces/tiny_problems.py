@@ -97,3 +97,34 @@ def trajectory_problem(seed: int) -> Problem:
         metrics=("loglikelihood", "rho"),
         display=TrajectoryDisplay(paths=paths, landmarks={"mouth": np.array([0.5, 0.5, 0.5])}),
     )
+
+
+HOSTILE_SEQUENCES = (
+    ("\x1b]0;owned\x07", "\\x1b]0;owned\\x07"),  # OSC: sets the terminal's title
+    ("\x1b[2J", "\\x1b[2J"),  # CSI: clears the screen
+    ("\x9b31m", "\\x9b31m"),  # the one-byte C1 CSI
+    ("ab\x08\x08", "ab\\x08\\x08"),  # backspaces
+    ("safe\rforged", "safe\\x0dforged"),  # a carriage return that would overwrite the line
+    ("\u202egnp.exe", "\\u202egnp.exe"),  # a right-to-left override
+)
+"""Control and escape sequences in data, with the text the terminal must show instead."""
+
+
+def hostile_text_problem(seed: int) -> Problem:
+    """Three comments on a post, all carrying :data:`HOSTILE_SEQUENCES`, tabs and newlines."""
+    hostile = " ".join(raw for raw, _ in HOSTILE_SEQUENCES)
+    texts = tuple(f"comment {n} {hostile}\nline one\r\nline two\tend" for n in range(3))
+    items = FEATURE_VALUES[:3]
+    return Problem(
+        domain="tiny-hostile-text",
+        seed=seed,
+        reward=LinearReward(),
+        prior=UnitSpherePrior(3),
+        source_items=items,
+        candidates=all_queries(3),
+        target=TargetDomain(items=items, queries=all_queries(3)),
+        beta=2.0,
+        true_params=None,
+        metrics=("loglikelihood", "rho"),
+        display=TextDisplay(texts, (f"post {hostile}",) * 3),
+    )

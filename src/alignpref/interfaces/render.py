@@ -11,6 +11,7 @@ Options are numbered from 1 in the order of the query; the number is also the ke
 from __future__ import annotations
 
 import io
+import re
 import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,6 +30,25 @@ OPTION_COLORS = ("#d95f02", "#1b9e77", "#7570b3", "#e7298a", "#66a61e", "#e6ab02
 _PROJECTIONS = ((0, 1, "top view"), (0, 2, "front view"), (1, 2, "side view"))
 _AXIS_NAMES = ("x", "y", "z")
 _COLUMN_GAP = " | "
+
+
+# C0 controls but tab and newline, DEL, C1 controls, and the bidirectional overrides and isolates.
+_UNSAFE_FOR_TERMINALS = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+
+
+def _escaped(match: re.Match[str]) -> str:
+    character = match.group()
+    return f"\\x{ord(character):02x}" if ord(character) <= 0xFF else f"\\u{ord(character):04x}"
+
+
+def terminal_safe(text: str) -> str:
+    """``text`` with every control character shown as an escape (``ESC`` as ``\\x1b``), so it cannot drive a terminal.
+
+    Escape sequences (ANSI colours, OSC titles and links), C0 and C1 controls (carriage
+    return, backspace, ``\\x9b``) and bidirectional overrides become visible text; tabs and
+    newlines are kept, and a CR LF line end is read as a newline.
+    """
+    return _UNSAFE_FOR_TERMINALS.sub(_escaped, text.replace("\r\n", "\n"))
 
 
 def option_color(index: int) -> str:
@@ -79,7 +99,7 @@ def text_query(display: TextDisplay, items: Sequence[int]) -> TextQuery:
 
 def _wrap(text: str, width: int) -> list[str]:
     lines: list[str] = []
-    for paragraph in text.splitlines() or [""]:
+    for paragraph in terminal_safe(text).splitlines() or [""]:
         lines.extend(textwrap.wrap(paragraph, width) or [""])
     return lines
 
@@ -113,7 +133,7 @@ def feature_rows(display: FeatureDisplay, items: Sequence[int]) -> list[tuple[st
 
 def feature_terminal(display: FeatureDisplay, items: Sequence[int]) -> str:
     """A table with one row per feature and one column per option."""
-    rows = feature_rows(display, items)
+    rows = [(terminal_safe(name), values) for name, values in feature_rows(display, items)]
     name_width = max(len("feature"), *(len(name) for name, _ in rows))
     header = "feature".ljust(name_width) + "".join(f"{f'[{n}]':>12}" for n in range(1, len(items) + 1))
     body = [name.ljust(name_width) + "".join(f"{value:>12.3f}" for value in values) for name, values in rows]
@@ -206,7 +226,7 @@ def trajectory_terminal(
         for index, path in enumerate(paths):
             plot(path, str(index + 1))
         for name, points in zip(display.landmarks, landmarks, strict=True):
-            plot(points, name[:1].upper())
+            plot(points, terminal_safe(name[:1].upper())[:1])
         title = f" {view} ({_AXIS_NAMES[first]} right, {_AXIS_NAMES[second]} up) "
         panels.append(
             [
@@ -215,7 +235,7 @@ def trajectory_terminal(
                 "-" * (panel_width + 2),
             ]
         )
-    legend = ", ".join(f"{name[:1].upper()} = {name}" for name in display.landmarks)
+    legend = ", ".join(terminal_safe(f"{name[:1].upper()} = {name}") for name in display.landmarks)
     footer = "Digits trace each option's path, + marks crossings" + (f"; {legend}." if legend else ".")
     return "\n".join(["  ".join(row) for row in zip(*panels, strict=True)] + [footer])
 

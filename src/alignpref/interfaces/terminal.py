@@ -1,11 +1,12 @@
 """Answering queries in the terminal, one key per answer.
 
 Keys: the option's number chooses it, ``u`` withdraws the last answer (its query is
-shown again), ``q`` (or Ctrl-D) quits. In a terminal a key press is enough (keys
-pressed before a query is shown are discarded, so no query is answered unseen);
-from a pipe, each line is one key. Every answer is committed to the database
-before the next query is computed, so quitting, Ctrl-C or a crash loses nothing:
-running the same session again resumes where it stopped.
+shown again), ``q`` (or Ctrl-D) quits; once the budget is used up the labeler ends. In a
+terminal a key press is enough (keys pressed before a query is shown are discarded, so no
+query is answered unseen); from a pipe, each line is one key. Every answer is committed to
+the database before the next query is computed, so quitting, Ctrl-C or a crash loses
+nothing: running the same session again resumes where it stopped. Text from the data is
+shown with its control characters escaped (:func:`~alignpref.interfaces.render.terminal_safe`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from typing import TextIO
 import click
 
 from alignpref.domains.base import Problem, TrajectoryDisplay
-from alignpref.errors import StateError
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces.parsing import parse_whole_number
 from alignpref.interfaces.render import query_terminal, trajectory_png
 from alignpref.interfaces.session import Labeling, Progress
 from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError
@@ -43,6 +45,14 @@ def _show(progress: Progress, problem: Problem, image_dir: Path, width: int) -> 
         image = image_dir / f"session-{session.id}-query-{query.position}.png"
         image.write_bytes(trajectory_png(problem.display, query.items))
         click.echo(f"Plot: {image}")
+
+
+def _option_number(key: str, n_options: int) -> int | None:
+    """The option ``key`` chooses (1-based), or ``None``; only ASCII digits name one (``'²'.isdigit()`` is true)."""
+    try:
+        return parse_whole_number(key, "key", minimum=1, maximum=n_options)
+    except InvalidInputError:
+        return None
 
 
 def _prompt(progress: Progress) -> str:
@@ -85,14 +95,14 @@ def _read_key(stdin: TextIO) -> str | None:
 def run_terminal(
     labeling: Labeling, session: SessionRecord, annotator: AnnotatorRecord, image_dir: Path, stdin: TextIO
 ) -> Progress:
-    """Ask the session's queries until the person quits; return the progress at that point."""
+    """Ask the session's queries until the budget is used up or the person quits; return the progress then."""
     problem = labeling.problem(session)
     width = min(shutil.get_terminal_size((100, 24)).columns, 140)
     image_dir.mkdir(parents=True, exist_ok=True)
     progress = labeling.progress(session.id)
     _discard_typed_ahead(stdin)
     _show(progress, problem, image_dir, width)
-    while True:
+    while progress.query is not None:
         click.echo(_prompt(progress), nl=False)
         key = _read_key(stdin)
         if key is None:
@@ -112,10 +122,10 @@ def run_terminal(
                 click.echo(f"Nothing undone: {error}.")
                 continue
             click.echo("Last answer withdrawn; its query again:")
-        elif progress.query is not None and key.isdigit() and 1 <= int(key) <= len(progress.query.items):
+        elif (number := _option_number(key, len(progress.query.items))) is not None:
             try:
                 progress = labeling.answer(
-                    session.id, annotator.id, progress.query.id, progress.query.items[int(key) - 1]
+                    session.id, annotator.id, progress.query.id, progress.query.items[number - 1]
                 )
             except StaleQueryError:
                 progress = labeling.progress(session.id)
@@ -125,3 +135,4 @@ def run_terminal(
             continue
         _discard_typed_ahead(stdin)
         _show(progress, problem, image_dir, width)
+    return progress
