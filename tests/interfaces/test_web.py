@@ -250,6 +250,22 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     assert operator.get("/operator/sessions/999").status_code == 404
 
 
+def test_csv_cells_cannot_become_spreadsheet_formulas(sqlite_database: str) -> None:
+    site = Site(sqlite_database, budget=10)
+    operator = site.operator()
+    session_id = site.sessions[FEATURES]
+    names = ["=HYPERLINK(\"http://x\",\"y\")", "+1+1", "-2+3", "@SUM(A1)", "\tab", "\rcr", "plain", "a=b"]
+    people = [site.store.add_annotator(session_id, name, None) for name in names]  # the store takes any name
+    for person in people:
+        query = site.pending(FEATURES)
+        site.labeling.answer(session_id, person.id, query.id, query.items[0])
+    exported = operator.get(f"/operator/sessions/{session_id}/answers.csv").get_data(as_text=True)
+    cells = [row["annotator"] for row in csv.DictReader(io.StringIO(exported, newline=""))]
+    assert cells == ["'" + name for name in names[:6]] + ["plain", "a=b"]
+    lines = operator.get(f"/operator/sessions/{session_id}/answers.jsonl").get_data(as_text=True).splitlines()
+    assert [json.loads(line)["annotator"] for line in lines] == names  # JSON is data, not a spreadsheet
+
+
 def test_serve_refuses_bad_settings_with_a_message(tmp_path: Path) -> None:
     def serve(*options: str) -> subprocess.CompletedProcess[str]:
         command = [alignpref_executable(), "serve", "--db", str(tmp_path / "labels.sqlite"), *options]

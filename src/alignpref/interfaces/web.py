@@ -8,7 +8,9 @@ another session, gets the same bare 403 page.
 Annotator (``/label/<token>``): the query waiting for an answer, progress, answer
 with a click or a number key, undo with ``u``. Operator (``/operator``, after
 ``/operator/login?token=...``): the sessions, a form to create one with annotator
-links, each session's answers and current estimate, CSV and JSON-lines exports.
+links, each session's answers and current estimate, CSV and JSON-lines exports. In the CSV,
+a text cell that starts with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a
+leading ``'`` so that no spreadsheet runs it as a formula; the JSON lines keep every value as it is.
 """
 
 from __future__ import annotations
@@ -411,7 +413,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         for row in store.answer_log(session_id):
             record = row.as_json()
             record["items"] = items_json(row.items)
-            writer.writerow(["" if record[field] is None else record[field] for field in fields])
+            writer.writerow([spreadsheet_safe(record[field]) for field in fields])
         return _download(buffer.getvalue(), f"{_file_stem(session)}-answers.csv", "text/csv")
 
     @app.get("/operator/sessions/<id:session_id>/answers.jsonl")
@@ -457,6 +459,21 @@ def annotator_names(text: str) -> list[str]:
     if len(set(names)) != len(names):
         raise InvalidInputError("annotators", "annotator names must differ")
     return names
+
+
+_FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(value: object) -> object:
+    """A CSV cell that no spreadsheet reads as a formula: text starting with ``= + - @``, tab or CR gets a ``'``.
+
+    OWASP's advice against CSV injection; numbers are written as they are, ``None`` as an empty cell.
+    """
+    if value is None:
+        return ""
+    if isinstance(value, str) and value.startswith(_FORMULA_STARTS):
+        return "'" + value
+    return value
 
 
 def _file_stem(session: SessionRecord) -> str:
