@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
@@ -19,6 +19,7 @@ from alignpref.interfaces.store import (
     Store,
     answers,
     database_url,
+    operator_sessions,
     queries,
     sessions,
     store_info,
@@ -74,6 +75,25 @@ def test_schema_version_is_checked(sqlite_database: str) -> None:
         conn.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="999"))
     with pytest.raises(StateError, match="schema version 999"):
         Store(sqlite_database)
+
+
+def test_a_version_1_database_is_upgraded_in_place_and_keeps_its_data(database: str) -> None:
+    store = Store(database)
+    session_id = new_session(store, "old")
+    alice = store.add_annotator(session_id, "alice", "a" * 64)
+    query = store.record_query(session_id, 0, step=0, items=[0, 1])
+    store.record_answer(session_id, alice.id, query.id, 1)
+    operator_sessions.drop(store.engine)  # what alignpref with schema version 1 made
+    with store.engine.begin() as conn:
+        conn.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="1"))
+    store.close()
+
+    upgraded = Store(database)
+    assert upgraded.get_setting("schema_version") == "2"
+    assert [(a.query.items, a.choice) for a in upgraded.state(session_id).answers] == [((0, 1), 1)]
+    upgraded.add_operator_session("b" * 64, timedelta(hours=1))
+    assert upgraded.operator_session("b" * 64) is not None
+    assert Store(database).get_setting("schema_version") == "2"  # and opens again as it is
 
 
 def test_session_names_are_unique(store: Store) -> None:

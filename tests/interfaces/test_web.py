@@ -254,7 +254,7 @@ def test_csv_cells_cannot_become_spreadsheet_formulas(sqlite_database: str) -> N
     site = Site(sqlite_database, budget=10)
     operator = site.operator()
     session_id = site.sessions[FEATURES]
-    names = ["=HYPERLINK(\"http://x\",\"y\")", "+1+1", "-2+3", "@SUM(A1)", "\tab", "\rcr", "plain", "a=b"]
+    names = ['=HYPERLINK("http://x","y")', "+1+1", "-2+3", "@SUM(A1)", "\tab", "\rcr", "plain", "a=b"]
     people = [site.store.add_annotator(session_id, name, None) for name in names]  # the store takes any name
     for person in people:
         query = site.pending(FEATURES)

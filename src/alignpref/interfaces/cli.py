@@ -199,7 +199,7 @@ def serve(
     from waitress import create_server
 
     from alignpref.interfaces.session import Labeling
-    from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+    from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, set_operator_token
 
     try:
         allowed = domains or tuple(BUILTIN_DOMAINS)
@@ -217,11 +217,11 @@ def serve(
     base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
     given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
     if given:
-        store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(given))
+        set_operator_token(store, given)
         login = f"Operator page: {base}/operator/login (token from ${OPERATOR_TOKEN_ENV_VAR})"
     elif new_operator_token or store.get_setting(OPERATOR_TOKEN_SETTING) is None:
         token = new_token()
-        store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(token))
+        set_operator_token(store, token)
         login = f"Operator login (new token, shown once): {base}/operator/login?token={token}"
     else:
         login = f"Operator page: {base}/operator/login (the token printed when it was made; --new-operator-token replaces it)"

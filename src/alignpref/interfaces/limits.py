@@ -6,6 +6,8 @@ number within the database's integer columns. Measurements on an Intel Xeon, 2 c
 
 from __future__ import annotations
 
+from datetime import timedelta
+
 MAX_NAME_LENGTH = 200
 """Longest session or annotator name (characters)."""
 
@@ -24,3 +26,6 @@ MAX_NEW_ANNOTATORS = 100
 
 MAX_REQUEST_BYTES = 2**20
 """Largest request body (1 MiB); a larger one is answered 413 as soon as its headers (or its first MiB) arrive."""
+
+OPERATOR_SESSION_LIFETIME = timedelta(hours=12)
+"""How long an operator login lasts (then the operator logs in again with the token)."""

@@ -15,6 +15,10 @@ Consistency, across threads and processes:
 - ``UNIQUE(answers.query_id)`` makes a second answer to one shown query
   impossible, and ``UNIQUE(undos.answer_id)`` a second undo of one answer;
 - a session's state is read with a single SELECT, a consistent snapshot.
+
+Schema versions: 1, the labeling tables; 2 adds ``operator_sessions`` (the operator's
+logins). A version-1 database is upgraded in place when opened: the new table is created
+and the stored version set to 2; nothing else changes, so its data stays as it was.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +46,7 @@ from sqlalchemy import (
     Text,
     UniqueConstraint,
     create_engine,
+    delete,
     event,
     func,
     select,
@@ -52,7 +57,8 @@ from sqlalchemy.exc import ArgumentError, IntegrityError
 
 from alignpref.errors import InvalidInputError, StateError
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"
+_UPGRADABLE_VERSIONS = ("1",)
 
 metadata = MetaData()
 
@@ -132,6 +138,16 @@ snapshots = Table(
     # The learner's state right after it was told this answer (and every effective answer before it).
     Column("answer_id", ForeignKey("answers.id"), primary_key=True),
     Column("state", LargeBinary, nullable=False),
+)
+
+
+operator_sessions = Table(
+    "operator_sessions",
+    metadata,
+    # SHA-256 of the random session id in the operator's cookie; the id itself is never stored.
+    Column("id_hash", String(64), primary_key=True),
+    Column("created_at", DateTime(timezone=True), nullable=False),
+    Column("expires_at", DateTime(timezone=True), nullable=False),
 )
 
 
@@ -343,12 +359,14 @@ class Store:
             with self.engine.begin() as conn:
                 conn.execute(store_info.insert().values(key="schema_version", value=SCHEMA_VERSION))
         except IntegrityError:
-            with self.engine.connect() as conn:
+            with self.engine.begin() as conn:
                 found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
-            if found != SCHEMA_VERSION:
-                raise StateError(
-                    f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}"
-                ) from None
+                if found in _UPGRADABLE_VERSIONS:
+                    _upgrade_schema(conn, found)
+                elif found != SCHEMA_VERSION:
+                    raise StateError(
+                        f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}"
+                    ) from None
 
     # ---------------------------------------------------------------- settings
     def get_setting(self, key: str) -> str | None:
@@ -362,6 +380,41 @@ class Store:
             changed = conn.execute(update(store_info).where(store_info.c.key == key).values(value=value)).rowcount
             if not changed:
                 conn.execute(store_info.insert().values(key=key, value=value))
+
+    # ------------------------------------------------------- operator sessions
+    def add_operator_session(self, id_hash: str, lifetime: timedelta) -> datetime:
+        """Store a new operator login by the hash of its id, valid for ``lifetime``; return its expiry.
+
+        Logins that have expired are deleted first.
+        """
+        created_at = _now()
+        expires_at = created_at + lifetime
+        with self.engine.begin() as conn:
+            conn.execute(delete(operator_sessions).where(operator_sessions.c.expires_at <= created_at))
+            conn.execute(
+                operator_sessions.insert().values(id_hash=id_hash, created_at=created_at, expires_at=expires_at)
+            )
+        return expires_at
+
+    def operator_session(self, id_hash: str) -> tuple[str, datetime] | None:
+        """The operator login with this id hash, if it has not expired: ``(stored hash, expiry)``."""
+        with self.engine.connect() as conn:
+            row = conn.execute(
+                select(operator_sessions.c.id_hash, operator_sessions.c.expires_at).where(
+                    operator_sessions.c.id_hash == id_hash, operator_sessions.c.expires_at > _now()
+                )
+            ).first()
+        return None if row is None else (str(row.id_hash), _utc(row.expires_at))
+
+    def revoke_operator_session(self, id_hash: str) -> None:
+        """End the operator login with this id hash (logout)."""
+        with self.engine.begin() as conn:
+            conn.execute(delete(operator_sessions).where(operator_sessions.c.id_hash == id_hash))
+
+    def revoke_all_operator_sessions(self) -> None:
+        """End every operator login (the operator token changed)."""
+        with self.engine.begin() as conn:
+            conn.execute(delete(operator_sessions))
 
     # ---------------------------------------------------------------- sessions
     def create_session(
@@ -743,6 +796,18 @@ class Store:
             )
             for row in rows
         ]
+
+
+def _upgrade_schema(conn: Connection, found: str) -> None:
+    """Bring a database of an older schema version to :data:`SCHEMA_VERSION` (its new tables exist already).
+
+    Version 1 to 2 only added ``operator_sessions``, which ``create_all`` has just created.
+    """
+    conn.execute(
+        update(store_info)
+        .where(store_info.c.key == "schema_version", store_info.c.value == found)
+        .values(value=SCHEMA_VERSION)
+    )
 
 
 def _session_record(row: Any) -> SessionRecord:

@@ -5,6 +5,13 @@ from :func:`secrets.token_urlsafe`, are stored as SHA-256 hashes only and compar
 in constant time. Any request without a valid token, or touching a query of
 another session, gets the same bare 403 page.
 
+The operator logs in with the operator token once; the cookie then holds a new random
+session id, never the token. The database keeps only the id's hash and its expiry
+(:data:`~alignpref.interfaces.limits.OPERATOR_SESSION_LIFETIME`); logout deletes it, and
+a new operator token ends every login. The cookie is ``HttpOnly``, ``SameSite=Strict``,
+limited to ``/operator``, and ``Secure`` when the request came over https (behind a
+TLS-terminating proxy the WSGI server must be told so, e.g. waitress' ``url_scheme``).
+
 Annotator (``/label/<token>``): the query waiting for an answer, progress, answer
 with a click or a number key, undo with ``u``. Operator (``/operator``, after
 ``/operator/login?token=...``): the sessions, a form to create one with annotator
@@ -24,6 +31,7 @@ import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import timedelta
 from typing import Any
 
 from flask import Flask, Response, abort, make_response, redirect, render_template, request, url_for
@@ -33,11 +41,18 @@ from werkzeug.wrappers.response import Response as BaseResponse
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
-from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.limits import (
+    MAX_BUDGET,
+    MAX_NEW_ANNOTATORS,
+    MAX_REQUEST_BYTES,
+    MAX_SAMPLES,
+    MAX_SEED,
+    OPERATOR_SESSION_LIFETIME,
+)
 from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
 from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
-from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, items_json
+from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, Store, items_json
 
 OPERATOR_COOKIE = "alignpref_operator"
 OPERATOR_TOKEN_SETTING = "operator_token_sha256"
@@ -51,7 +66,37 @@ def new_token() -> str:
 
 def token_hash(token: str) -> str:
     """The SHA-256 hex digest stored in place of a token."""
-    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+    return hashlib.sha256(token.encode("utf-8", "surrogatepass")).hexdigest()
+
+
+def set_operator_token(store: Store, token: str) -> None:
+    """Make ``token`` the operator token (its hash is stored); a token other than the stored one ends every login."""
+    digest = token_hash(token)
+    if store.get_setting(OPERATOR_TOKEN_SETTING) != digest:
+        store.set_setting(OPERATOR_TOKEN_SETTING, digest)
+        store.revoke_all_operator_sessions()
+
+
+def is_operator_token(store: Store, token: str) -> bool:
+    """Whether ``token`` is the operator token (compared by hash, in constant time)."""
+    stored = store.get_setting(OPERATOR_TOKEN_SETTING)
+    return bool(stored and token and hmac.compare_digest(token_hash(token), stored))
+
+
+def start_operator_session(store: Store, lifetime: timedelta) -> str:
+    """A new random operator session id, stored by its hash; it is valid for ``lifetime``."""
+    session_id = new_token()
+    store.add_operator_session(token_hash(session_id), lifetime)
+    return session_id
+
+
+def is_operator_session(store: Store, session_id: str) -> bool:
+    """Whether ``session_id`` (from the cookie) names an operator login that has not expired or been revoked."""
+    if not session_id:
+        return False
+    digest = token_hash(session_id)
+    found = store.operator_session(digest)
+    return found is not None and hmac.compare_digest(found[0], digest)
 
 
 @dataclass(frozen=True)
@@ -137,12 +182,15 @@ class _ImageCache:
         return image
 
 
-def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
+def create_app(
+    labeling: Labeling, domains: tuple[str, ...], operator_session_lifetime: timedelta = OPERATOR_SESSION_LIFETIME
+) -> Flask:
     """The Flask app over ``labeling``; the operator token's hash must be in the store's settings.
 
     Args:
         labeling: the sessions.
         domains: the domains the operator may create sessions with.
+        operator_session_lifetime: how long an operator login lasts.
     """
     app = Flask(__name__)
     app.config["MAX_CONTENT_LENGTH"] = MAX_REQUEST_BYTES
@@ -277,9 +325,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
 
     # ---------------------------------------------------------------- operator
     def require_operator() -> None:
-        stored = store.get_setting(OPERATOR_TOKEN_SETTING)
-        token = request.cookies.get(OPERATOR_COOKIE, "")
-        if not stored or not token or not hmac.compare_digest(token_hash(token), stored):
+        if not is_operator_session(store, request.cookies.get(OPERATOR_COOKIE, "")):
             abort(403)
 
     def session_or_404(session_id: int) -> SessionRecord:
@@ -314,19 +360,31 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.route("/operator/login", methods=["GET", "POST"])
     def operator_login() -> BaseResponse | tuple[str, int]:
         token = request.values.get("token", "")
-        stored = store.get_setting(OPERATOR_TOKEN_SETTING)
         if not token:
             return render_template("operator_login.html"), 200
-        if not stored or not hmac.compare_digest(token_hash(token), stored):
+        if not is_operator_token(store, token):
             abort(403)
         response = redirect(url_for("operator_home"), code=303)
-        response.set_cookie(OPERATOR_COOKIE, token, httponly=True, samesite="Strict", path="/operator")
+        response.set_cookie(
+            OPERATOR_COOKIE,
+            start_operator_session(store, operator_session_lifetime),
+            max_age=int(operator_session_lifetime.total_seconds()),
+            httponly=True,
+            samesite="Strict",
+            secure=request.is_secure,
+            path="/operator",
+        )
         return response
 
     @app.post("/operator/logout")
     def operator_logout() -> BaseResponse:
+        session_id = request.cookies.get(OPERATOR_COOKIE, "")
+        if session_id:
+            store.revoke_operator_session(token_hash(session_id))
         response = redirect(url_for("operator_login"), code=303)
-        response.delete_cookie(OPERATOR_COOKIE, path="/operator")
+        response.delete_cookie(
+            OPERATOR_COOKIE, path="/operator", httponly=True, samesite="Strict", secure=request.is_secure
+        )
         return response
 
     @app.get("/operator")
