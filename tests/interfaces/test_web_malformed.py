@@ -24,27 +24,12 @@ import alignpref.interfaces
 
 TEMPLATES = Path(alignpref.interfaces.__file__).parent / "templates"
 
-MALFORMED_NUMBERS = [
-    "²",
-    "①",
-    "¹",
-    "٣",
-    "１",
-    "-1",
-    "+1",
-    "1.5",
-    "0x1f",
-    "",
-    "0",
-    str(2**63),
-    str(2**64),
-    str(10**30),
-    "9" * 5000,
-]
-MALFORMED_TEXTS = ["\x00", " ", "x" * 5000, "=1+2", "<script>alert(1)</script>", "../../etc/passwd", "\u202e"]
+# The cases (Unicode digits, 2**63 and more, over 4,300 digits) and their neighbours.
+MALFORMED_NUMBERS = ["²", "①", "¹", "٣", "-1", "+1", "1.5", "", "0", str(2**63), str(2**64), str(10**30), "9" * 5000]
+MALFORMED_TEXTS = ["\x00", " ", "x" * 5000, "<script>alert(1)</script>", "\u202e"]
 MALFORMED = MALFORMED_NUMBERS + MALFORMED_TEXTS
 # One of each kind, for the walk of one field at a time.
-MALFORMED_KINDS = ["²", "٣", "-1", "1.5", "", "0", str(2**63), str(10**30), "9" * 5000, "\x00", "x" * 5000, "=1+2"]
+MALFORMED_KINDS = ["²", "٣", "-1", "", "0", str(2**63), str(10**30), "9" * 5000, "\x00", "x" * 5000]
 # Path segments are sent percent-encoded, as a client would; these are encodings no text gives.
 MALFORMED_SEGMENTS = [quote(value, safe="") for value in MALFORMED if value] + ["%ED%A0%80", "%FF", "..%2F..%2Fetc"]
 

@@ -199,7 +199,7 @@ def serve(
     from waitress import create_server
 
     from alignpref.interfaces.session import Labeling
-    from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, set_operator_token
+    from alignpref.interfaces.web import create_app, create_operator_token, new_token, set_operator_token
 
     try:
         allowed = domains or tuple(BUILTIN_DOMAINS)
@@ -216,15 +216,23 @@ def serve(
         raise click.ClickException(f"cannot listen on {host}:{port}: {error.strerror or error}") from error
     base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
     given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
+    created = None
     if given:
         set_operator_token(store, given)
-        login = f"Operator page: {base}/operator/login (token from ${OPERATOR_TOKEN_ENV_VAR})"
-    elif new_operator_token or store.get_setting(OPERATOR_TOKEN_SETTING) is None:
-        token = new_token()
-        set_operator_token(store, token)
-        login = f"Operator login (new token, shown once): {base}/operator/login?token={token}"
+    elif new_operator_token:
+        created = new_token()
+        set_operator_token(store, created)
     else:
-        login = f"Operator page: {base}/operator/login (the token printed when it was made; --new-operator-token replaces it)"
+        created = create_operator_token(store)  # None: the store has one (perhaps made by a server started with us)
+    if given:
+        login = f"Operator page: {base}/operator/login (token from ${OPERATOR_TOKEN_ENV_VAR})"
+    elif created is not None:
+        login = f"Operator login (new token, shown once): {base}/operator/login?token={created}"
+    else:
+        login = (
+            f"Operator page: {base}/operator/login (the token printed when it was made; "
+            "--new-operator-token replaces it)"
+        )
     click.echo(f"Serving alignpref labeling on {base} from {store.display_url}")
     click.echo(login)
     sys.stdout.flush()

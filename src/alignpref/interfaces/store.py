@@ -24,6 +24,8 @@ and the stored version set to 2; nothing else changes, so its data stays as it w
 from __future__ import annotations
 
 import json
+import sqlite3
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -59,6 +61,12 @@ from alignpref.errors import InvalidInputError, StateError
 
 SCHEMA_VERSION = "2"
 _UPGRADABLE_VERSIONS = ("1",)
+# Seconds an SQLite connection waits for another one's lock before it gives up.
+_SQLITE_BUSY_TIMEOUT = 30
+# A transaction on a connection with this execution option takes the write lock at its start (SQLite).
+_WRITE_LOCK_OPTION = "alignpref_write_lock"
+# Key of the PostgreSQL advisory lock held while the schema is created (the bytes "alignpre", as a bigint).
+_SCHEMA_LOCK_KEY = int.from_bytes(b"alignpre", "big") >> 1
 
 metadata = MetaData()
 
@@ -307,20 +315,50 @@ def _utc(value: datetime) -> datetime:
     return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
 
 
+def _check_schema_version(conn: Connection) -> None:
+    """Record the schema version of a new database, upgrade an older one, refuse any other."""
+    found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
+    if found is None:
+        conn.execute(store_info.insert().values(key="schema_version", value=SCHEMA_VERSION))
+    elif found in _UPGRADABLE_VERSIONS:
+        _upgrade_schema(conn, found)
+    elif found != SCHEMA_VERSION:
+        raise StateError(f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}")
+
+
+def _enable_wal(cursor: sqlite3.Cursor) -> None:
+    """Put the SQLite file in WAL mode (a lasting setting of the file; a no-op once done).
+
+    Switching a new file needs its exclusive lock, and SQLite answers "database is locked" at
+    once, without waiting the busy timeout, when another process is switching it too; so try
+    again for as long as the busy timeout would have waited.
+    """
+    deadline = time.monotonic() + _SQLITE_BUSY_TIMEOUT
+    while True:
+        try:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as error:
+            if "locked" not in str(error) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 def _configure_sqlite(engine: Engine) -> None:
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         # SQLAlchemy, not the sqlite3 module, emits BEGIN, so every transaction is a real one.
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
-        cursor.execute("PRAGMA journal_mode=WAL")
+        _enable_wal(cursor)
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute("PRAGMA synchronous=FULL")
         cursor.close()
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Connection) -> None:
-        connection.exec_driver_sql("BEGIN")
+        immediate = connection.get_execution_options().get(_WRITE_LOCK_OPTION, False)
+        connection.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
 class Store:
@@ -338,12 +376,11 @@ class Store:
             if url.database in (None, "", ":memory:"):
                 raise InvalidInputError("database", "an in-memory SQLite database would lose every answer; give a file")
             Path(url.database).parent.mkdir(parents=True, exist_ok=True)
-            self.engine = create_engine(self.url, connect_args={"timeout": 30})
+            self.engine = create_engine(self.url, connect_args={"timeout": _SQLITE_BUSY_TIMEOUT})
             _configure_sqlite(self.engine)
         else:
             self.engine = create_engine(self.url, pool_pre_ping=True)
-        metadata.create_all(self.engine)
-        self._check_schema_version()
+        self._create_schema()
 
     @property
     def display_url(self) -> str:
@@ -354,19 +391,22 @@ class Store:
         """Release the connections."""
         self.engine.dispose()
 
-    def _check_schema_version(self) -> None:
-        try:
-            with self.engine.begin() as conn:
-                conn.execute(store_info.insert().values(key="schema_version", value=SCHEMA_VERSION))
-        except IntegrityError:
-            with self.engine.begin() as conn:
-                found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
-                if found in _UPGRADABLE_VERSIONS:
-                    _upgrade_schema(conn, found)
-                elif found != SCHEMA_VERSION:
-                    raise StateError(
-                        f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}"
-                    ) from None
+    def _create_schema(self) -> None:
+        """Create the missing tables and check (or upgrade) the schema version, one process at a time.
+
+        Processes opening a new database at once would otherwise race: on SQLite, a transaction
+        that reads the catalogue and then writes to it fails at once with "database is locked"
+        when another process wrote in between (the busy timeout does not apply). So the whole
+        step is one transaction holding the write lock from its start (``BEGIN IMMEDIATE`` on
+        SQLite, a transaction-scoped advisory lock on PostgreSQL); the others wait for it.
+        """
+        with self.engine.connect() as conn:
+            conn.execution_options(**{_WRITE_LOCK_OPTION: True})
+            with conn.begin():
+                if conn.dialect.name == "postgresql":
+                    conn.execute(select(func.pg_advisory_xact_lock(_SCHEMA_LOCK_KEY)))
+                metadata.create_all(conn)
+                _check_schema_version(conn)
 
     # ---------------------------------------------------------------- settings
     def get_setting(self, key: str) -> str | None:
@@ -375,11 +415,22 @@ class Store:
             return conn.scalar(select(store_info.c.value).where(store_info.c.key == key))
 
     def set_setting(self, key: str, value: str) -> None:
-        """Set a store-wide setting."""
-        with self.engine.begin() as conn:
-            changed = conn.execute(update(store_info).where(store_info.c.key == key).values(value=value)).rowcount
-            if not changed:
+        """Set a store-wide setting (another process setting it at the same moment is no error)."""
+        while True:
+            with self.engine.begin() as conn:
+                if conn.execute(update(store_info).where(store_info.c.key == key).values(value=value)).rowcount:
+                    return
+            if self.add_setting(key, value):
+                return
+
+    def add_setting(self, key: str, value: str) -> bool:
+        """Store a setting that has no value yet; ``False`` (and nothing changed) if it has one."""
+        try:
+            with self.engine.begin() as conn:
                 conn.execute(store_info.insert().values(key=key, value=value))
+        except IntegrityError:
+            return False
+        return True
 
     # ------------------------------------------------------- operator sessions
     def add_operator_session(self, id_hash: str, lifetime: timedelta) -> datetime:

@@ -77,6 +77,15 @@ def set_operator_token(store: Store, token: str) -> None:
         store.revoke_all_operator_sessions()
 
 
+def create_operator_token(store: Store) -> str | None:
+    """A new operator token if the store has none (its hash is stored), else ``None``.
+
+    Two servers starting at once on a new database cannot both make one: only the first is stored.
+    """
+    token = new_token()
+    return token if store.add_setting(OPERATOR_TOKEN_SETTING, token_hash(token)) else None
+
+
 def is_operator_token(store: Store, token: str) -> bool:
     """Whether ``token`` is the operator token (compared by hash, in constant time)."""
     stored = store.get_setting(OPERATOR_TOKEN_SETTING)
