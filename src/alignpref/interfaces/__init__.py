@@ -6,4 +6,6 @@
 - :mod:`alignpref.interfaces.render`: how a query looks (text side by side, feature table, trajectory plot).
 - :mod:`alignpref.interfaces.terminal` and :mod:`alignpref.interfaces.web`: the two front ends.
 - :mod:`alignpref.interfaces.cli`: the ``alignpref label`` and ``alignpref serve`` commands.
+- :mod:`alignpref.interfaces.parsing` and :mod:`alignpref.interfaces.limits`: the strict reading of numbers sent as
+  text, and the bounds on what a request, an annotator or the operator may ask.
 """

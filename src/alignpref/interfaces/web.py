@@ -12,8 +12,15 @@ a new operator token ends every login. The cookie is ``HttpOnly``, ``SameSite=St
 limited to ``/operator``, and ``Secure`` when the request came over https (behind a
 TLS-terminating proxy the WSGI server must be told so, e.g. waitress' ``url_scheme``).
 
+Malformed input is a 4xx, never a 500: every number a form or URL carries goes through
+:func:`~alignpref.interfaces.parsing.parse_whole_number` (ids in URLs through the ``<id:...>``
+converter: 404 beyond 2**63 - 1), a body over
+:data:`~alignpref.interfaces.limits.MAX_REQUEST_BYTES` is answered 413 before any token or
+database is read, and the operator's settings are bounded (:mod:`~alignpref.interfaces.limits`).
+
 Annotator (``/label/<token>``): the query waiting for an answer, progress, answer
-with a click or a number key, undo with ``u``. Operator (``/operator``, after
+with a click or a number key, undo with ``u``. An answer names its query and an undo the
+answer it withdraws, so a duplicated or retried request changes nothing more (409). Operator (``/operator``, after
 ``/operator/login?token=...``): the sessions, a form to create one with annotator
 links, each session's answers and current estimate, CSV and JSON-lines exports. In the CSV,
 a text cell that starts with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a
