@@ -14,56 +14,16 @@ from pathlib import Path
 import pytest
 from conftest import alignpref_executable, subprocess_env
 from flask.testing import FlaskClient
+from sites import FEATURES, OPERATOR_TOKEN, TEXT, TRAJECTORIES, Site, answer
 from werkzeug.test import TestResponse
 
 from alignpref.interfaces.session import Labeling
-from alignpref.interfaces.store import QueryRecord, Store
-from alignpref.interfaces.web import OPERATOR_COOKIE, OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
-
-TEXT = "tiny_problems:text_problem"
-FEATURES = "tiny_problems:feature_problem"
-TRAJECTORIES = "tiny_problems:trajectory_problem"
-OPERATOR_TOKEN = "operator-token-for-tests"
-
-
-class Site:
-    """An app over a fresh database, with one session per tiny domain and a link per annotator."""
-
-    def __init__(self, database: str) -> None:
-        self.store = Store(database)
-        self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
-        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES))
-        self.app = create_app(self.labeling, (TEXT, FEATURES, TRAJECTORIES))
-        self.tokens: dict[str, str] = {}
-        self.sessions: dict[str, int] = {}
-        for domain, people in ((TEXT, ["ann", "ben"]), (FEATURES, ["cat"]), (TRAJECTORIES, ["dan"])):
-            session = self.labeling.create_session(
-                domain, domain, "mutual_information", 3, learner_seed=1, n_samples=100
-            )
-            self.sessions[domain] = session.id
-            for person in people:
-                self.tokens[person] = new_token()
-                self.store.add_annotator(session.id, person, token_hash(self.tokens[person]))
-
-    def client(self) -> FlaskClient:
-        return self.app.test_client()
-
-    def pending(self, domain: str) -> QueryRecord | None:
-        return self.labeling.progress(self.sessions[domain]).query
-
-    def operator(self) -> FlaskClient:
-        client = self.client()
-        client.set_cookie(OPERATOR_COOKIE, OPERATOR_TOKEN, path="/operator")
-        return client
+from alignpref.interfaces.web import OPERATOR_COOKIE, create_app, new_token
 
 
 @pytest.fixture
 def site(sqlite_database: str) -> Site:
     return Site(sqlite_database)
-
-
-def answer(client: FlaskClient, token: str, query_id: int, choice: int | str) -> TestResponse:
-    return client.post(f"/label/{token}/answer", data={"query_id": str(query_id), "choice": str(choice)})
 
 
 def test_annotator_page_shows_the_query_the_way_the_terminal_does(site: Site) -> None:
@@ -94,7 +54,7 @@ def test_no_token_a_wrong_token_or_another_sessions_token_gets_the_same_403(site
         client.get(f"/label/{new_token()}"),
         client.get(f"/label/{site.tokens['ann'][:-1]}"),
         answer(client, new_token(), text_query.id, text_query.items[0]),
-        client.post(f"/label/{new_token()}/undo"),
+        undo(client, new_token(), 1),
         answer(client, site.tokens["cat"], text_query.id, text_query.items[0]),  # cat labels the feature session
         client.get(f"/label/{site.tokens['ann']}/queries/{trajectory_query.id}.png"),
         client.get(f"/label/{new_token()}/queries/{trajectory_query.id}.png"),
@@ -143,17 +103,63 @@ def test_two_annotators_answering_one_query_at_once_give_one_answer(site: Site) 
     assert len(site.store.state(site.sessions[TEXT]).answers) == 1
 
 
+def undo(client: FlaskClient, token: str, answer_id: int | str) -> TestResponse:
+    return client.post(f"/label/{token}/undo", data={"answer_id": str(answer_id)})
+
+
+def undo_form_answer(page: TestResponse) -> int:
+    """The answer id the page's undo form names."""
+    found = re.search(r'<input type="hidden" name="answer_id" value="(\d+)">', page.get_data(as_text=True))
+    assert found, "the undo form names no answer"
+    return int(found.group(1))
+
+
 def test_undo_is_for_ones_own_last_answer(site: Site) -> None:
     client = site.client()
     first = site.pending(TEXT)
     answer(client, site.tokens["ann"], first.id, first.items[0])
-    refused = client.post(f"/label/{site.tokens['ben']}/undo")
+    last = site.labeling.progress(site.sessions[TEXT]).last_answer
+    assert undo_form_answer(client.get(f"/label/{site.tokens['ann']}")) == last.id
+    assert "answer_id" not in client.get(f"/label/{site.tokens['ben']}").get_data(as_text=True)
+    refused = undo(client, site.tokens["ben"], last.id)
     assert refused.status_code == 409 and "another annotator" in refused.get_data(as_text=True)
-    assert client.post(f"/label/{site.tokens['ann']}/undo").status_code == 303
+    for unnamed in ({}, {"answer_id": ""}, {"answer_id": "²"}):
+        assert client.post(f"/label/{site.tokens['ann']}/undo", data=unnamed).status_code == 400
+    assert undo(client, site.tokens["ann"], last.id).status_code == 303
     again = site.pending(TEXT)
     assert again.items == first.items and again.id != first.id
     page = client.get(f"/label/{site.tokens['ann']}").get_data(as_text=True)
     assert "Query <strong>1</strong> of 3" in page
+
+
+def test_identical_undos_sent_at_once_withdraw_one_answer(database: str) -> None:
+    site = Site(database, budget=8)
+    client = site.client()
+    for _ in range(5):
+        query = site.pending(FEATURES)
+        answer(client, site.tokens["cat"], query.id, query.items[0])
+    page = client.get(f"/label/{site.tokens['cat']}")
+    named = undo_form_answer(page)
+    before = site.store.state(site.sessions[FEATURES]).answers
+    assert named == before[-1].id
+    barrier = threading.Barrier(10)
+    statuses: list[int] = []
+
+    def send() -> None:
+        own = site.client()
+        barrier.wait()
+        statuses.append(undo(own, site.tokens["cat"], named).status_code)
+
+    threads = [threading.Thread(target=send) for _ in range(10)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert sorted(statuses) == [303] + [409] * 9
+    assert site.store.state(site.sessions[FEATURES]).answers == before[:-1]
+    retried = undo(client, site.tokens["cat"], named)  # a retry, later
+    assert retried.status_code == 409 and "already withdrawn" in retried.get_data(as_text=True)
+    assert site.store.state(site.sessions[FEATURES]).answers == before[:-1]
 
 
 def test_operator_pages_need_the_operator_token(site: Site) -> None:
@@ -200,10 +206,21 @@ def test_operator_creates_a_session_with_one_link_per_annotator(site: Site) -> N
         ({"domain": "os:system"}, "unknown domain &#39;os:system&#39;"),
         ({"name": "study"}, "already exists"),
         ({"annotators": ""}, "at least one annotator"),
-        ({"budget": "two"}, "expected a whole number, got &#39;two&#39;"),
+        ({"budget": "two"}, "budget: expected a whole number from 1 to 10000, got &#39;two&#39;"),
+        ({"budget": "10001"}, "budget: expected a whole number from 1 to 10000, got &#39;10001&#39;"),
+        ({"samples": "5001"}, "samples: expected a whole number from 2 to 5000, got &#39;5001&#39;"),
+        ({"samples": "100000000"}, "samples: expected a whole number from 2 to 5000"),
+        ({"seed": str(2**32)}, f"seed: expected a whole number from 0 to {2**32 - 1}"),
+        ({"name": "n" * 201}, f"name: expected 1 to 200 printable characters, got &#39;{'n' * 24}&#39;..."),
+        ({"annotators": "a" * 201}, "annotators: expected 1 to 200 printable characters"),
+        ({"annotators": ",".join(f"p{i}" for i in range(101))}, "annotators: at most 100 names at once, got 101"),
+        ({"policy": "p" * 100_000}, f"policy: unknown policy &#39;{'p' * 24}&#39;... (100000 characters)"),
+        ({"domain": "d" * 100_000}, f"domain: unknown domain &#39;{'d' * 24}&#39;... (100000 characters)"),
     ]:
         response = operator.post("/operator/sessions", data=form | {"name": "other"} | change)
-        assert response.status_code == 400 and message in response.get_data(as_text=True), change
+        page = response.get_data(as_text=True)
+        assert response.status_code == 400 and message in page, change
+        assert len(page) < 5_000 + len(change.get("annotators", "")), "the page repeats a huge value"
 
 
 def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
@@ -211,7 +228,7 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     for _ in range(2):
         query = site.pending(FEATURES)
         answer(client, site.tokens["cat"], query.id, query.items[0])
-    client.post(f"/label/{site.tokens['cat']}/undo")
+    undo(client, site.tokens["cat"], site.labeling.progress(site.sessions[FEATURES]).last_answer.id)
     operator = site.operator()
     session_id = site.sessions[FEATURES]
     page = operator.get(f"/operator/sessions/{session_id}").get_data(as_text=True)
@@ -231,6 +248,22 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     assert added.status_code == 201 and "/label/" in added.get_data(as_text=True)
     assert operator.post(f"/operator/sessions/{session_id}/annotators", data={"name": "gus"}).status_code == 400
     assert operator.get("/operator/sessions/999").status_code == 404
+
+
+def test_csv_cells_cannot_become_spreadsheet_formulas(sqlite_database: str) -> None:
+    site = Site(sqlite_database, budget=10)
+    operator = site.operator()
+    session_id = site.sessions[FEATURES]
+    names = ['=HYPERLINK("http://x","y")', "+1+1", "-2+3", "@SUM(A1)", "\tab", "\rcr", "plain", "a=b"]
+    people = [site.store.add_annotator(session_id, name, None) for name in names]  # the store takes any name
+    for person in people:
+        query = site.pending(FEATURES)
+        site.labeling.answer(session_id, person.id, query.id, query.items[0])
+    exported = operator.get(f"/operator/sessions/{session_id}/answers.csv").get_data(as_text=True)
+    cells = [row["annotator"] for row in csv.DictReader(io.StringIO(exported, newline=""))]
+    assert cells == ["'" + name for name in names[:6]] + ["plain", "a=b"]
+    lines = operator.get(f"/operator/sessions/{session_id}/answers.jsonl").get_data(as_text=True).splitlines()
+    assert [json.loads(line)["annotator"] for line in lines] == names  # JSON is data, not a spreadsheet
 
 
 def test_serve_refuses_bad_settings_with_a_message(tmp_path: Path) -> None:

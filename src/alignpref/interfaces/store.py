@@ -15,14 +15,20 @@ Consistency, across threads and processes:
 - ``UNIQUE(answers.query_id)`` makes a second answer to one shown query
   impossible, and ``UNIQUE(undos.answer_id)`` a second undo of one answer;
 - a session's state is read with a single SELECT, a consistent snapshot.
+
+Schema versions: 1, the labeling tables; 2 adds ``operator_sessions`` (the operator's
+logins). A version-1 database is upgraded in place when opened: the new table is created
+and the stored version set to 2; nothing else changes, so its data stays as it was.
 """
 
 from __future__ import annotations
 
 import json
+import sqlite3
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +48,7 @@ from sqlalchemy import (
     Text,
     UniqueConstraint,
     create_engine,
+    delete,
     event,
     func,
     select,
@@ -52,7 +59,14 @@ from sqlalchemy.exc import ArgumentError, IntegrityError
 
 from alignpref.errors import InvalidInputError, StateError
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"
+_UPGRADABLE_VERSIONS = ("1",)
+# Seconds an SQLite connection waits for another one's lock before it gives up.
+_SQLITE_BUSY_TIMEOUT = 30
+# A transaction on a connection with this execution option takes the write lock at its start (SQLite).
+_WRITE_LOCK_OPTION = "alignpref_write_lock"
+# Key of the PostgreSQL advisory lock held while the schema is created (the bytes "alignpre", as a bigint).
+_SCHEMA_LOCK_KEY = int.from_bytes(b"alignpre", "big") >> 1
 
 metadata = MetaData()
 
@@ -135,12 +149,26 @@ snapshots = Table(
 )
 
 
+operator_sessions = Table(
+    "operator_sessions",
+    metadata,
+    # SHA-256 of the random session id in the operator's cookie; the id itself is never stored.
+    Column("id_hash", String(64), primary_key=True),
+    Column("created_at", DateTime(timezone=True), nullable=False),
+    Column("expires_at", DateTime(timezone=True), nullable=False),
+)
+
+
 class ConflictError(StateError):
     """The session changed since its state was read; read it again."""
 
 
 class StaleQueryError(StateError):
     """The query is no longer the one waiting for an answer (answered, or withdrawn by an undo)."""
+
+
+class StaleUndoError(StateError):
+    """The answer to withdraw is no longer the last answer in force (withdrawn already, or answered after)."""
 
 
 @dataclass(frozen=True)
@@ -287,20 +315,50 @@ def _utc(value: datetime) -> datetime:
     return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
 
 
+def _check_schema_version(conn: Connection) -> None:
+    """Record the schema version of a new database, upgrade an older one, refuse any other."""
+    found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
+    if found is None:
+        conn.execute(store_info.insert().values(key="schema_version", value=SCHEMA_VERSION))
+    elif found in _UPGRADABLE_VERSIONS:
+        _upgrade_schema(conn, found)
+    elif found != SCHEMA_VERSION:
+        raise StateError(f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}")
+
+
+def _enable_wal(cursor: sqlite3.Cursor) -> None:
+    """Put the SQLite file in WAL mode (a lasting setting of the file; a no-op once done).
+
+    Switching a new file needs its exclusive lock, and SQLite answers "database is locked" at
+    once, without waiting the busy timeout, when another process is switching it too; so try
+    again for as long as the busy timeout would have waited.
+    """
+    deadline = time.monotonic() + _SQLITE_BUSY_TIMEOUT
+    while True:
+        try:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as error:
+            if "locked" not in str(error) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
 def _configure_sqlite(engine: Engine) -> None:
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
         # SQLAlchemy, not the sqlite3 module, emits BEGIN, so every transaction is a real one.
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
-        cursor.execute("PRAGMA journal_mode=WAL")
+        _enable_wal(cursor)
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute("PRAGMA synchronous=FULL")
         cursor.close()
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection: Connection) -> None:
-        connection.exec_driver_sql("BEGIN")
+        immediate = connection.get_execution_options().get(_WRITE_LOCK_OPTION, False)
+        connection.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
 class Store:
@@ -318,12 +376,11 @@ class Store:
             if url.database in (None, "", ":memory:"):
                 raise InvalidInputError("database", "an in-memory SQLite database would lose every answer; give a file")
             Path(url.database).parent.mkdir(parents=True, exist_ok=True)
-            self.engine = create_engine(self.url, connect_args={"timeout": 30})
+            self.engine = create_engine(self.url, connect_args={"timeout": _SQLITE_BUSY_TIMEOUT})
             _configure_sqlite(self.engine)
         else:
             self.engine = create_engine(self.url, pool_pre_ping=True)
-        metadata.create_all(self.engine)
-        self._check_schema_version()
+        self._create_schema()
 
     @property
     def display_url(self) -> str:
@@ -334,17 +391,22 @@ class Store:
         """Release the connections."""
         self.engine.dispose()
 
-    def _check_schema_version(self) -> None:
-        try:
-            with self.engine.begin() as conn:
-                conn.execute(store_info.insert().values(key="schema_version", value=SCHEMA_VERSION))
-        except IntegrityError:
-            with self.engine.connect() as conn:
-                found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
-            if found != SCHEMA_VERSION:
-                raise StateError(
-                    f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}"
-                ) from None
+    def _create_schema(self) -> None:
+        """Create the missing tables and check (or upgrade) the schema version, one process at a time.
+
+        Processes opening a new database at once would otherwise race: on SQLite, a transaction
+        that reads the catalogue and then writes to it fails at once with "database is locked"
+        when another process wrote in between (the busy timeout does not apply). So the whole
+        step is one transaction holding the write lock from its start (``BEGIN IMMEDIATE`` on
+        SQLite, a transaction-scoped advisory lock on PostgreSQL); the others wait for it.
+        """
+        with self.engine.connect() as conn:
+            conn.execution_options(**{_WRITE_LOCK_OPTION: True})
+            with conn.begin():
+                if conn.dialect.name == "postgresql":
+                    conn.execute(select(func.pg_advisory_xact_lock(_SCHEMA_LOCK_KEY)))
+                metadata.create_all(conn)
+                _check_schema_version(conn)
 
     # ---------------------------------------------------------------- settings
     def get_setting(self, key: str) -> str | None:
@@ -353,11 +415,57 @@ class Store:
             return conn.scalar(select(store_info.c.value).where(store_info.c.key == key))
 
     def set_setting(self, key: str, value: str) -> None:
-        """Set a store-wide setting."""
-        with self.engine.begin() as conn:
-            changed = conn.execute(update(store_info).where(store_info.c.key == key).values(value=value)).rowcount
-            if not changed:
+        """Set a store-wide setting (another process setting it at the same moment is no error)."""
+        while True:
+            with self.engine.begin() as conn:
+                if conn.execute(update(store_info).where(store_info.c.key == key).values(value=value)).rowcount:
+                    return
+            if self.add_setting(key, value):
+                return
+
+    def add_setting(self, key: str, value: str) -> bool:
+        """Store a setting that has no value yet; ``False`` (and nothing changed) if it has one."""
+        try:
+            with self.engine.begin() as conn:
                 conn.execute(store_info.insert().values(key=key, value=value))
+        except IntegrityError:
+            return False
+        return True
+
+    # ------------------------------------------------------- operator sessions
+    def add_operator_session(self, id_hash: str, lifetime: timedelta) -> datetime:
+        """Store a new operator login by the hash of its id, valid for ``lifetime``; return its expiry.
+
+        Logins that have expired are deleted first.
+        """
+        created_at = _now()
+        expires_at = created_at + lifetime
+        with self.engine.begin() as conn:
+            conn.execute(delete(operator_sessions).where(operator_sessions.c.expires_at <= created_at))
+            conn.execute(
+                operator_sessions.insert().values(id_hash=id_hash, created_at=created_at, expires_at=expires_at)
+            )
+        return expires_at
+
+    def operator_session(self, id_hash: str) -> tuple[str, datetime] | None:
+        """The operator login with this id hash, if it has not expired: ``(stored hash, expiry)``."""
+        with self.engine.connect() as conn:
+            row = conn.execute(
+                select(operator_sessions.c.id_hash, operator_sessions.c.expires_at).where(
+                    operator_sessions.c.id_hash == id_hash, operator_sessions.c.expires_at > _now()
+                )
+            ).first()
+        return None if row is None else (str(row.id_hash), _utc(row.expires_at))
+
+    def revoke_operator_session(self, id_hash: str) -> None:
+        """End the operator login with this id hash (logout)."""
+        with self.engine.begin() as conn:
+            conn.execute(delete(operator_sessions).where(operator_sessions.c.id_hash == id_hash))
+
+    def revoke_all_operator_sessions(self) -> None:
+        """End every operator login (the operator token changed)."""
+        with self.engine.begin() as conn:
+            conn.execute(delete(operator_sessions))
 
     # ---------------------------------------------------------------- sessions
     def create_session(
@@ -618,11 +726,18 @@ class Store:
         query = QueryRecord(latest.id, session_id, latest.position, latest.step, items, _utc(latest.shown_at))
         return AnswerRecord(int(answer_id), query, annotator_id, choice, answered_at, None)
 
-    def record_undo(self, session_id: int, annotator_id: int) -> QueryRecord:
-        """Withdraw the session's last answer in force (it must be this annotator's) and show its query again.
+    def record_undo(self, session_id: int, annotator_id: int, answer_id: int) -> QueryRecord:
+        """Withdraw answer ``answer_id``, the session's last answer in force and this annotator's; show its query again.
+
+        Naming the answer makes an undo idempotent: a duplicated or retried request finds that
+        answer withdrawn and withdraws nothing more.
 
         Returns:
             The new shown-query row, with the withdrawn answer's items.
+
+        Raises:
+            StaleUndoError: ``answer_id`` is not the last answer in force.
+            StateError: the last answer is another annotator's.
         """
         undone_at = _now()
         with self.engine.begin() as conn:
@@ -638,8 +753,12 @@ class Store:
                 .order_by(queries.c.position.desc())
                 .limit(1)
             ).first()
-            if last is None:
-                raise StateError("there is no answer to undo")
+            if last is None or last.id != answer_id:
+                withdrawn = conn.scalar(select(undos.c.id).where(undos.c.answer_id == answer_id)) is not None
+                raise StaleUndoError(
+                    f"answer {answer_id} is not the last answer in force"
+                    + (" (it was already withdrawn)" if withdrawn else "")
+                )
             if last.annotator_id != annotator_id:
                 raise StateError("the last answer was given by another annotator; only they can undo it")
             conn.execute(undos.insert().values(answer_id=last.id, annotator_id=annotator_id, undone_at=undone_at))
@@ -728,6 +847,18 @@ class Store:
             )
             for row in rows
         ]
+
+
+def _upgrade_schema(conn: Connection, found: str) -> None:
+    """Bring a database of an older schema version to :data:`SCHEMA_VERSION` (its new tables exist already).
+
+    Version 1 to 2 only added ``operator_sessions``, which ``create_all`` has just created.
+    """
+    conn.execute(
+        update(store_info)
+        .where(store_info.c.key == "schema_version", store_info.c.value == found)
+        .values(value=SCHEMA_VERSION)
+    )
 
 
 def _session_record(row: Any) -> SessionRecord:
