@@ -1,20 +1,60 @@
-"""The paper's synthetic domain-shift environment (section Results / Synthetic Environment).
+"""The paper's synthetic domain-shift environment (section Results / Synthetic Environment), with shift knobs.
 
-Source trajectories have ``n_features = 15`` features i.i.d. ``N(0, 1)``. In the
-target domain the first ``n_shifted = 10`` features follow the mixture
-``0.5 N(-1, 1e-4) + 0.5 N(1, 1e-4)`` and the other 5 stay ``N(0, 1)``. The
+Source trajectories have ``n_features = 15`` features i.i.d. ``N(0, 1)``. The
 reward is linear, the true weights are uniform on the unit sphere (one draw per
-seed), and beta is calibrated so that 95% of simulated answers on the source
-pool's pairs agree with the true reward.
+seed), and beta is calibrated so that a fraction ``agreement`` (the paper: 95%)
+of simulated answers on the source pool's pairs agree with the true reward.
+
+The target domain differs from the source in its first ``n_shifted = 10``
+features; the other features stay ``N(0, 1)``. ``shift`` says how:
+
+- ``"mixture"`` (the paper's, the default): the shifted features follow
+  ``0.5 N(-mixture_mean, mixture_std^2) + 0.5 N(mixture_mean, mixture_std^2)``,
+  by default ``0.5 N(-1, 1e-4) + 0.5 N(1, 1e-4)``;
+- ``"scale"``: they follow ``N(0, target_scale^2)``; ``target_scale = 0`` makes
+  them constant (zero) in the target although they vary in the source, so their
+  weights do not matter where the reward is deployed; ``target_scale = 1`` is
+  the source's distribution (and draws the same target as ``"none"``);
+- ``"none"`` (the control): the target is drawn like the source.
+
+What a shift changes for a linear reward. A Boltzmann answer to a pair
+``(xi_1, xi_2)`` depends only on ``w . (phi(xi_1) - phi(xi_2))``, ``f^LL`` sums
+such terms over target pairs and ``f^rho``'s softmax does not change when a
+constant is added to every reward, so what separates two domains, to a Gaussian
+approximation, is the covariance of pair differences: ``2 Sigma`` for i.i.d.
+items with feature covariance ``Sigma``. The source has ``Sigma = I``, and so
+has ``"none"``. The paper's ``"mixture"`` has the source's first two moments
+(mean 0, variance ``mixture_mean^2 + mixture_std^2 = 1 + 1e-4``): it changes the
+shape of the distribution (two clusters at ``+-1``), not the covariance of pair
+differences, so to second order it is no shift. ``"scale"`` makes ``Sigma =
+diag(c^2, ..., c^2, 1, ..., 1)`` with ``c = target_scale``: target pair
+differences weigh the shifted weights ``c^2`` times as much as the source's do
+(``c = 0``: not at all; ``c = 4``: 16 times). Whatever the shift, the metrics
+use one finite target set (``n_target_items`` trajectories, ``n_target_queries``
+pairs), whose sample covariance differs from ``Sigma``.
+
+Every knob uses the same random streams: for a seed the true weights and the
+source pool do not depend on the target settings, the unshifted target features
+are the same under every ``shift``, and under ``"scale"`` the shifted ones are
+``target_scale`` times those of ``"none"``. Settings that do not apply to the
+chosen ``shift`` (``target_scale`` unless ``"scale"``; ``mixture_mean`` and
+``mixture_std`` unless ``"mixture"``) are listed by
+:meth:`SyntheticSettings.inactive_settings`; the experiments store them at their
+defaults, so they do not make two identical problems look different.
+(``n_shifted`` has no effect under ``"none"`` either, but it stays as given: its
+default would not fit every ``n_features``.)
 
 Sizes (all settings of :class:`SyntheticSettings`): a source pool of 100
 trajectories whose 4,950 pairs are the candidates (as in the authors' code);
-100 target trajectories, which are the trajectory set of ``f^rho``; and 100
-distinct random pairs of those target trajectories, the query set of ``f^LL``.
+100 target trajectories, which are the trajectory set of ``f^rho``; and
+``n_target_queries = 100`` distinct random pairs of those target trajectories,
+the query set of ``f^LL``.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +71,9 @@ from alignpref.rewards import LinearReward
 
 FloatArray = NDArray[np.float64]
 
+#: The target shifts (see the module docstring).
+SHIFTS = ("none", "mixture", "scale")
+
 
 @dataclass(frozen=True)
 class SyntheticSettings:
@@ -38,6 +81,8 @@ class SyntheticSettings:
 
     n_features: int = 15
     n_shifted: int = 10
+    shift: str = "mixture"
+    target_scale: float = 1.0
     mixture_mean: float = 1.0
     mixture_std: float = 0.01  # variance 1e-4
     n_source: int = 100
@@ -54,10 +99,24 @@ class SyntheticSettings:
         positive_scalar(self.mixture_std, "mixture_std")
         positive_scalar(self.rho_beta, "rho_beta")
         fraction(self.agreement, "agreement", low=0.5)
+        if not isinstance(self.shift, str) or self.shift not in SHIFTS:
+            raise InvalidInputError("shift", f"must be one of {', '.join(map(repr, SHIFTS))}, got {self.shift!r}")
+        scale = self.target_scale
+        if isinstance(scale, bool) or not isinstance(scale, numbers.Real) or not math.isfinite(scale) or scale < 0:
+            raise InvalidInputError("target_scale", f"must be a finite number >= 0, got {scale!r}")
         if not 0 <= self.n_shifted <= self.n_features:
             raise InvalidInputError(
                 "n_shifted", f"must lie in [0, n_features = {self.n_features}], got {self.n_shifted}"
             )
+
+    def inactive_settings(self) -> frozenset[str]:
+        """The settings that do not change the problem under this ``shift``."""
+        inactive = set()
+        if self.shift != "scale":
+            inactive.add("target_scale")
+        if self.shift != "mixture":
+            inactive.update(("mixture_mean", "mixture_std"))
+        return frozenset(inactive)
 
 
 def source_features(n: int, settings: SyntheticSettings, rng: np.random.Generator) -> FloatArray:
@@ -66,8 +125,13 @@ def source_features(n: int, settings: SyntheticSettings, rng: np.random.Generato
 
 
 def target_features(n: int, settings: SyntheticSettings, rng: np.random.Generator) -> FloatArray:
-    """``(n, d)`` target trajectories: the first ``n_shifted`` features from the two-point mixture."""
+    """``(n, d)`` target trajectories: the first ``n_shifted`` features shifted as ``settings.shift`` says."""
     features = rng.standard_normal((n, settings.n_features))
+    if settings.shift == "none":
+        return features
+    if settings.shift == "scale":
+        features[:, : settings.n_shifted] *= settings.target_scale
+        return features
     signs = rng.choice([-1.0, 1.0], size=(n, settings.n_shifted))
     features[:, : settings.n_shifted] = signs * settings.mixture_mean + settings.mixture_std * rng.standard_normal(
         (n, settings.n_shifted)
