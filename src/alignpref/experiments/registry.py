@@ -1,14 +1,22 @@
 """The experiments the command line can run, and what each one needs.
 
 An :class:`Experiment` says how to build the :class:`~alignpref.domains.base.Problem`
-of a seed from its settings, which policies it uses by default, and which
-smaller settings ``--quick`` uses.
+of a seed from its settings, which policies it uses by default, which smaller
+settings ``--quick`` uses, and which :class:`Claim` s the summaries test.
+
+A settings type may have a method ``inactive_settings() -> frozenset[str]``
+naming the settings that do not change the problem given the others (the
+synthetic domain's ``target_scale`` unless ``shift = "scale"``). Sweeps store
+those at their defaults (:meth:`Experiment.resolved_settings`), so two settings
+that make the same problem are one sweep, and a grid's cells that only differ
+in them are one cell.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +41,27 @@ def _resolve(path: str, extra: str | None) -> Any:
 
 
 @dataclass(frozen=True)
+class Claim:
+    """A claim of the paper that the summaries test: ``policy`` beats ``baseline`` on ``metric``.
+
+    Attributes:
+        name: short name in tables and figures (``"C-LL"``).
+        policy: the policy claimed to be better (canonical name).
+        metric: the metric it is better on.
+        baseline: the policy it is compared with (paired by seed).
+    """
+
+    name: str
+    policy: str
+    metric: str
+    baseline: str = "mutual_information"
+
+
+#: pi^LL on f^LL and pi^rho on f^rho against pi^MI: the paper's claims in every experiment.
+CORE_CLAIMS = (Claim("C-LL", "loglikelihood", "loglikelihood"), Claim("C-rho", "rho", "rho"))
+
+
+@dataclass(frozen=True)
 class Experiment:
     """How to run one of the paper's experiments.
 
@@ -54,6 +83,7 @@ class Experiment:
         n_samples: default posterior samples.
         quick: overrides of ``n_seeds``, ``n_queries``, ``n_samples`` and of domain settings for ``--quick``.
         extra: the optional-dependency extra the domain needs (``None``: only the core).
+        claims: the paper's claims about this experiment, tested by ``alignpref summarize``.
     """
 
     name: str
@@ -67,20 +97,49 @@ class Experiment:
     prepare_path: str | None = None
     quick: Mapping[str, Any] = field(default_factory=dict)
     extra: str | None = None
+    claims: tuple[Claim, ...] = CORE_CLAIMS
 
     @property
     def settings_type(self) -> type:
         return _resolve(self.settings_path, self.extra)
 
+    def coerce_setting(self, name: str, value: Any) -> Any:
+        """``value`` as the type of setting ``name`` (command-line strings parsed, integers for floats made floats).
+
+        Raises:
+            InvalidInputError: the experiment has no setting ``name``, or ``value`` does not parse.
+        """
+        known = {f.name: f for f in dataclasses.fields(self.settings_type)}
+        if name not in known:
+            raise InvalidInputError("settings", f"{self.name} has no setting {name!r}; known: {', '.join(known)}")
+        return _coerce(value, known[name], name)
+
     def settings(self, overrides: Mapping[str, Any] | None = None) -> Any:
         """The domain settings with ``overrides`` applied (unknown names are an error)."""
-        known = {f.name: f for f in dataclasses.fields(self.settings_type)}
-        values = {}
-        for key, value in (overrides or {}).items():
-            if key not in known:
-                raise InvalidInputError("settings", f"{self.name} has no setting {key!r}; known: {', '.join(known)}")
-            values[key] = _coerce(value, known[key], key)
+        values = {key: self.coerce_setting(key, value) for key, value in (overrides or {}).items()}
         return self.settings_type(**values)
+
+    def resolved_settings(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Every setting, as a sweep stores it: ``overrides`` applied and checked, the inactive ones at their defaults.
+
+        Returns:
+            Field name -> value, in the settings type's field order.
+        """
+        settings = self.settings(overrides)
+        resolved = dataclasses.asdict(settings)
+        inactive = self.inactive_settings(settings)
+        if inactive:
+            defaults = dataclasses.asdict(self.settings_type())
+            resolved.update({name: defaults[name] for name in inactive})
+            self.settings_type(**resolved)  # the defaults fit (checked, so a domain's mistake shows here)
+        return resolved
+
+    def inactive_settings(self, settings: Any) -> frozenset[str]:
+        """The names of the settings that do not change the problem given the others (settings object or mapping)."""
+        if isinstance(settings, Mapping):
+            settings = self.settings_type(**settings)
+        method = getattr(settings, "inactive_settings", None)
+        return frozenset(method()) if method is not None else frozenset()
 
     def prepare(self, settings: Any) -> Any:
         """The data shared by every run (``None`` when the experiment needs none)."""
@@ -95,6 +154,8 @@ class Experiment:
 def _coerce(value: Any, spec: dataclasses.Field, key: str) -> Any:
     """Turn command-line strings into the type of the settings field."""
     default = spec.default
+    if isinstance(default, float) and isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return float(value)  # a TOML or Python integer for a float setting: 4 and 4.0 are one setting
     if not isinstance(value, str) or isinstance(default, str):
         return value
     try:
@@ -135,6 +196,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         pool_size_setting="n_source",
         n_seeds=100,
         extra="feeding",
+        claims=(*CORE_CLAIMS, Claim("C-EPIC", "epic", "epic")),
         quick={
             "n_seeds": 2,
             "n_queries": 5,
@@ -154,6 +216,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         pool_size_setting="max_source_posts",
         n_seeds=50,
         extra="nlp",
+        claims=(*CORE_CLAIMS, Claim("C-LL-vs-rho", "loglikelihood", "rho", baseline="rho")),
         quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
     ),
 }

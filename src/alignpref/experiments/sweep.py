@@ -24,7 +24,6 @@ line exits at once).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import json
 import multiprocessing
@@ -144,7 +143,7 @@ def build_spec(
         raise InvalidInputError("policies", "no policy given")
     if len(set(chosen_policies)) != len(chosen_policies):
         raise InvalidInputError("policies", f"lists a policy twice: {list(chosen_policies)}")
-    resolved = dataclasses.asdict(experiment.settings(domain))
+    resolved = experiment.resolved_settings(domain)
     return SweepSpec(
         experiment=experiment_name,
         seeds=seed_list,
@@ -326,6 +325,34 @@ class _CtrlC:
             raise KeyboardInterrupt
 
 
+@dataclass(frozen=True)
+class SweepFolder:
+    """One sweep and the results folder it is stored in (a grid runs several at once).
+
+    Attributes:
+        spec: the sweep.
+        store: its results folder.
+        label: how errors name it (empty for a sweep on its own).
+    """
+
+    spec: SweepSpec
+    store: ResultStore
+    label: str = ""
+
+    @property
+    def total(self) -> int:
+        return len(self.spec.seeds) * len(self.spec.policies)
+
+    def count_finished(self) -> int:
+        return self.store.count_finished(self.spec.seeds, self.spec.policies)
+
+
+#: A run of a group of sweeps: (index of its sweep, seed, policy).
+Run = tuple[int, int, str]
+#: A run to do: the run, its sweep and the data its sweep's runs share.
+Job = tuple[Run, SweepSpec, Any]
+
+
 def run_sweep(
     spec: SweepSpec,
     results_dir: str | Path,
@@ -356,64 +383,132 @@ def run_sweep(
         ResultsWriteError: a file of ``results_dir`` cannot be written (the finished runs are stored).
         RunFailedError: some runs raised (the others are stored).
     """
+    callback = (lambda _, seed, policy: on_run_finished(seed, policy)) if on_run_finished is not None else None
+    (metrics,) = run_sweep_folders(
+        [SweepFolder(spec, ResultStore(results_dir))],
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        on_run_finished=callback,
+    )
+    return metrics
+
+
+def run_sweep_folders(
+    folders: Sequence[SweepFolder],
+    *,
+    root: tuple[ResultStore, Mapping[str, Any]] | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    on_run_finished: Callable[[int, int, str], None] | None = None,
+) -> list[pd.DataFrame]:
+    """Run the unfinished runs of several sweeps through one pool of workers, and combine each sweep's results.
+
+    This is :func:`run_sweep` for a group of sweeps (the cells of a grid): every folder is locked and checked
+    before any run starts, the runs go seed by seed across the sweeps (so an interrupted group has the same
+    seeds done in every sweep, give or take the runs in flight), Ctrl-C, failures and write errors behave as
+    for one sweep, and :class:`SweepInterrupted` counts the runs of the whole group.
+
+    Args:
+        folders: the sweeps and their results folders (distinct folders).
+        root: a folder holding the group (the grid's) and the settings it stores; locked and checked first.
+        workers, scheduler, progress: as for :func:`run_sweep`.
+        on_run_finished: called with (index of the sweep, seed, policy) after each run is stored.
+
+    Returns:
+        The combined tidy metrics table of each sweep, in the order of ``folders``.
+    """
     n_workers = positive_int(workers, "workers") if workers is not None else os.cpu_count() or 1
-    store = ResultStore(results_dir)
-    with store.lock(), _CtrlC() as ctrl_c:
+    with contextlib.ExitStack() as locks:
+        for store in ([root[0]] if root else []) + [folder.store for folder in folders]:
+            locks.enter_context(store.lock())
+        ctrl_c = locks.enter_context(_CtrlC())
         try:
-            return _run_holding_the_folder(spec, store, n_workers, scheduler, progress, on_run_finished, ctrl_c)
+            return _run_holding_the_folders(folders, root, n_workers, scheduler, progress, on_run_finished, ctrl_c)
         except KeyboardInterrupt:
-            saved = store.count_finished(spec.seeds, spec.policies)
-            raise SweepInterrupted(saved, len(spec.seeds) * len(spec.policies), store.root) from None
+            saved = sum(folder.count_finished() for folder in folders)
+            total = sum(folder.total for folder in folders)
+            raise SweepInterrupted(saved, total, root[0].root if root else folders[0].store.root) from None
 
 
-def _run_holding_the_folder(
-    spec: SweepSpec,
-    store: ResultStore,
+def _claim_folder(store: ResultStore, settings: Mapping[str, Any]) -> None:
+    """Refuse ``store`` if it holds a sweep or grid whose fingerprint is not ``settings['fingerprint']``.
+
+    Raises:
+        InvalidInputError: the folder holds other settings.
+    """
+    previous = store.read_settings()
+    if previous is not None and previous.get("fingerprint") != settings["fingerprint"]:
+        held = "a grid" if "grid" in previous else "a sweep"
+        raise InvalidInputError(
+            "results_dir",
+            f"{store.root} holds {held} with other settings (fingerprint {previous.get('fingerprint')} vs "
+            f"{settings['fingerprint']}); choose another results folder",
+        )
+
+
+def _run_holding_the_folders(
+    folders: Sequence[SweepFolder],
+    root: tuple[ResultStore, Mapping[str, Any]] | None,
     workers: int,
     scheduler: str | None,
     progress: bool,
-    on_run_finished: Callable[[int, str], None] | None,
+    on_run_finished: Callable[[int, int, str], None] | None,
     ctrl_c: _CtrlC,
-) -> pd.DataFrame:
-    previous = store.read_settings()
-    if previous is not None and previous.get("fingerprint") != spec.fingerprint():
-        raise InvalidInputError(
-            "results_dir",
-            f"{store.root} holds a sweep with other settings (fingerprint {previous.get('fingerprint')} vs "
-            f"{spec.fingerprint()}); choose another results folder",
-        )
-    store.write_settings(spec.to_toml_dict())
-    pending = [(seed, policy) for seed in spec.seeds for policy in spec.policies if not store.is_finished(seed, policy)]
-    experiment = get_experiment(spec.experiment)
-    prepared = experiment.prepare(experiment.settings(spec.settings)) if pending else None
-    total = len(spec.seeds) * len(spec.policies)
-    bar = _progress_bar(total, total - len(pending), spec, enabled=progress)
+) -> list[pd.DataFrame]:
+    claims = ([root] if root else []) + [(folder.store, folder.spec.to_toml_dict()) for folder in folders]
+    for store, settings in claims:
+        _claim_folder(store, settings)
+    for store, settings in claims:
+        store.write_settings(dict(settings))
+    pending: list[Run] = [
+        (index, seed, policy)
+        for seed in sorted({seed for folder in folders for seed in folder.spec.seeds})
+        for index, folder in enumerate(folders)
+        if seed in folder.spec.seeds
+        for policy in folder.spec.policies
+        if not folder.store.is_finished(seed, policy)
+    ]
+    prepared = [
+        _prepare(folder.spec) if any(run[0] == index for run in pending) else None
+        for index, folder in enumerate(folders)
+    ]
+    total = sum(folder.total for folder in folders)
+    bar = _progress_bar(total, total - len(pending), folders[0].spec, enabled=progress)
     failures: list[str] = []
 
-    def record(seed: int, policy: str, outcome: tuple[pd.DataFrame, pd.DataFrame] | BaseException) -> None:
+    def record(index: int, seed: int, policy: str, outcome: tuple[pd.DataFrame, pd.DataFrame] | BaseException) -> None:
         if isinstance(outcome, BaseException):
-            failures.append(f"seed={seed} policy={policy}: {type(outcome).__name__}: {outcome}")
+            where = f"{folders[index].label}: " if folders[index].label else ""
+            failures.append(f"{where}seed={seed} policy={policy}: {type(outcome).__name__}: {outcome}")
         else:
             with ctrl_c.deferred():  # a run's two files are written whole before a Ctrl-C is acted on
-                store.write_run(seed, policy, *outcome)
+                folders[index].store.write_run(seed, policy, *outcome)
             if on_run_finished is not None:
-                on_run_finished(seed, policy)
+                on_run_finished(index, seed, policy)
         bar.update(1)
 
+    jobs = [(run, folders[run[0]].spec, prepared[run[0]]) for run in pending]
     try:
         if scheduler is not None:
-            _run_on_dask(spec, pending, prepared, scheduler, record, ctrl_c)
+            _run_on_dask(jobs, scheduler, record, ctrl_c)
         elif workers == 1 or len(pending) <= 1:
-            for seed, policy in pending:
-                record(seed, policy, _outcome(run_single, spec, seed, policy, prepared))
+            for run, spec, shared in jobs:
+                record(*run, _outcome(run_single, spec, *run[1:], shared))
         else:
-            _run_on_processes(spec, pending, prepared, workers, record, ctrl_c)
+            _run_on_processes(jobs, workers, record, ctrl_c)
     finally:
         bar.close()
     if failures:
         raise RunFailedError(f"{len(failures)} run(s) failed (finished runs are stored):\n" + "\n".join(failures))
-    metrics, _ = store.combine(spec.seeds, spec.policies)
-    return metrics
+    return [folder.store.combine(folder.spec.seeds, folder.spec.policies)[0] for folder in folders]
+
+
+def _prepare(spec: SweepSpec) -> Any:
+    """The data every run of ``spec`` shares (``None`` for most experiments)."""
+    experiment = get_experiment(spec.experiment)
+    return experiment.prepare(experiment.settings(spec.settings))
 
 
 def _outcome(function: Callable[..., Any], *args: Any) -> Any:
@@ -429,7 +524,7 @@ def _future_outcome(future: Any) -> Any:
     return error if error is not None else future.result()
 
 
-def _collect(futures: dict[Any, tuple[int, str]], record: Callable, ctrl_c: _CtrlC) -> dict[Any, tuple[int, str]]:
+def _collect(futures: dict[Any, Run], record: Callable, ctrl_c: _CtrlC) -> dict[Any, Run]:
     """Record each run as its future finishes, until all have or Ctrl-C is pressed; returns the futures left."""
     left = dict(futures)
     while left and not ctrl_c.requested:
@@ -441,11 +536,11 @@ def _collect(futures: dict[Any, tuple[int, str]], record: Callable, ctrl_c: _Ctr
     return left
 
 
-def _record_finished(futures: dict[Any, tuple[int, str]], record: Callable) -> None:
+def _record_finished(futures: dict[Any, Run], record: Callable) -> None:
     """Record the runs among ``futures`` that finished without error (the others are run again on resume)."""
-    for future, (seed, policy) in futures.items():
+    for future, run in futures.items():
         if future.done() and not future.cancelled() and future.exception() is None:
-            record(seed, policy, future.result())
+            record(*run, future.result())
 
 
 @contextlib.contextmanager
@@ -479,19 +574,12 @@ def _exit_with(driver: Any) -> None:
     os._exit(1)
 
 
-def _run_on_processes(
-    spec: SweepSpec,
-    pending: Iterable[tuple[int, str]],
-    prepared: Any,
-    workers: int,
-    record: Callable,
-    ctrl_c: _CtrlC,
-) -> None:
+def _run_on_processes(jobs: Sequence[Job], workers: int, record: Callable, ctrl_c: _CtrlC) -> None:
     context = multiprocessing.get_context("spawn")
     with ctrl_c.deferred():
         with _sigint_blocked():
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker)
-            futures = {pool.submit(run_single, spec, *run, prepared): run for run in pending}
+            futures = {pool.submit(run_single, spec, *run[1:], shared): run for run, spec, shared in jobs}
             # The pool starts its workers on submit. ProcessPoolExecutor has no public way to end calls that are
             # running (before Python 3.14), so keep its processes to end them on Ctrl-C or on an error.
             processes = list(pool._processes.values())
@@ -513,9 +601,7 @@ def _end_pool(pool: ProcessPoolExecutor, processes: list[multiprocessing.process
     pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _run_on_dask(
-    spec: SweepSpec, pending: Sequence[tuple[int, str]], prepared: Any, address: str, record: Callable, ctrl_c: _CtrlC
-) -> None:
+def _run_on_dask(jobs: Sequence[Job], address: str, record: Callable, ctrl_c: _CtrlC) -> None:
     try:
         from distributed import Client
     except ImportError as error:
@@ -525,19 +611,21 @@ def _run_on_dask(
     except (OSError, ValueError) as error:
         raise ResourceUnavailableError(f"cannot reach the Dask scheduler at {address!r}: {error}") from error
     with client, ctrl_c.deferred():
-        shared = client.scatter(prepared, broadcast=True) if prepared is not None else None
-        futures = {
-            client.submit(
+        shared: dict[str, Any] = {}  # each sweep's prepared data, scattered once
+        futures = {}
+        for run, spec, prepared in jobs:
+            fingerprint = spec.fingerprint()
+            if prepared is not None and fingerprint not in shared:
+                shared[fingerprint] = client.scatter(prepared, broadcast=True)
+            future = client.submit(
                 run_single,
                 spec,
-                seed,
-                policy,
-                shared,
-                key=f"alignpref-{spec.fingerprint()}-{seed}-{policy}",
+                *run[1:],
+                shared.get(fingerprint),
+                key=f"alignpref-{fingerprint}-{run[1]}-{run[2]}",
                 pure=False,
-            ): (seed, policy)
-            for seed, policy in pending
-        }
+            )
+            futures[future] = run
         try:
             left = _collect(futures, record, ctrl_c)
         except BaseException:
