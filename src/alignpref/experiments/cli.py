@@ -128,6 +128,23 @@ def _ctrl_c_exits_at_once() -> Iterator[_ExitAtOnce]:
             signal.signal(signal.SIGINT, previous)
 
 
+def _parse_grid(axes: tuple[str, ...]) -> dict[str, list[str]]:
+    """``("shift=none,mixture", "agreement=0.75,0.95")`` -> ``{"shift": ["none", "mixture"], ...}``."""
+    parsed: dict[str, list[str]] = {}
+    for axis in axes:
+        name, separator, levels = axis.partition("=")
+        name = name.strip()
+        values = [level.strip() for level in levels.split(",")]
+        if not separator or not name or not all(values):
+            raise click.BadParameter(f"{axis!r}: expected NAME=V1,V2,...", param_hint="'--grid'")
+        if name in parsed:
+            raise click.BadParameter(
+                f"{name!r} is given twice; give all its levels in one --grid", param_hint="'--grid'"
+            )
+        parsed[name] = values
+    return parsed
+
+
 def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
     settings = {}
     for pair in pairs:
@@ -154,10 +171,20 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 @click.option("--pool-size", type=int, help="Size of the source pool whose pairs are the candidates.")
 @click.option("--set", "settings", multiple=True, metavar="NAME=VALUE", help="Any domain setting (repeatable).")
 @click.option(
+    "--grid",
+    "grid",
+    multiple=True,
+    metavar="NAME=V1,V2,...",
+    help="Run a grid: the cross product of these levels of a domain setting (repeatable, one axis each), one "
+    "results folder per cell under --out. Combinations that differ only in settings that do not apply are one "
+    "cell (target_scale applies only with shift=scale: shift=none,mixture,scale and target_scale=0,0.25,4 are "
+    "5 cells). A --config file may give the axes as a [grid] table instead.",
+)
+@click.option(
     "--out",
     "results_dir",
     type=click.Path(file_okay=False, path_type=Path),
-    help="Results folder. Default: results/EXPERIMENT (results/EXPERIMENT-quick with --quick).",
+    help="Results folder. Default: results/EXPERIMENT (results/EXPERIMENT-quick with --quick; -grid for a grid).",
 )
 @click.option("--workers", type=click.IntRange(min=1), help="Local worker processes (default: all cores).")
 @click.option("--scheduler", help="Run on a Dask distributed cluster at this address (tcp://host:8786).")
@@ -173,12 +200,13 @@ def run(
     n_samples: int | None,
     pool_size: int | None,
     settings: tuple[str, ...],
+    grid: tuple[str, ...],
     results_dir: Path | None,
     workers: int | None,
     scheduler: str | None,
     progress: bool,
 ) -> None:
-    """Run EXPERIMENT's sweep over seeds and policies.
+    """Run EXPERIMENT's sweep over seeds and policies, or a grid of sweeps.
 
     Each finished run is stored in the results folder and skipped when the same
     command runs again. Ctrl-C stops the sweep within seconds: the pending runs
@@ -186,59 +214,102 @@ def run(
     that resumes are printed, and the exit code is 130; a second Ctrl-C exits at
     once. One sweep at a time uses a results folder: a second `alignpref run` on
     a folder in use stops at once with an error (exit code 1).
+
+    With --grid (or a [grid] table in --config), every cell of the grid is a
+    sweep with its own results folder OUT/NAME=VALUE,... (the levels of the axes
+    that apply in it), and all cells' runs go through one pool, seed by seed
+    across the cells; resume, Ctrl-C and the folder locks work as for one sweep.
     """
+    from alignpref.experiments.grid import build_grid, config_axes, run_grid
     from alignpref.experiments.sweep import SweepInterrupted, build_spec, run_sweep
 
     with _ctrl_c_exits_at_once() as ctrl_c:
-        spec = build_spec(
-            experiment,
-            config=_read_config(config_file),
-            quick=quick,
-            seeds=_parse_seeds(seeds),
-            policies=[p.strip() for p in policies.split(",") if p.strip()] if policies else None,
-            n_queries=n_queries,
-            n_samples=n_samples,
-            pool_size=pool_size,
-            settings=_parse_settings(settings),
-        )
-        folder = results_dir or DEFAULT_RESULTS / (f"{experiment}-quick" if quick else experiment)
+        config = _read_config(config_file)
+        axes = _parse_grid(grid)
+        options: dict[str, Any] = {
+            "config": config,
+            "quick": quick,
+            "seeds": _parse_seeds(seeds),
+            "policies": [p.strip() for p in policies.split(",") if p.strip()] if policies else None,
+            "n_queries": n_queries,
+            "n_samples": n_samples,
+            "pool_size": pool_size,
+            "settings": _parse_settings(settings),
+        }
+        is_grid = bool(axes or config_axes(config))
+        plan = build_grid(experiment, axes, **options) if is_grid else None
+        spec = plan.first if plan is not None else build_spec(experiment, **options)
+        default = f"{experiment}-quick" if quick else experiment
+        folder = results_dir or DEFAULT_RESULTS / (f"{default}-grid" if plan is not None else default)
         ctrl_c.resume = _resume_command(experiment, folder, workers, scheduler)
+        cells = ""
+        if plan is not None:
+            merged = plan.n_combinations - len(plan.cells)
+            cells = f"grid of {_count(len(plan.cells), 'cell')}" + (
+                f" ({plan.n_combinations} combinations, {merged} repeating a cell)" if merged else ""
+            )
+            cells += " x "
         click.echo(
-            f"{experiment}: {_count(len(spec.seeds), 'seed')} x {_count(len(spec.policies), 'policy', 'policies')} "
-            f"({', '.join(spec.policies)}), "
+            f"{experiment}: {cells}{_count(len(spec.seeds), 'seed')} x "
+            f"{_count(len(spec.policies), 'policy', 'policies')} ({', '.join(spec.policies)}), "
             f"K = {spec.n_queries} queries, M = {spec.n_samples} samples -> {folder}"
         )
         start = time.perf_counter()
         try:
-            metrics = run_sweep(spec, folder, workers=workers, scheduler=scheduler, progress=progress)
+            if plan is not None:
+                tables = run_grid(plan, folder, workers=workers, scheduler=scheduler, progress=progress)
+            else:
+                metrics = run_sweep(spec, folder, workers=workers, scheduler=scheduler, progress=progress)
         except SweepInterrupted as stop:
             ctrl_c.stays = True
             click.echo(f"Interrupted: saved {stop.saved} of {stop.total} runs in {stop.results_dir}.", err=True)
             if (folder / SETTINGS_FILE).exists():
                 click.echo(f"Resume with: {ctrl_c.resume}", err=True)
             raise click.exceptions.Exit(INTERRUPTED) from None
-    click.echo(
-        f"done in {time.perf_counter() - start:.1f} s: {len(metrics)} metric rows in {folder / 'metrics.parquet'}"
-    )
+    elapsed = time.perf_counter() - start
+    if plan is not None:
+        click.echo(f"done in {elapsed:.1f} s: {_count(len(tables), 'cell')} in {folder} (alignpref summarize {folder})")
+    else:
+        click.echo(f"done in {elapsed:.1f} s: {len(metrics)} metric rows in {folder / 'metrics.parquet'}")
 
 
 @click.command()
 @click.argument("results", type=click.Path(exists=True, path_type=Path))
+@click.option("--at", "query_counts", help="A grid's query counts K (default K/5, K/2, K).")
 @click.option(
     "--out",
     "output",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Figure path (default RESULTS/figure); .png and .pdf are written.",
+    help="Figure path (default RESULTS/figure, or RESULTS/gain-map for a grid); .png and .pdf are written.",
 )
 @friendly_errors
-def plot(results: Path, output: Path | None) -> None:
-    """Draw the paper's figure for RESULTS: mean +- se over seeds against the number of queries."""
-    from alignpref.experiments.plotting import plot_results
+def plot(results: Path, query_counts: str | None, output: Path | None) -> None:
+    """Draw the paper's figure for RESULTS: mean +- se over seeds against the number of queries.
+
+    For a grid: its gain map, one panel per claim, cells x K, with the claims that hold marked.
+    """
+    from alignpref.experiments.grid import is_grid_folder, load_grid
+    from alignpref.experiments.plotting import plot_gain_map, plot_results
     from alignpref.experiments.results import load_metrics
+    from alignpref.experiments.summary import grid_table
 
     folder = results if results.is_dir() else results.parent
-    for path in plot_results(load_metrics(results), output or folder / "figure"):
+    if is_grid_folder(results):
+        table = grid_table(load_grid(results), _parse_counts(query_counts))
+        written = plot_gain_map(table, output or folder / "gain-map")
+    else:
+        written = plot_results(load_metrics(results), output or folder / "figure")
+    for path in written:
         click.echo(f"wrote {path}")
+
+
+def _parse_counts(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        return [int(k) for k in text.split(",")]
+    except ValueError as error:
+        raise click.BadParameter(f"{text!r}: expected comma-separated integers", param_hint="--at") from error
 
 
 @click.command()
@@ -248,21 +319,51 @@ def plot(results: Path, output: Path | None) -> None:
     "--out",
     "output",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Markdown file (default RESULTS/summary.md).",
+    help="Markdown file (default RESULTS/summary.md); the claims table goes beside it as .csv and .parquet.",
 )
 @friendly_errors
 def summarize(results: Path, query_counts: str | None, output: Path | None) -> None:
-    """Print and write the summary tables of RESULTS (mean +- se, gain over pi^MI, Wilcoxon p)."""
-    from alignpref.experiments.results import load_metrics
-    from alignpref.experiments.summary import summary_markdown
+    """Print and write the summary tables of RESULTS (mean +- se, gain over pi^MI, Wilcoxon p, queries saved).
 
-    try:
-        counts = [int(k) for k in query_counts.split(",")] if query_counts else None
-    except ValueError as error:
-        raise click.BadParameter(f"{query_counts!r}: expected comma-separated integers", param_hint="--at") from error
-    text = summary_markdown(load_metrics(results), counts)
-    click.echo(text)
+    The experiment's claims get a table of their own (gain, p, Holm-corrected decision, queries saved); for a
+    grid, a row per claim, cell and K, with the no-shift control contrast where the grid has shift=none cells.
+    """
+    from alignpref.experiments.grid import is_grid_folder, load_grid
+    from alignpref.experiments.results import load_metrics
+    from alignpref.experiments.summary import (
+        claims_table,
+        default_query_counts,
+        grid_markdown,
+        grid_table,
+        summary_markdown,
+    )
+
+    counts = _parse_counts(query_counts)
     folder = results if results.is_dir() else results.parent
+    if is_grid_folder(results):
+        loaded = load_grid(results)
+        table = grid_table(loaded, counts)
+        text = grid_markdown(table, list(loaded.grid.axes), len(loaded.grid.first.seeds))
+    else:
+        metrics = load_metrics(results)
+        claims = _claims_of(folder)
+        text = summary_markdown(metrics, counts, claims=claims)
+        table = claims_table(metrics, claims, counts or default_query_counts(metrics))
+    click.echo(text)
     target = output or folder / "summary.md"
     target.write_text(text)
     click.echo(f"wrote {target}")
+    if not table.empty:
+        table.to_csv(target.with_suffix(".csv"), index=False)
+        table.to_parquet(target.with_suffix(".parquet"), index=False)
+        click.echo(f"wrote {target.with_suffix('.csv')} and {target.with_suffix('.parquet')}")
+
+
+def _claims_of(folder: Path) -> tuple:
+    """The claims of the experiment whose results are in ``folder`` (none when its settings do not say)."""
+    from alignpref.experiments.registry import EXPERIMENTS
+    from alignpref.experiments.results import ResultStore
+
+    settings = ResultStore(folder).read_settings() or {}
+    experiment = EXPERIMENTS.get(str(settings.get("experiment")))
+    return experiment.claims if experiment is not None else ()

@@ -92,3 +92,78 @@ def plot_results(
         written.append(target)
     plt.close(figure)
     return written
+
+
+def plot_gain_map(table: pd.DataFrame, path: str | Path, *, title: str | None = None) -> list[Path]:
+    """Draw a grid's gain map and write it as ``path`` with suffixes ``.png`` and ``.pdf``.
+
+    One panel per claim; rows are the grid's cells (in the table's order), columns the query counts ``K``; the
+    colour and the number are the relative gain in percent. ``*`` marks where the claim holds (gain > 0 and
+    rejected after Holm), ``+`` where the cell's shift adds to the gain over its no-shift control.
+
+    Args:
+        table: the grid's claims table (:func:`alignpref.experiments.summary.grid_table`).
+        path: output path; its suffix is replaced.
+        title: figure title.
+
+    Returns:
+        The written files.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    claims = list(dict.fromkeys(table["claim"]))
+    cells = list(dict.fromkeys(table["cell"]))
+    counts = sorted(set(table["k"]))
+    gains = 100 * table["gain"].astype(float)
+    limit = float(np.nanmax(np.abs(gains))) if np.isfinite(gains).any() else 1.0
+    height = 1.6 + 0.32 * len(cells)
+    figure, axes = plt.subplots(
+        1,
+        len(claims),
+        figsize=(2.6 + 1.1 * len(counts) * len(claims) + 2.2, height),
+        squeeze=False,
+        sharey=True,
+        layout="constrained",
+    )
+    for axis, claim in zip(axes[0], claims, strict=True):
+        rows = table[table["claim"] == claim].set_index(["cell", "k"])
+        values = np.full((len(cells), len(counts)), np.nan)
+        for i, cell in enumerate(cells):
+            for j, k in enumerate(counts):
+                if (cell, k) not in rows.index:
+                    continue
+                row = rows.loc[(cell, k)]
+                gain = row["gain"]
+                values[i, j] = 100 * gain if gain is not None and not pd.isna(gain) else np.nan
+                marks = ("*" if _flag(row["holds"]) else "") + ("+" if _flag(row.get("shift_adds")) else "")
+                text = "—" if np.isnan(values[i, j]) else f"{values[i, j]:+.0f}%{marks}"
+                dark = abs(values[i, j]) > 0.6 * limit  # white on the darkest tiles
+                axis.text(j, i, text, ha="center", va="center", fontsize=7, color="white" if dark else "black")
+        image = axis.imshow(values, cmap="RdBu", vmin=-limit, vmax=limit, aspect="auto")
+        first = table[table["claim"] == claim].iloc[0]
+        axis.set_title(
+            f"{claim}: {POLICY_LABELS.get(first['policy'], first['policy'])} vs "
+            f"{POLICY_LABELS.get(first['baseline'], first['baseline'])}\non {metric_info(first['metric']).label}",
+            fontsize=8,
+        )
+        axis.set_xticks(range(len(counts)), [f"K = {k}" for k in counts], fontsize=8)
+        axis.set_yticks(range(len(cells)), [cell.replace(",", ", ") for cell in cells], fontsize=7)
+    figure.colorbar(image, ax=axes[0].tolist(), label="relative gain (%)", shrink=0.8)
+    figure.suptitle(title or "relative gain over the baseline; * holds (Holm), + the shift adds to it", fontsize=9)
+    base = Path(path)
+    written = []
+    for suffix in (".png", ".pdf"):
+        target = base.with_suffix(suffix)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        figure.savefig(target, dpi=150, bbox_inches="tight")
+        written.append(target)
+    plt.close(figure)
+    return written
+
+
+def _flag(value: object) -> bool:
+    """A decision of the claims table (``None`` or NaN where it was not tested)."""
+    return value is not None and not pd.isna(value) and bool(value)

@@ -59,6 +59,8 @@ MEAN_DISTANCE = "mean_distance"
 MAX_SEEDS = 100_000
 #: The keys of a ``--config`` file (those :meth:`SweepSpec.to_toml_dict` writes).
 CONFIG_KEYS = ("experiment", "seeds", "policies", "n_queries", "n_samples", "fingerprint", "settings")
+#: The table of a ``--config`` file that makes it a grid (see :mod:`alignpref.experiments.grid`).
+GRID_KEY = "grid"
 #: How often (seconds) the driver looks for finished runs and for Ctrl-C while the runs go on elsewhere.
 POLL_INTERVAL = 0.1
 #: Seconds a second Ctrl-C leaves the sweep to finish stopping before it exits without waiting.
@@ -123,19 +125,11 @@ def build_spec(
     """Combine the experiment's defaults, ``--quick``, a config file and explicit options (later wins)."""
     experiment = get_experiment(experiment_name)
     config = _checked_config(config)
-    if config.get("experiment", experiment_name) != experiment_name:
-        raise InvalidInputError("config", f"is for experiment {config['experiment']!r}, not {experiment_name!r}")
+    if GRID_KEY in config:
+        raise InvalidInputError("config", f"has a [{GRID_KEY}] table: it describes a grid, not one sweep (build_grid)")
     quick_overrides = dict(experiment.quick) if quick else {}
-    domain: dict[str, Any] = {
-        k: v for k, v in quick_overrides.items() if k not in ("n_seeds", "n_queries", "n_samples")
-    }
-    domain.update(config.get("settings", {}))
-    domain.update(settings or {})
-    if pool_size is not None:
-        domain[experiment.pool_size_setting] = pool_size
-    seed_list = _seed_list(
-        _first_given(seeds, config.get("seeds"), quick_overrides.get("n_seeds"), experiment.n_seeds)
-    )
+    domain = domain_overrides(experiment_name, config=config, quick=quick, pool_size=pool_size, settings=settings)
+    seed_list = _seed_list(_first_given(seeds, config.get("seeds"), quick_overrides.get("n_seeds"), experiment.n_seeds))
     chosen_policies = tuple(
         map(canonical_policy_name, _first_given(policies, config.get("policies"), experiment.policies))
     )
@@ -161,12 +155,38 @@ def build_spec(
     )
 
 
+def domain_overrides(
+    experiment_name: str,
+    *,
+    config: Mapping[str, Any] | None = None,
+    quick: bool = False,
+    pool_size: int | None = None,
+    settings: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The domain settings :func:`build_spec` sets over the defaults: ``--quick``'s, the config's, ``settings``
+    and ``pool_size`` (later wins), as given (not yet parsed nor checked)."""
+    experiment = get_experiment(experiment_name)
+    config = _checked_config(config)
+    if config.get("experiment", experiment_name) != experiment_name:
+        raise InvalidInputError("config", f"is for experiment {config['experiment']!r}, not {experiment_name!r}")
+    quick_overrides = dict(experiment.quick) if quick else {}
+    domain: dict[str, Any] = {
+        k: v for k, v in quick_overrides.items() if k not in ("n_seeds", "n_queries", "n_samples")
+    }
+    domain.update(config.get("settings", {}))
+    domain.update(settings or {})
+    if pool_size is not None:
+        domain[experiment.pool_size_setting] = pool_size
+    return domain
+
+
 def _checked_config(config: Mapping[str, Any] | None) -> dict[str, Any]:
     """The contents of a ``--config`` file, refused when a key is unknown or a table is not one."""
     config = dict(config or {})
-    unknown = sorted(set(config) - set(CONFIG_KEYS))
+    unknown = sorted(set(config) - set(CONFIG_KEYS) - {GRID_KEY})
     if unknown:
-        raise InvalidInputError("config", f"unknown key {unknown[0]!r}; the keys are {', '.join(CONFIG_KEYS)}")
+        keys = ", ".join((*CONFIG_KEYS, GRID_KEY))
+        raise InvalidInputError("config", f"unknown key {unknown[0]!r}; the keys are {keys}")
     if not isinstance(config.get("settings", {}), Mapping):
         raise InvalidInputError("config", f"'settings' must be a table ([settings]), got {config['settings']!r}")
     policies = config.get("policies", [])
