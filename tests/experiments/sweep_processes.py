@@ -12,6 +12,10 @@ from pathlib import Path
 #: A sweep of 12 runs (4 seeds x 3 policies) of a fraction of a second each, long enough to be interrupted midway.
 SWEEP = ["run", "synthetic", "--quick", "--seeds", "4", "--policies", "mi,ll,rho", "--queries", "20", "--no-progress"]
 SWEEP_RUNS = 12
+#: A grid of 2 cells x 3 seeds x 2 policies = 12 runs like those of SWEEP.
+GRID = ["run", "synthetic", "--quick", "--seeds", "3", "--policies", "mi,ll", "--queries", "20", "--no-progress"]
+GRID += ["--grid", "agreement=0.8,0.9"]
+GRID_CELLS = ("agreement=0.8", "agreement=0.9")
 #: Generous bound on any wait for a process; a test never asserts how fast something is.
 PATIENCE = 180.0
 
@@ -22,8 +26,8 @@ def cli(*arguments: str) -> list[str]:
 
 
 def finished_runs(results: Path) -> list[Path]:
-    """The metrics files of the finished runs in ``results``."""
-    return sorted((results / "runs").glob("*/*.metrics.parquet"))
+    """The metrics files of the finished runs in ``results`` (a sweep's folder, or a grid's with one per cell)."""
+    return sorted([*results.glob("runs/*/*.metrics.parquet"), *results.glob("*/runs/*/*.metrics.parquet")])
 
 
 def temporary_files(results: Path) -> list[Path]:

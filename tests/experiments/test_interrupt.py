@@ -15,7 +15,16 @@ import sys
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from sweep_processes import SWEEP, SWEEP_RUNS, cli, finished_runs, group_is_gone, temporary_files
+from sweep_processes import (
+    GRID,
+    GRID_CELLS,
+    SWEEP,
+    SWEEP_RUNS,
+    cli,
+    finished_runs,
+    group_is_gone,
+    temporary_files,
+)
 
 from alignpref.cli import main
 from alignpref.experiments.results import load_metrics
@@ -115,6 +124,46 @@ def test_a_second_run_on_a_folder_in_use_says_so_and_does_nothing(tmp_path, star
     assert f"{out} is in use by another `alignpref run`" in second.stderr
     assert "Traceback" not in second.stderr and "done in" not in second.stdout
     assert first.process.poll() is None, "the first sweep ended before the second tried: nothing was tested"
+    first.signal_group(signal.SIGINT)
+    assert first.finish()[0] == 130
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_grid(tmp_path_factory) -> dict[str, pd.DataFrame]:
+    """The metrics table of each cell of the test grid, run once without interruption (in this process)."""
+    out = tmp_path_factory.mktemp("uninterrupted-grid")
+    result = CliRunner().invoke(main, [*GRID, "--workers", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return {cell: load_metrics(out / cell) for cell in GRID_CELLS}
+
+
+def test_ctrl_c_on_a_grid_keeps_every_cells_finished_runs_and_the_printed_command_resumes(
+    tmp_path, start_sweep, uninterrupted_grid
+):
+    out = tmp_path / "grid"
+    sweep = start_sweep([*GRID, "--workers", "2", "--out", str(out)])
+    saved_before = sweep.wait_for_runs(out, 2)
+    sweep.signal_group(signal.SIGINT)
+    code, stdout, stderr = sweep.finish()
+    saved = _assert_interrupted_cleanly(code, stdout, stderr, out, saved_before)
+    assert saved < SWEEP_RUNS, "the pending runs were not cancelled"
+    assert group_is_gone(sweep.process.pid), "worker processes outlived the driver"
+    assert f"--config {out / 'settings.toml'} --out {out} --workers 2" in stderr
+    _resume(stderr)
+    for cell, metrics in uninterrupted_grid.items():
+        pd.testing.assert_frame_equal(load_metrics(out / cell), metrics)
+
+
+def test_a_second_run_on_a_grid_in_use_says_so_and_does_nothing(tmp_path, start_sweep):
+    out = tmp_path / "grid"
+    long_grid = [*GRID[:-2], "--seeds", "40", "--grid", "agreement=0.8,0.9", "--workers", "1"]
+    first = start_sweep([*long_grid, "--out", str(out)])
+    first.wait_for_file(out / "settings.toml")  # written once the first run holds the folders
+    second = subprocess.run(cli(*long_grid, "--out", str(out)), capture_output=True, text=True, check=False)
+    assert second.returncode == 1, second.stdout
+    assert f"{out} is in use by another `alignpref run`" in second.stderr
+    assert "Traceback" not in second.stderr and "done in" not in second.stdout
+    assert first.process.poll() is None, "the first grid ended before the second tried: nothing was tested"
     first.signal_group(signal.SIGINT)
     assert first.finish()[0] == 130
 

@@ -170,8 +170,7 @@ def build_grid(
     ordered = {axis: _levels(experiment, axis, merged[axis]) for axis in sorted(merged, key=_position(field_order))}
     overrides = domain_overrides(experiment_name, config=config, quick=quick, pool_size=pool_size, settings=settings)
     config["settings"] = {k: v for k, v in config.get("settings", {}).items() if k not in ordered}
-    cells: dict[str, GridCell] = {}
-    applies = dict.fromkeys(ordered, False)
+    distinct: dict[str, tuple[dict[str, Any], dict[str, Any], SweepSpec]] = {}  # fingerprint -> one combination
     combinations = list(itertools.product(*ordered.values()))
     for combination in combinations:
         levels = dict(zip(ordered, combination, strict=True))
@@ -186,21 +185,19 @@ def build_grid(
             pool_size=pool_size,
             settings={**(settings or {}), **levels},
         )
-        if spec.fingerprint() in cells:
-            continue
-        inactive = experiment.inactive_settings(spec.settings)
-        values = {axis: spec.settings[axis] for axis in ordered if axis not in inactive}
-        for axis in values:
-            applies[axis] = True
-        cells[spec.fingerprint()] = GridCell(_folder_name(values, levels), values, spec)
-    idle = [axis for axis, used in applies.items() if not used]
+        if spec.fingerprint() not in distinct:
+            inactive = experiment.inactive_settings(spec.settings)
+            values = {axis: spec.settings[axis] for axis in ordered if axis not in inactive}
+            distinct[spec.fingerprint()] = (values, levels, spec)
+    idle = [axis for axis in ordered if not any(axis in values for values, _, _ in distinct.values())]
     if idle:
         raise InvalidInputError("grid", f"axis {idle[0]!r} applies in no cell (it does not change these problems)")
-    _check_names(list(cells.values()))
+    cells = [GridCell(_folder_name(values, levels), values, spec) for values, levels, spec in distinct.values()]
+    _check_names(cells)
     common = dataclasses.asdict(experiment.settings_type())
     common.update({name: experiment.coerce_setting(name, value) for name, value in overrides.items()})
     common = {name: value for name, value in common.items() if name not in ordered}
-    return GridSpec(experiment_name, ordered, common, tuple(cells.values()), len(combinations))
+    return GridSpec(experiment_name, ordered, common, tuple(cells), len(combinations))
 
 
 def _position(field_order: list[str]) -> Any:
