@@ -44,6 +44,17 @@ def test_settings_that_do_not_apply_are_stored_at_their_defaults():
     assert len({spec.fingerprint() for spec in scaled}) == 1 and scaled[0].settings["target_scale"] == 4.0
 
 
+def test_sweeps_of_the_papers_problem_keep_the_fingerprints_they_had_before_the_shift_knobs():
+    """Values of ``build_spec(...).fingerprint()`` recorded with the code of commit cc79608 (before ``shift``
+    existed), so that results folders made then still resume; a knob that changes the problem changes it."""
+    assert build_spec("synthetic").fingerprint() == "15fe12e1554fc331"
+    assert build_spec("synthetic", quick=True).fingerprint() == "ed9d5eff6ed155cb"
+    assert build_spec("synthetic", settings={"agreement": "0.8", "n_shifted": "0"}).fingerprint() == "77a42f09ed883495"
+    others = [{"shift": "none"}, {"shift": "scale"}, {"shift": "scale", "target_scale": 0}]
+    fingerprints = {build_spec("synthetic", settings=settings).fingerprint() for settings in others}
+    assert len(fingerprints) == 3 and "15fe12e1554fc331" not in fingerprints
+
+
 def test_shift_and_scale_axes_give_five_shift_cells_named_by_the_settings_that_apply():
     grid = build_grid("synthetic", {"shift": ["none", "mixture", "scale"], "target_scale": ["0", "0.25", "4"]})
     assert grid.n_combinations == 9

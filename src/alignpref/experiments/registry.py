@@ -84,6 +84,9 @@ class Experiment:
         quick: overrides of ``n_seeds``, ``n_queries``, ``n_samples`` and of domain settings for ``--quick``.
         extra: the optional-dependency extra the domain needs (``None``: only the core).
         claims: the paper's claims about this experiment, tested by ``alignpref summarize``.
+        settings_added: settings added after results folders were made, each with the value that makes the
+            problems of before it existed; a sweep's fingerprint leaves a setting out at that value, so those
+            folders still resume.
     """
 
     name: str
@@ -98,6 +101,7 @@ class Experiment:
     quick: Mapping[str, Any] = field(default_factory=dict)
     extra: str | None = None
     claims: tuple[Claim, ...] = CORE_CLAIMS
+    settings_added: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def settings_type(self) -> type:
@@ -179,6 +183,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
         pool_size_setting="n_source",
         n_seeds=50,
+        settings_added={"shift": "mixture", "target_scale": 1.0},
         quick={
             "n_seeds": 3,
             "n_queries": 8,

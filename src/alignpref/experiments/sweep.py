@@ -88,12 +88,19 @@ class SweepSpec:
     settings: Mapping[str, Any] = field(default_factory=dict)
 
     def fingerprint(self) -> str:
-        """Hash of everything a single run depends on besides its seed and policy."""
+        """Hash of everything a single run depends on besides its seed and policy.
+
+        Settings the experiment added later are left out at the value that makes the problems of before
+        (:attr:`~alignpref.experiments.registry.Experiment.settings_added`), so older folders keep their
+        fingerprint.
+        """
+        added = get_experiment(self.experiment).settings_added
+        settings = {name: value for name, value in self.settings.items() if name not in added or added[name] != value}
         payload = {
             "experiment": self.experiment,
             "n_queries": self.n_queries,
             "n_samples": self.n_samples,
-            "settings": dict(self.settings),
+            "settings": settings,
         }
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
 
