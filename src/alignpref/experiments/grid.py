@@ -166,8 +166,8 @@ def build_grid(
     for axis in merged:
         if axis in given:
             raise InvalidInputError("grid", f"{axis!r} is both a grid axis and a setting given on its own (--set)")
-    field_order = list(experiment.settings_type.__dataclass_fields__)
-    ordered = {axis: _levels(experiment, axis, merged[axis]) for axis in sorted(merged, key=_position(field_order))}
+    levels_of = {axis: _levels(experiment, axis, levels) for axis, levels in merged.items()}
+    ordered = {f.name: levels_of[f.name] for f in dataclasses.fields(experiment.settings_type) if f.name in levels_of}
     overrides = domain_overrides(experiment_name, config=config, quick=quick, pool_size=pool_size, settings=settings)
     config["settings"] = {k: v for k, v in config.get("settings", {}).items() if k not in ordered}
     distinct: dict[str, tuple[dict[str, Any], dict[str, Any], SweepSpec]] = {}  # fingerprint -> one combination
@@ -198,10 +198,6 @@ def build_grid(
     common.update({name: experiment.coerce_setting(name, value) for name, value in overrides.items()})
     common = {name: value for name, value in common.items() if name not in ordered}
     return GridSpec(experiment_name, ordered, common, tuple(cells), len(combinations))
-
-
-def _position(field_order: list[str]) -> Any:
-    return lambda axis: field_order.index(axis) if axis in field_order else len(field_order)
 
 
 def _levels(experiment: Any, axis: str, levels: Sequence[Any]) -> tuple[Any, ...]:
