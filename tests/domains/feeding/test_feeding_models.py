@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import functools
 import hashlib
 import zipfile
 from pathlib import Path
@@ -36,6 +37,64 @@ def test_extracts_only_the_robot_files_and_license(tmp_path):
     assert (destination / "jaco" / "robot.xml").read_text() == "<mujoco model='jaco'/>"
     assert (destination / "LICENSE").read_text() == "MIT License"
     assert sorted(p.name for p in destination.rglob("*") if p.is_file()) == ["LICENSE", "robot.xml", "robot.xml"]
+
+
+def test_asset_files_apply_the_compiler_folders_once_each():
+    model = """<mujoco><compiler meshdir="meshes" texturedir="textures/"/>
+      <asset><mesh name="a" file="a.stl"/><mesh name="b" file="sub/../a.stl"/><mesh name="c" file="c.obj"/>
+      <texture name="t" type="2d" file="wood.png"/><material name="m"/></asset></mujoco>"""
+    assert models.asset_files(model) == ["meshes/a.stl", "meshes/c.obj", "textures/wood.png"]
+    assert models.asset_files("<mujoco><asset><mesh file='x.stl'/></asset></mujoco>") == ["x.stl"]
+    with pytest.raises(ModelUnavailableError, match="outside"):
+        models.asset_files("<mujoco><asset><mesh file='../../etc/x.stl'/></asset></mujoco>")
+    with pytest.raises(ModelUnavailableError, match="XML"):
+        models.asset_files("<mujoco>")
+
+
+def test_extracts_the_meshes_a_robot_references_beside_it(tmp_path):
+    sawyer = "<mujoco model='sawyer'><asset><mesh name='l0' file='obj_meshes/l0/l0_0.obj'/></asset></mujoco>"
+    members = FAKE_MEMBERS | {
+        ROBOSUITE_MEMBERS["sawyer"]: sawyer,
+        "robosuite/models/assets/robots/sawyer/obj_meshes/l0/l0_0.obj": "v 0 0 0",
+        "robosuite/models/assets/robots/sawyer/obj_meshes/l0/unused.obj": "v 1 1 1",
+    }
+    wheel, digest = make_wheel(tmp_path, members)
+    destination = tmp_path / "cache"
+    extract_robosuite_models(wheel, destination, expected_sha256=digest)
+    assert (destination / "sawyer" / "obj_meshes" / "l0" / "l0_0.obj").read_text() == "v 0 0 0"
+    assert sorted(p.relative_to(destination).as_posix() for p in destination.rglob("*") if p.is_file()) == [
+        "LICENSE",
+        "jaco/robot.xml",
+        "sawyer/obj_meshes/l0/l0_0.obj",
+        "sawyer/robot.xml",
+    ]
+    del members["robosuite/models/assets/robots/sawyer/obj_meshes/l0/l0_0.obj"]
+    wheel.unlink()
+    wheel, digest = make_wheel(tmp_path, members)
+    with pytest.raises(ModelUnavailableError, match="not a robosuite"):
+        extract_robosuite_models(wheel, tmp_path / "other", expected_sha256=digest)
+
+
+def test_visual_model_file_completes_a_cache_that_lacks_the_meshes(tmp_path, monkeypatch):
+    sawyer = "<mujoco model='sawyer'><asset><mesh name='l0' file='meshes/l0.stl'/></asset></mujoco>"
+    members = FAKE_MEMBERS | {
+        ROBOSUITE_MEMBERS["sawyer"]: sawyer,
+        "robosuite/models/assets/robots/sawyer/meshes/l0.stl": "solid",
+    }
+    wheel, digest = make_wheel(tmp_path, members)
+    cache = tmp_path / "cache"
+    old = cache / "models" / f"robosuite-{models.ROBOSUITE_VERSION}" / "sawyer"
+    old.mkdir(parents=True)
+    (old / "robot.xml").write_text(sawyer)  # a cache from before the meshes were kept
+    monkeypatch.setenv("ALIGNPREF_CACHE_DIR", str(cache))
+    monkeypatch.setenv(models.WHEEL_ENV_VAR, str(wheel))
+    monkeypatch.setattr(
+        models, "extract_robosuite_models", functools.partial(extract_robosuite_models, expected_sha256=digest)
+    )
+    assert models.robosuite_model_file("sawyer") == old / "robot.xml"
+    assert not (old / "meshes").exists()
+    assert models.robosuite_visual_model_file("sawyer") == old / "robot.xml"
+    assert (old / "meshes" / "l0.stl").read_text() == "solid"
 
 
 def test_refuses_a_wheel_with_the_wrong_checksum(tmp_path):

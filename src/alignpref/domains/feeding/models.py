@@ -5,15 +5,19 @@ The models are the MuJoCo MJCF files that ship inside the ``robosuite`` 1.5.2 wh
 Robotics' ``sawyer_description``, the Jaco from Kinova's ``kinova_description``).
 robosuite itself is never installed or imported: on first use the wheel is fetched
 from PyPI (about 157 MB, checked against its pinned SHA-256), the two ``robot.xml``
-files and robosuite's license are copied into
-``cache_dir("models", "robosuite-1.5.2")`` and the wheel is deleted. Offline, point
-``$ALIGNPREF_ROBOSUITE_WHEEL`` at a copy of the wheel, for example one obtained with
-``pip download robosuite==1.5.2 --no-deps``.
+files, the mesh files they reference (Sawyer: OBJ, Jaco: STL) and robosuite's license
+are copied into ``cache_dir("models", "robosuite-1.5.2")`` and the wheel is deleted.
+Offline, point ``$ALIGNPREF_ROBOSUITE_WHEEL`` at a copy of the wheel, for example one
+obtained with ``pip download robosuite==1.5.2 --no-deps``. A cache made before the
+meshes were kept holds only the ``robot.xml`` files: :func:`robosuite_visual_model_file`
+then obtains the wheel once more for the meshes (the ``robot.xml`` files it rewrites are
+byte for byte the same, the wheel being pinned).
 
-A model can also be compiled from a URDF of the arm (MuJoCo reads URDF), which is how
-the tests use Assistive Gym's kinematics-only URDFs. Either way, visual and collision
-geometry is dropped: only the kinematic tree and joint limits are kept, and a site is
-added at the spoon point.
+The kinematic model (:func:`compile_arm_model`) can also be compiled from a URDF of the
+arm (MuJoCo reads URDF), which is how the tests use Assistive Gym's kinematics-only URDFs.
+Either way, visual and collision geometry is dropped: only the kinematic tree and joint
+limits are kept, and a site is added at the spoon point. The meshes serve only the
+pictures (:mod:`alignpref.domains.feeding.rendering`), never the kinematics.
 """
 
 from __future__ import annotations
@@ -21,11 +25,13 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import posixpath
 import shutil
 import tempfile
 import urllib.request
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree
 
 import mujoco
 
@@ -67,10 +73,41 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def extract_robosuite_models(wheel: Path, destination: Path, expected_sha256: str = ROBOSUITE_WHEEL_SHA256) -> None:
-    """Check ``wheel``'s SHA-256 and copy the arms' MJCF files and the license into ``destination``.
+_ASSET_DIRECTORIES = {"mesh": "meshdir", "texture": "texturedir", "hfield": "assetdir", "skin": "assetdir"}
 
-    Writes ``destination/<arm>/robot.xml`` for each arm and ``destination/LICENSE``.
+
+def asset_files(model_xml: str) -> list[str]:
+    """Paths (relative to the model file, ``/``-separated) of the asset files an MJCF model references.
+
+    Mesh, texture, height-field and skin files, with the compiler's ``meshdir``,
+    ``texturedir`` and ``assetdir`` applied as MuJoCo applies them; no duplicates, in order.
+    """
+    try:
+        root = ElementTree.fromstring(model_xml)
+    except ElementTree.ParseError as exc:
+        raise ModelUnavailableError(f"the model is not readable XML: {exc}") from exc
+    compiler = root.find("compiler")
+    directories = {} if compiler is None else compiler.attrib
+    files: list[str] = []
+    for asset in root.iter("asset"):
+        for element in asset:
+            name = element.attrib.get("file")
+            if element.tag not in _ASSET_DIRECTORIES or not name:
+                continue
+            folder = directories.get(_ASSET_DIRECTORIES[element.tag]) or directories.get("assetdir", "")
+            relative = posixpath.normpath(posixpath.join(folder, name))
+            if relative.startswith("../") or posixpath.isabs(relative):
+                raise ModelUnavailableError(f"the model references a file outside its folder: {name!r}")
+            if relative not in files:
+                files.append(relative)
+    return files
+
+
+def extract_robosuite_models(wheel: Path, destination: Path, expected_sha256: str = ROBOSUITE_WHEEL_SHA256) -> None:
+    """Check ``wheel``'s SHA-256 and copy the arms' MJCF files, their meshes and the license into ``destination``.
+
+    Writes ``destination/<arm>/robot.xml`` for each arm, the asset files it references
+    (:func:`asset_files`) beside it, and ``destination/LICENSE``.
     """
     wheel = Path(wheel)
     if not wheel.is_file():
@@ -80,16 +117,22 @@ def extract_robosuite_models(wheel: Path, destination: Path, expected_sha256: st
         raise ModelUnavailableError(
             f"{wheel} has SHA-256 {actual}, expected {expected_sha256} (robosuite {ROBOSUITE_VERSION})"
         )
-    members = {f"{arm}/robot.xml": member for arm, member in ROBOSUITE_MEMBERS.items()} | {"LICENSE": _LICENSE_MEMBER}
     try:
         with zipfile.ZipFile(wheel) as archive:
-            for relative, member in members.items():
+            members = {"LICENSE": _LICENSE_MEMBER}
+            for arm, member in ROBOSUITE_MEMBERS.items():
+                members[f"{arm}/robot.xml"] = member
+                model_xml = archive.read(member).decode("utf-8")
+                for relative in asset_files(model_xml):
+                    members[f"{arm}/{relative}"] = posixpath.join(posixpath.dirname(member), relative)
+            # Assets first, the robot.xml files last: a robot.xml in the cache means its assets are there too.
+            for relative, member in sorted(members.items(), key=lambda entry: entry[0].endswith("robot.xml")):
                 target = destination / relative
                 target.parent.mkdir(parents=True, exist_ok=True)
                 partial = target.with_name(target.name + ".partial")
                 partial.write_bytes(archive.read(member))
                 os.replace(partial, target)
-    except (zipfile.BadZipFile, KeyError) as exc:
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError) as exc:
         raise ModelUnavailableError(f"{wheel} is not a robosuite {ROBOSUITE_VERSION} wheel: {exc}") from exc
 
 
@@ -107,17 +150,33 @@ def _download_wheel(folder: Path) -> Path:
     return target
 
 
+def _obtain_models(folder: Path) -> None:
+    local_wheel = os.environ.get(WHEEL_ENV_VAR)
+    if local_wheel:
+        extract_robosuite_models(Path(local_wheel), folder)
+    else:
+        with tempfile.TemporaryDirectory(dir=folder) as scratch:
+            extract_robosuite_models(_download_wheel(Path(scratch)), folder)
+
+
 def robosuite_model_file(arm: str) -> Path:
     """Path of ``arm``'s robosuite MJCF in the cache, obtaining the wheel first if needed."""
     folder = cache_dir("models", f"robosuite-{ROBOSUITE_VERSION}")
     target = folder / arm_spec(arm).name / "robot.xml"
     if not target.is_file():
-        local_wheel = os.environ.get(WHEEL_ENV_VAR)
-        if local_wheel:
-            extract_robosuite_models(Path(local_wheel), folder)
-        else:
-            with tempfile.TemporaryDirectory(dir=folder) as scratch:
-                extract_robosuite_models(_download_wheel(Path(scratch)), folder)
+        _obtain_models(folder)
+    return target
+
+
+def robosuite_visual_model_file(arm: str) -> Path:
+    """Path of ``arm``'s robosuite MJCF in the cache with every mesh file it references beside it.
+
+    Obtains the wheel (again) when the cache lacks a mesh, as a cache made before the
+    meshes were kept does.
+    """
+    target = robosuite_model_file(arm)
+    if not all((target.parent / relative).is_file() for relative in asset_files(target.read_text())):
+        _obtain_models(target.parent.parent)
     return target
 
 
