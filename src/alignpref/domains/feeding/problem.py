@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from alignpref._validation import fraction, positive_int
 from alignpref.domains.base import Problem, TrajectoryDisplay
 from alignpref.domains.feeding.scene import GOAL_BOX, MOUTH, PRIOR_BOX
-from alignpref.domains.feeding.trajectories import generate_trajectories
+from alignpref.domains.feeding.trajectories import FeedingTrajectories, generate_trajectories
 from alignpref.metrics.epic import EPICAlignment, NextStateReward, Transitions
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import BoxPrior
@@ -79,15 +79,29 @@ def spoon_reward(params: FloatArray, states: FloatArray) -> FloatArray:
     return GoalDistanceReward()(params, states[:, None, SPOON_COLUMNS])
 
 
+def _instance_generators(seed: int) -> list[np.random.Generator]:
+    """The generators of seed ``seed``'s Sawyer paths, Jaco paths, target queries and EPIC samples."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
+
+
+def source_trajectories(seed: int, settings: FeedingSettings | None = None) -> FeedingTrajectories:
+    """The Sawyer trajectories of seed ``seed``'s instance: item ``i`` of its source pool is trajectory ``i``.
+
+    The same trajectories :func:`feeding_problem` (and :func:`labeling_problem`, with its
+    settings) compares, joint angles included, for drawing the arm.
+    """
+    settings = settings or FeedingSettings()
+    seed = positive_int(seed, "seed", minimum=0)
+    return generate_trajectories("sawyer", settings.n_source, _instance_generators(seed)[0], n_steps=settings.n_steps)
+
+
 def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Problem:
     """The feeding instance of seed ``seed``."""
     settings = settings or FeedingSettings()
     seed = positive_int(seed, "seed", minimum=0)
-    sawyer_rng, jaco_rng, query_rng, epic_rng = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
-    )
+    _, jaco_rng, query_rng, epic_rng = _instance_generators(seed)
     truth = true_goals(settings)[seed % settings.n_goals]
-    sawyer = generate_trajectories("sawyer", settings.n_source, sawyer_rng, n_steps=settings.n_steps)
+    sawyer = source_trajectories(seed, settings)
     jaco = generate_trajectories("jaco", settings.n_target, jaco_rng, n_steps=settings.n_steps)
     reward = GoalDistanceReward()
     candidates = all_queries(settings.n_source)
