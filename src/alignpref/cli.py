@@ -16,9 +16,11 @@ def main() -> None:
 def _register() -> None:
     from alignpref.experiments.cli import plot, run, summarize
     from alignpref.interfaces.cli import label, serve
+    from alignpref.interfaces.render_command import render
 
     for command in (run, plot, summarize, label, serve):
         main.add_command(command)
+    main.add_command(render)
 
 
 _register()

@@ -1,0 +1,177 @@
+"""Animation files (GIF, WebP, MP4) and the ``alignpref render feeding`` command."""
+
+from __future__ import annotations
+
+import io
+import os
+import secrets
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import alignpref_executable, in_ci, subprocess_env
+from PIL import Image, ImageSequence
+
+from alignpref.cli import main
+from alignpref.errors import InvalidInputError
+from alignpref.interfaces.animation import animation_format, encode_animation, feeding_animation_file
+
+COLORS = np.array([[200, 30, 30], [30, 200, 30], [30, 30, 200], [240, 240, 240], [10, 10, 10]], dtype=np.uint8)
+
+
+def flat_frames(height: int = 12, width: int = 16) -> np.ndarray:
+    """Five frames (5, height, width, 3), each one flat colour, the left half of each a second colour."""
+    frames = np.broadcast_to(COLORS[:, None, None, :], (5, height, width, 3)).copy()
+    frames[:, :, : width // 2] = COLORS[::-1][:, None, None, :]
+    return frames
+
+
+def decoded(data: bytes) -> tuple[np.ndarray, list[int]]:
+    image = Image.open(io.BytesIO(data))
+    frames, durations = [], []
+    for frame in ImageSequence.Iterator(image):
+        frames.append(np.asarray(frame.convert("RGB")))
+        durations.append(frame.info["duration"])
+    return np.stack(frames), durations
+
+
+@pytest.mark.parametrize("fmt", ["gif", "webp"])
+def test_gif_and_webp_keep_every_frame_and_its_time(fmt):
+    frames = flat_frames()
+    frames_back, durations = decoded(encode_animation(frames, fmt, frame_seconds=0.05, end_pause=0.5))
+    assert frames_back.shape == frames.shape
+    assert durations == [50, 50, 50, 50, 550]
+    error = np.abs(frames_back.astype(int) - frames)
+    if fmt == "gif":  # a few flat colours survive GIF's palette exactly
+        assert error.max() == 0
+    else:  # lossy WebP blurs the colour edge a little
+        assert error.mean() < 4
+
+
+def test_mp4_holds_the_last_frame_for_the_pause():
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the video extra (imageio-ffmpeg) is not installed")
+    frames = flat_frames(32, 48)
+    data = encode_animation(frames, "mp4", frame_seconds=0.1, end_pause=0.5)
+    assert data[4:8] == b"ftyp"
+    with pytest.raises(InvalidInputError, match="even"):
+        encode_animation(flat_frames(31, 48), "mp4", frame_seconds=0.1)
+    path = Path(os.environ.get("TMPDIR", "/tmp")) / f"alignpref-test-{secrets.token_hex(4)}.mp4"
+    try:
+        path.write_bytes(data)
+        reader = imageio_ffmpeg.read_frames(str(path))
+        meta = next(reader)
+        count = sum(1 for _ in reader)
+    finally:
+        path.unlink()
+    assert meta["size"] == (48, 32)
+    assert count == 5 + 5
+
+
+def test_formats_come_from_the_suffix_and_bad_ones_are_named():
+    assert animation_format("out/Clip.GIF") == "gif"
+    assert animation_format("webp") == "webp"
+    with pytest.raises(InvalidInputError, match=r"^out: .*'clip\.avi'"):
+        animation_format("clip.avi")
+    with pytest.raises(InvalidInputError, match="^frames: "):
+        encode_animation(np.zeros((2, 4, 4, 3)), "gif", frame_seconds=0.1)
+    with pytest.raises(InvalidInputError, match="^frame_seconds: "):
+        encode_animation(flat_frames(), "gif", frame_seconds=0)
+
+
+def test_the_animation_file_is_encoded_once_per_trajectory_and_format(tmp_path, monkeypatch):
+    from alignpref.domains.feeding import rendering
+
+    renders = []
+
+    def fake_render(arm, joint_path, settings):
+        renders.append(arm)
+        return flat_frames()
+
+    monkeypatch.setattr(rendering, "frames_cache_dir", lambda: tmp_path)
+    monkeypatch.setattr(rendering, "render_trajectory", fake_render)
+    path = np.linspace(0, 1, 14).reshape(2, 7)
+    first = feeding_animation_file("sawyer", path, "webp")
+    assert first.parent == tmp_path and first.suffix == ".webp"
+    assert feeding_animation_file("sawyer", path.copy(), "webp") == first
+    assert renders == ["sawyer"]
+    other = feeding_animation_file("sawyer", path, "gif")
+    assert other != first and renders == ["sawyer", "sawyer"]
+    assert decoded(first.read_bytes())[0].shape == (5, 12, 16, 3)
+
+
+# ------------------------------------------------------------------ the command
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (["x", "--out", "a.gif"], "Error: ITEM must be a whole number, got 'x'"),
+        (["30", "--out", "a.gif"], "Error: ITEM must be between 0 and 29, got 30"),
+        (["--out", "a.gif", "--", "-1"], "Error: ITEM must be between 0 and 29, got -1"),
+        (["1", "--seed", "-3", "--out", "a.gif"], "Error: --seed must be between 0 and"),
+        (["1", "--seed", "one", "--out", "a.gif"], "Error: --seed must be a whole number, got 'one'"),
+        (["1", "--out", "a.avi"], "Error: --out must end in .gif, .webp or .mp4, got 'a.avi'"),
+        (["1", "--out", "no/such/folder/a.gif"], "Error: --out: the folder 'no/such/folder' does not exist"),
+        (["1", "--out", "a.mp4", "--width", "99"], "Error: --width and --height must be even for .mp4, got 99x240"),
+        (["1", "--out", "a.gif", "--width", "0"], "Error: --width must be between 2 and"),
+    ],
+)
+def test_bad_arguments_get_one_line_errors(arguments, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(main, ["render", "feeding", *arguments])
+    assert result.exit_code == 1
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message), result.output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_command_animates_the_labeling_problems_item(tmp_path, monkeypatch):
+    from alignpref.domains.feeding import rendering
+    from alignpref.domains.feeding.problem import LABELING_SETTINGS, source_trajectories
+
+    monkeypatch.setattr(rendering, "frames_cache_dir", lambda: tmp_path)
+    out = tmp_path / "item.webp"
+    result = CliRunner().invoke(
+        main,
+        ["render", "feeding", "2", "--seed", "1", "--out", str(out), "--width", "64", "--height", "48"]
+        + ["--frames-per-step", "1"],
+    )
+    if "cannot render offscreen" in result.output:
+        if in_ci():
+            pytest.fail(f"{result.output} (CI must run this test)")
+        pytest.skip(result.output)
+    assert result.exit_code == 0, result.output
+    assert result.output.strip() == f"Wrote {out} (21 frames of 64x48, webp)."
+    frames, _ = decoded(out.read_bytes())
+    assert frames.shape == (21, 48, 64, 3)
+    # The frames rendered are those of item 2's joint path (the cache key is the path, bit for bit).
+    settings = rendering.RenderSettings(width=64, height=48, frames_per_step=1)
+    expected = source_trajectories(1, LABELING_SETTINGS).joint_angles[2]
+    cached = np.load(tmp_path / f"{rendering.frames_cache_key('sawyer', expected, settings)}.npy")
+    assert cached.shape == frames.shape
+    assert np.abs(frames.astype(int) - cached).mean() < 8  # lossy WebP of small, detailed frames
+
+
+def test_without_a_backend_the_command_writes_the_static_views_with_a_one_line_notice(tmp_path):
+    environment = subprocess_env(MUJOCO_GL="glfw")  # a window system backend, with no window system to talk to
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        environment.pop(name, None)
+    seed = str(secrets.randbelow(2**62))  # a trajectory nobody rendered, so the cache cannot answer
+    out = tmp_path / "item.gif"
+    result = subprocess.run(
+        [alignpref_executable(), "render", "feeding", "4", "--seed", seed, "--out", str(out), "--width", "32"]
+        + ["--height", "24"],
+        env=environment,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == ""
+    notice = result.stderr.strip().splitlines()
+    assert len(notice) == 1
+    assert notice[0].startswith("Notice: MuJoCo cannot render offscreen here (glfw: ")
+    assert notice[0].endswith(f"wrote the static views to {out.with_suffix('.png')} instead.")
+    assert not out.exists()
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
