@@ -44,7 +44,7 @@ _MOUNT_RGBA = (0.4, 0.4, 0.42, 1.0)
 # Fixed cameras: (position, point looked at), world frame (m).
 _CAMERAS = {
     "approach": ((0.8, -1.5, 1.75), (-0.35, -0.3, 1.12)),
-    "overview": ((1.6, -2.2, 2.2), (-0.35, -0.15, 0.8)),
+    "overview": ((1.1, -1.75, 1.75), (-0.33, -0.15, 0.8)),
 }
 
 
