@@ -191,15 +191,19 @@ def test_a_cached_trajectory_is_not_rendered_again(drawn, monkeypatch):
     assert len(runs) == 1
 
 
-def test_without_a_working_backend_the_error_names_it_in_one_line(tmp_path):
+def test_without_a_working_backend_the_error_names_it_in_one_line_and_is_remembered():
     script = (
         "import numpy as np\n"
         "from alignpref.domains.feeding import rendering\n"
-        "try:\n"
-        "    rendering.render_trajectory('sawyer', np.zeros((2, 7)), rendering.RenderSettings(width=8, height=8),"
+        "errors = []\n"
+        "for _ in range(2):\n"
+        "    try:\n"
+        "        rendering.render_trajectory('sawyer', np.zeros((2, 7)), rendering.RenderSettings(width=8, height=8),"
         " use_cache=False)\n"
-        "except rendering.RenderUnavailableError as error:\n"
-        "    print(error)\n"
+        "    except rendering.RenderUnavailableError as error:\n"
+        "        errors.append(error)\n"
+        "print(errors[0])\n"
+        "print(errors[1] is errors[0])\n"
     )
     environment = {key: value for key, value in os.environ.items() if key not in ("DISPLAY", "WAYLAND_DISPLAY")}
     environment["MUJOCO_GL"] = "glfw"  # a window system backend, with no window system to talk to
@@ -207,6 +211,7 @@ def test_without_a_working_backend_the_error_names_it_in_one_line(tmp_path):
         [sys.executable, "-c", script], env=environment, capture_output=True, text=True, check=True, timeout=300
     )
     lines = result.stdout.strip().splitlines()
-    assert len(lines) == 1
+    assert len(lines) == 2
     assert lines[0].startswith("MuJoCo cannot render offscreen here (glfw: ")
     assert lines[0].endswith("unset MUJOCO_GL to try osmesa and egl")
+    assert lines[1] == "True"  # the second call did not start a worker again

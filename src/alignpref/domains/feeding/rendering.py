@@ -82,7 +82,13 @@ LABELS = {"background": 0, "arm": 1, "spoon": 2, "person": 3, "mouth": 4, "floor
 
 
 class RenderUnavailableError(ResourceUnavailableError):
-    """No OpenGL backend can render offscreen here; the message names each one tried and its answer."""
+    """No OpenGL backend can render offscreen here; the message names each one tried and its answer.
+
+    Attributes:
+        backends: the ``MUJOCO_GL`` values tried.
+    """
+
+    backends: tuple[str, ...] = ()
 
 
 class RenderError(AlignprefError, RuntimeError):
@@ -164,17 +170,19 @@ def frames_cache_dir() -> Path:
 
 
 # ------------------------------------------------------------------ the worker
+WORKER_TIMEOUT_SECONDS = 900
+"""A render worker still running after this long is stopped (and :class:`RenderError` raised)."""
+
 _backend_lock = threading.Lock()
 _working_backend: str | None = None
+_unavailable: RenderUnavailableError | None = None
 
 
 def _backends_to_try() -> tuple[str, ...]:
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
     if chosen:
-        return (_working_backend,) if _working_backend == chosen else (chosen,)
-    if _working_backend is not None:
-        return (_working_backend,)
-    return BACKENDS
+        return (chosen,)
+    return BACKENDS if _working_backend is None else (_working_backend,)
 
 
 def _worker_environment(backend: str) -> dict[str, str]:
@@ -183,6 +191,7 @@ def _worker_environment(backend: str) -> dict[str, str]:
     environment.pop("PYOPENGL_PLATFORM", None)
     if backend in ("osmesa", "egl"):
         environment["PYOPENGL_PLATFORM"] = backend
+    # The folder holding this alignpref package first, so the worker runs the same code as its parent.
     source_root = str(Path(__file__).resolve().parents[3])
     environment["PYTHONPATH"] = os.pathsep.join(filter(None, [source_root, environment.get("PYTHONPATH")]))
     return environment
@@ -198,23 +207,30 @@ def run_worker(jobs: Sequence[Mapping[str, object]], settings: RenderSettings) -
 
     Each job is ``{"kind": "frames" | "labels" | "picture", "arms": [...], "joints": file, "output": file}``
     (see :mod:`alignpref.domains.feeding._render_worker`). Raises :class:`RenderUnavailableError`
-    when no backend can make an OpenGL context, :class:`RenderError` on any other failure.
+    when no backend can make an OpenGL context (remembered for the rest of the process while
+    ``$MUJOCO_GL`` stays the same), :class:`RenderError` on any other failure.
     """
-    global _working_backend
+    global _working_backend, _unavailable
+    with _backend_lock:
+        backends = _backends_to_try()
+        if _unavailable is not None and _unavailable.backends == backends:
+            raise _unavailable
+    answers = []
     with tempfile.TemporaryDirectory(prefix="alignpref-render-") as scratch:
         request = Path(scratch) / "request.json"
         request.write_text(json.dumps({"settings": asdict(settings), "jobs": list(jobs)}))
-        answers = []
-        with _backend_lock:
-            backends = _backends_to_try()
         for backend in backends:
-            completed = subprocess.run(
-                [sys.executable, "-m", WORKER_MODULE, str(request)],
-                env=_worker_environment(backend),
-                capture_output=True,
-                text=True,
-                check=False,
-            )
+            try:
+                completed = subprocess.run(
+                    [sys.executable, "-m", WORKER_MODULE, str(request)],
+                    env=_worker_environment(backend),
+                    capture_output=True,
+                    text=True,
+                    check=False,
+                    timeout=WORKER_TIMEOUT_SECONDS,
+                )
+            except subprocess.TimeoutExpired:
+                raise RenderError(f"rendering with MUJOCO_GL={backend} took over {WORKER_TIMEOUT_SECONDS} s") from None
             if completed.returncode == 0:
                 with _backend_lock:
                     _working_backend = backend
@@ -227,7 +243,11 @@ def run_worker(jobs: Sequence[Mapping[str, object]], settings: RenderSettings) -
         if os.environ.get("MUJOCO_GL", "").strip()
         else "install OSMesa (Debian: libosmesa6) or EGL"
     )
-    raise RenderUnavailableError(f"MuJoCo cannot render offscreen here ({'; '.join(answers)}); {hint}")
+    error = RenderUnavailableError(f"MuJoCo cannot render offscreen here ({'; '.join(answers)}); {hint}")
+    error.backends = backends
+    with _backend_lock:
+        _unavailable = error
+    raise error
 
 
 # ------------------------------------------------------------------ public API
