@@ -16,7 +16,12 @@ from PIL import Image, ImageSequence
 
 from alignpref.cli import main
 from alignpref.errors import InvalidInputError
-from alignpref.interfaces.animation import animation_format, encode_animation, feeding_animation_file
+from alignpref.interfaces.animation import (
+    animation_format,
+    encode_animation,
+    feeding_animation_file,
+    item_animation_file,
+)
 
 COLORS = np.array([[200, 30, 30], [30, 200, 30], [30, 30, 200], [240, 240, 240], [10, 10, 10]], dtype=np.uint8)
 
@@ -101,6 +106,22 @@ def test_the_animation_file_is_encoded_once_per_trajectory_and_format(tmp_path, 
     assert decoded(first.read_bytes())[0].shape == (5, 12, 16, 3)
 
 
+def test_a_displays_item_animates_its_own_joint_path(tmp_path, monkeypatch):
+    from alignpref.domains.base import RobotMotion, TrajectoryDisplay
+    from alignpref.domains.feeding import rendering
+
+    drawn = []
+    monkeypatch.setattr(rendering, "frames_cache_dir", lambda: tmp_path)
+    monkeypatch.setattr(rendering, "render_trajectory", lambda arm, path, settings: drawn.append(path) or flat_frames())
+    joint_angles = np.arange(3 * 2 * 7, dtype=float).reshape(3, 2, 7)
+    display = TrajectoryDisplay(np.zeros((3, 2, 3)), motion=RobotMotion("sawyer", joint_angles))
+    assert item_animation_file(display, 2).is_file()
+    np.testing.assert_array_equal(drawn[0], joint_angles[2])
+    assert item_animation_file(TrajectoryDisplay(np.zeros((3, 2, 3))), 0) is None
+    with pytest.raises(InvalidInputError, match="^item: "):
+        item_animation_file(display, 3)
+
+
 # ------------------------------------------------------------------ the command
 @pytest.mark.parametrize(
     ("arguments", "message"),
@@ -147,7 +168,8 @@ def test_the_command_animates_the_labeling_problems_item(tmp_path, monkeypatch):
     # The frames rendered are those of item 2's joint path (the cache key is the path, bit for bit).
     settings = rendering.RenderSettings(width=64, height=48, frames_per_step=1)
     expected = source_trajectories(1, LABELING_SETTINGS).joint_angles[2]
-    cached = np.load(tmp_path / f"{rendering.frames_cache_key('sawyer', expected, settings)}.npy")
+    with np.load(tmp_path / f"{rendering.frames_cache_key('sawyer', expected, settings)}.npz") as stored:
+        cached = stored["frames"]
     assert cached.shape == frames.shape
     assert np.abs(frames.astype(int) - cached).mean() < 8  # lossy WebP of small, detailed frames
 

@@ -40,11 +40,28 @@ class TextDisplay:
 
 
 @dataclass(frozen=True)
+class RobotMotion:
+    """How a robot moves along each item, for animations: the robot's name and its joint angles.
+
+    Attributes:
+        robot: a robot the interfaces can draw (``"sawyer"`` or ``"jaco"``).
+        joint_angles: ``(n_items, T+1, n_joints)`` joint angles of each item at each step.
+    """
+
+    robot: str
+    joint_angles: FloatArray
+
+
+@dataclass(frozen=True)
 class TrajectoryDisplay:
-    """Items shown as 3-D paths ``(n_items, T, 3)``, with named landmarks of the scene."""
+    """Items shown as 3-D paths ``(n_items, T, 3)``, with named landmarks of the scene.
+
+    ``motion``, when given, is the robot whose moves trace the paths, to show them animated.
+    """
 
     paths: FloatArray
     landmarks: dict[str, FloatArray] = field(default_factory=dict)
+    motion: RobotMotion | None = None
 
 
 ItemDisplay = FeatureDisplay | TextDisplay | TrajectoryDisplay

@@ -114,6 +114,25 @@ def write_animation(
     return target
 
 
+def item_animation_file(display: object, item: int, fmt: str = "webp") -> Path | None:
+    """The cached animation of ``item`` of a trajectory display, or ``None`` if the display has no robot motion.
+
+    Raises :class:`~alignpref.errors.ResourceUnavailableError` (its subclass
+    ``RenderUnavailableError``) when the robot cannot be drawn here.
+    """
+    from alignpref.domains.base import TrajectoryDisplay
+
+    if not isinstance(display, TrajectoryDisplay) or display.motion is None:
+        return None
+    joint_angles = np.asarray(display.motion.joint_angles)
+    if not 0 <= item < len(joint_angles):
+        raise InvalidInputError("item", f"expected an item in 0..{len(joint_angles) - 1}, got {item!r}")
+    try:
+        return feeding_animation_file(display.motion.robot, joint_angles[item], fmt)
+    except ImportError as exc:
+        raise ResourceUnavailableError(f"drawing the robot needs the feeding extra ({exc.name} is missing)") from exc
+
+
 def feeding_animation_file(
     arm: str,
     joint_path: object,

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alignpref._validation import fraction, positive_int
-from alignpref.domains.base import Problem, TrajectoryDisplay
+from alignpref.domains.base import Problem, RobotMotion, TrajectoryDisplay
 from alignpref.domains.feeding.scene import GOAL_BOX, MOUTH, PRIOR_BOX
 from alignpref.domains.feeding.trajectories import FeedingTrajectories, generate_trajectories
 from alignpref.metrics.epic import EPICAlignment, NextStateReward, Transitions
@@ -133,7 +133,11 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
         beta=beta,
         true_params=truth,
         metrics=("loglikelihood", "rho", "epic", "mean_distance"),
-        display=TrajectoryDisplay(np.asarray(sawyer.spoon_path), {"mouth": np.asarray(MOUTH)}),
+        display=TrajectoryDisplay(
+            np.asarray(sawyer.spoon_path),
+            {"mouth": np.asarray(MOUTH)},
+            motion=RobotMotion("sawyer", np.asarray(sawyer.joint_angles)),
+        ),
     )
 
 

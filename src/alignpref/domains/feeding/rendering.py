@@ -19,7 +19,8 @@ joint angles of the steps, with ``frames_per_step - 1`` frames between two steps
 joint angles interpolated linearly (the trajectories are straight in joint space
 between steps). The spoon's path so far is drawn as a trail. Frames are cached on
 disk per trajectory, keyed by the arm, the exact joint path and the render settings
-(:func:`frames_cache_key`), so a trajectory is rendered once.
+(:func:`frames_cache_key`), so a trajectory is rendered once: a compressed ``.npz``
+file per trajectory, about 2.5 MB for 61 frames of 320x240.
 
 **OpenGL backends.** Rendering uses ``mujoco.Renderer`` without a display: with
 OSMesa by default (``MUJOCO_GL=osmesa``, Debian's ``libosmesa6``), else with EGL
@@ -285,12 +286,13 @@ def render_trajectories(
     settings = _checked_settings(settings)
     checked = [(arm_spec(arm).name, joint_path_array(path)) for arm, path in trajectories]
     folder = frames_cache_dir()
-    files = [folder / f"{frames_cache_key(arm, path, settings)}.npy" for arm, path in checked]
+    files = [folder / f"{frames_cache_key(arm, path, settings)}.npz" for arm, path in checked]
     results: list[NDArray[np.uint8] | None] = [None] * len(checked)
     if use_cache:
         for index, file in enumerate(files):
             if file.is_file():
-                results[index] = np.load(file)
+                with np.load(file) as stored:
+                    results[index] = stored["frames"]
     missing = [index for index, frames in enumerate(results) if frames is None]
     if missing:
         rendered = _render_jobs("frames", [([checked[i][0]], checked[i][1]) for i in missing], settings)
@@ -299,7 +301,7 @@ def render_trajectories(
             if use_cache:
                 partial = files[index].with_name(files[index].name + f".{os.getpid()}.partial")
                 with partial.open("wb") as stream:
-                    np.save(stream, frames)
+                    np.savez_compressed(stream, frames=frames)
                 os.replace(partial, files[index])
     return [frames for frames in results if frames is not None]
 
