@@ -16,6 +16,7 @@ from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_
 from alignpref.response import query_log_probabilities, sigmoid
 
 FloatArray = NDArray[np.float64]
+_FLOAT_MAX = float(np.finfo(np.float64).max)
 
 
 def mutual_information(P: Any, weights: Any = None) -> FloatArray:
@@ -53,7 +54,8 @@ class MutualInformation(AcquisitionFunction):
         for rows in self._chunks(*queries.shape, weights.shape[0]):
             log_p = query_log_probabilities(context.item_major_rewards, queries[rows], context.beta)
             P = np.exp(log_p)
-            scores[rows] = _mutual_information(P, P * log_p, weights)
+            # P log P -> 0 as P -> 0: a log-probability of -inf (beyond the range) must not give 0 * -inf.
+            scores[rows] = _mutual_information(P, P * np.maximum(log_p, -_FLOAT_MAX), weights)
         return scores
 
     def _pairwise(self, context: QueryContext) -> FloatArray:
@@ -67,8 +69,12 @@ class MutualInformation(AcquisitionFunction):
             size = np.abs(margins, out=margins)
             np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
             np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
-            size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
+            with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range) gives inf * 0 = NaN, mended below
+                size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
             size -= np.log(high, out=high)
+            conditional_entropy = size @ weights
+            if np.isnan(conditional_entropy).any():  # an answer certain beyond the float64 range: entropy 0
+                conditional_entropy = np.where(np.isnan(size), 0.0, size) @ weights
             marginal_entropy = -(xlogy(first, first) + xlogy(1.0 - first, 1.0 - first))
-            scores[rows] = np.maximum(marginal_entropy - size @ weights, 0.0)
+            scores[rows] = np.maximum(marginal_entropy - conditional_entropy, 0.0)
         return scores

@@ -13,6 +13,7 @@ import click
 from alignpref.acquisition import canonical_policy_name
 from alignpref.cache import cache_dir
 from alignpref.errors import AlignprefError
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
 from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
 
 if TYPE_CHECKING:
@@ -93,10 +94,14 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
 @click.option(
     "--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...)."
 )
-@click.option("--budget", type=click.IntRange(min=1), default=20, show_default=True, help="Answers to collect.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the domain instance.")
-@click.option("--learner-seed", type=click.IntRange(min=0), help="Seed of the learner [default: random, stored].")
-@click.option("--samples", type=click.IntRange(min=2), default=500, show_default=True, help="Posterior samples.")
+@click.option("--budget", type=click.IntRange(1, MAX_BUDGET), default=20, show_default=True, help="Answers to collect.")
+@click.option(
+    "--seed", type=click.IntRange(0, MAX_SEED), default=0, show_default=True, help="Seed of the domain instance."
+)
+@click.option("--learner-seed", type=click.IntRange(0, MAX_SEED), help="Seed of the learner [default: random, stored].")
+@click.option(
+    "--samples", type=click.IntRange(2, MAX_SAMPLES), default=500, show_default=True, help="Posterior samples."
+)
 @click.option("--annotator", default="terminal", show_default=True, help="Your name in the session's records.")
 @click.option("--image-dir", type=click.Path(file_okay=False, path_type=Path), help="Where trajectory plots are saved.")
 @_database_option
@@ -194,7 +199,7 @@ def serve(
     from waitress import create_server
 
     from alignpref.interfaces.session import Labeling
-    from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+    from alignpref.interfaces.web import create_app, create_operator_token, new_token, set_operator_token
 
     try:
         allowed = domains or tuple(BUILTIN_DOMAINS)
@@ -205,20 +210,29 @@ def serve(
     except AlignprefError as error:
         raise click.ClickException(str(error)) from error
     try:
-        server = create_server(app, host=host, port=port, threads=threads)
+        # waitress refuses a body of max_request_body_size bytes or more (413) before reading it.
+        server = create_server(app, host=host, port=port, threads=threads, max_request_body_size=MAX_REQUEST_BYTES + 1)
     except OSError as error:
         raise click.ClickException(f"cannot listen on {host}:{port}: {error.strerror or error}") from error
     base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
     given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
+    created = None
     if given:
-        store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(given))
-        login = f"Operator page: {base}/operator/login (token from ${OPERATOR_TOKEN_ENV_VAR})"
-    elif new_operator_token or store.get_setting(OPERATOR_TOKEN_SETTING) is None:
-        token = new_token()
-        store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(token))
-        login = f"Operator login (new token, shown once): {base}/operator/login?token={token}"
+        set_operator_token(store, given)
+    elif new_operator_token:
+        created = new_token()
+        set_operator_token(store, created)
     else:
-        login = f"Operator page: {base}/operator/login (the token printed when it was made; --new-operator-token replaces it)"
+        created = create_operator_token(store)  # None: the store has one (perhaps made by a server started with us)
+    if given:
+        login = f"Operator page: {base}/operator/login (token from ${OPERATOR_TOKEN_ENV_VAR})"
+    elif created is not None:
+        login = f"Operator login (new token, shown once): {base}/operator/login?token={created}"
+    else:
+        login = (
+            f"Operator page: {base}/operator/login (the token printed when it was made; "
+            "--new-operator-token replaces it)"
+        )
     click.echo(f"Serving alignpref labeling on {base} from {store.display_url}")
     click.echo(login)
     sys.stdout.flush()

@@ -5,10 +5,26 @@ from :func:`secrets.token_urlsafe`, are stored as SHA-256 hashes only and compar
 in constant time. Any request without a valid token, or touching a query of
 another session, gets the same bare 403 page.
 
+The operator logs in with the operator token once; the cookie then holds a new random
+session id, never the token. The database keeps only the id's hash and its expiry
+(:data:`~alignpref.interfaces.limits.OPERATOR_SESSION_LIFETIME`); logout deletes it, and
+a new operator token ends every login. The cookie is ``HttpOnly``, ``SameSite=Strict``,
+limited to ``/operator``, and ``Secure`` when the request came over https (behind a
+TLS-terminating proxy the WSGI server must be told so, e.g. waitress' ``url_scheme``).
+
+Malformed input is a 4xx, never a 500: every number a form or URL carries goes through
+:func:`~alignpref.interfaces.parsing.parse_whole_number` (ids in URLs through the ``<id:...>``
+converter: 404 beyond 2**63 - 1), a body over
+:data:`~alignpref.interfaces.limits.MAX_REQUEST_BYTES` is answered 413 before any token or
+database is read, and the operator's settings are bounded (:mod:`~alignpref.interfaces.limits`).
+
 Annotator (``/label/<token>``): the query waiting for an answer, progress, answer
-with a click or a number key, undo with ``u``. Operator (``/operator``, after
+with a click or a number key, undo with ``u``. An answer names its query and an undo the
+answer it withdraws, so a duplicated or retried request changes nothing more (409). Operator (``/operator``, after
 ``/operator/login?token=...``): the sessions, a form to create one with annotator
-links, each session's answers and current estimate, CSV and JSON-lines exports.
+links, each session's answers and current estimate, CSV and JSON-lines exports. In the CSV,
+a text cell that starts with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a
+leading ``'`` so that no spreadsheet runs it as a formula; the JSON lines keep every value as it is.
 """
 
 from __future__ import annotations
@@ -22,17 +38,28 @@ import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import timedelta
 from typing import Any
 
 from flask import Flask, Response, abort, make_response, redirect, render_template, request, url_for
+from werkzeug.routing import BaseConverter, ValidationError
 from werkzeug.wrappers.response import Response as BaseResponse
 
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.limits import (
+    MAX_BUDGET,
+    MAX_NEW_ANNOTATORS,
+    MAX_REQUEST_BYTES,
+    MAX_SAMPLES,
+    MAX_SEED,
+    OPERATOR_SESSION_LIFETIME,
+)
+from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
 from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
-from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, items_json
+from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, Store, items_json
 
 OPERATOR_COOKIE = "alignpref_operator"
 OPERATOR_TOKEN_SETTING = "operator_token_sha256"
@@ -46,7 +73,46 @@ def new_token() -> str:
 
 def token_hash(token: str) -> str:
     """The SHA-256 hex digest stored in place of a token."""
-    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+    return hashlib.sha256(token.encode("utf-8", "surrogatepass")).hexdigest()
+
+
+def set_operator_token(store: Store, token: str) -> None:
+    """Make ``token`` the operator token (its hash is stored); a token other than the stored one ends every login."""
+    digest = token_hash(token)
+    if store.get_setting(OPERATOR_TOKEN_SETTING) != digest:
+        store.set_setting(OPERATOR_TOKEN_SETTING, digest)
+        store.revoke_all_operator_sessions()
+
+
+def create_operator_token(store: Store) -> str | None:
+    """A new operator token if the store has none (its hash is stored), else ``None``.
+
+    Two servers starting at once on a new database cannot both make one: only the first is stored.
+    """
+    token = new_token()
+    return token if store.add_setting(OPERATOR_TOKEN_SETTING, token_hash(token)) else None
+
+
+def is_operator_token(store: Store, token: str) -> bool:
+    """Whether ``token`` is the operator token (compared by hash, in constant time)."""
+    stored = store.get_setting(OPERATOR_TOKEN_SETTING)
+    return bool(stored and token and hmac.compare_digest(token_hash(token), stored))
+
+
+def start_operator_session(store: Store, lifetime: timedelta) -> str:
+    """A new random operator session id, stored by its hash; it is valid for ``lifetime``."""
+    session_id = new_token()
+    store.add_operator_session(token_hash(session_id), lifetime)
+    return session_id
+
+
+def is_operator_session(store: Store, session_id: str) -> bool:
+    """Whether ``session_id`` (from the cookie) names an operator login that has not expired or been revoked."""
+    if not session_id:
+        return False
+    digest = token_hash(session_id)
+    found = store.operator_session(digest)
+    return found is not None and hmac.compare_digest(found[0], digest)
 
 
 @dataclass(frozen=True)
@@ -96,6 +162,21 @@ def chart_rows(estimate: Estimate, ranges: list[tuple[float, float]]) -> list[Ch
     return rows
 
 
+class IdConverter(BaseConverter):
+    """A row id in a URL (``<id:name>``): ASCII digits up to :data:`~alignpref.interfaces.parsing.MAX_ID`, else 404."""
+
+    regex = "[0-9]{1,19}"
+
+    def to_python(self, value: str) -> int:
+        try:
+            return parse_whole_number(value, "id")
+        except InvalidInputError:
+            raise ValidationError() from None
+
+    def to_url(self, value: int) -> str:
+        return str(int(value))
+
+
 class _ImageCache:
     """PNG bytes of recently shown trajectory queries."""
 
@@ -117,14 +198,19 @@ class _ImageCache:
         return image
 
 
-def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
+def create_app(
+    labeling: Labeling, domains: tuple[str, ...], operator_session_lifetime: timedelta = OPERATOR_SESSION_LIFETIME
+) -> Flask:
     """The Flask app over ``labeling``; the operator token's hash must be in the store's settings.
 
     Args:
         labeling: the sessions.
         domains: the domains the operator may create sessions with.
+        operator_session_lifetime: how long an operator login lasts.
     """
     app = Flask(__name__)
+    app.config["MAX_CONTENT_LENGTH"] = MAX_REQUEST_BYTES
+    app.url_map.converters["id"] = IdConverter
     store = labeling.store
 
     def render_image(session: SessionRecord, items: tuple[int, ...]) -> bytes:
@@ -133,6 +219,8 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         return trajectory_png(display, items)
 
     images = _ImageCache(render_image)
+
+    app.before_request(refuse_large_bodies)
 
     @app.after_request
     def _headers(response: Response) -> Response:
@@ -154,6 +242,11 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         app.logger.error("session cannot continue: %s", error)
         message = "This session cannot continue right now; every answer given is saved. Please tell the operator."
         return render_template("message.html", title="Session unavailable", message=message), 500
+
+    @app.errorhandler(413)
+    def _too_large(_error: Exception) -> tuple[str, int]:
+        message = f"The request is too large: at most {MAX_REQUEST_BYTES // 1024} KiB."
+        return render_template("message.html", title="Too large", message=message), 413
 
     @app.errorhandler(404)
     def _not_found(_error: Exception) -> tuple[str, int]:
@@ -202,8 +295,8 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.post("/label/<token>/answer")
     def annotator_answer(token: str) -> BaseResponse | tuple[str, int]:
         annotator = annotator_for(token)
-        query_id = _form_int("query_id")
-        choice = _form_int("choice")
+        query_id = _form_number("query_id")
+        choice = _form_number("choice")
         if query_id is None or choice is None:
             return annotator_page(token, annotator, "The answer was not understood; choose again.", 400)
         query = store.query(query_id)
@@ -222,13 +315,16 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.post("/label/<token>/undo")
     def annotator_undo(token: str) -> BaseResponse | tuple[str, int]:
         annotator = annotator_for(token)
+        answer_id = _form_number("answer_id")
+        if answer_id is None:
+            return annotator_page(token, annotator, "The undo was not understood; nothing was undone.", 400)
         try:
-            labeling.undo(annotator.session_id, annotator.id)
+            labeling.undo(annotator.session_id, annotator.id, answer_id)
         except StateError as error:
             return annotator_page(token, annotator, f"Nothing undone: {error}.", 409)
         return redirect(url_for("annotator_home", token=token), code=303)
 
-    @app.get("/label/<token>/queries/<int:query_id>.png")
+    @app.get("/label/<token>/queries/<id:query_id>.png")
     def annotator_image(token: str, query_id: int) -> Response:
         annotator = annotator_for(token)
         query = store.query(query_id)
@@ -245,9 +341,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
 
     # ---------------------------------------------------------------- operator
     def require_operator() -> None:
-        stored = store.get_setting(OPERATOR_TOKEN_SETTING)
-        token = request.cookies.get(OPERATOR_COOKIE, "")
-        if not stored or not token or not hmac.compare_digest(token_hash(token), stored):
+        if not is_operator_session(store, request.cookies.get(OPERATOR_COOKIE, "")):
             abort(403)
 
     def session_or_404(session_id: int) -> SessionRecord:
@@ -282,19 +376,31 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     @app.route("/operator/login", methods=["GET", "POST"])
     def operator_login() -> BaseResponse | tuple[str, int]:
         token = request.values.get("token", "")
-        stored = store.get_setting(OPERATOR_TOKEN_SETTING)
         if not token:
             return render_template("operator_login.html"), 200
-        if not stored or not hmac.compare_digest(token_hash(token), stored):
+        if not is_operator_token(store, token):
             abort(403)
         response = redirect(url_for("operator_home"), code=303)
-        response.set_cookie(OPERATOR_COOKIE, token, httponly=True, samesite="Strict", path="/operator")
+        response.set_cookie(
+            OPERATOR_COOKIE,
+            start_operator_session(store, operator_session_lifetime),
+            max_age=int(operator_session_lifetime.total_seconds()),
+            httponly=True,
+            samesite="Strict",
+            secure=request.is_secure,
+            path="/operator",
+        )
         return response
 
     @app.post("/operator/logout")
     def operator_logout() -> BaseResponse:
+        session_id = request.cookies.get(OPERATOR_COOKIE, "")
+        if session_id:
+            store.revoke_operator_session(token_hash(session_id))
         response = redirect(url_for("operator_login"), code=303)
-        response.delete_cookie(OPERATOR_COOKIE, path="/operator")
+        response.delete_cookie(
+            OPERATOR_COOKIE, path="/operator", httponly=True, samesite="Strict", secure=request.is_secure
+        )
         return response
 
     @app.get("/operator")
@@ -310,28 +416,20 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")
         }
         try:
-            names = [
-                check_name(name, "annotators")
-                for name in form["annotators"].replace(",", "\n").splitlines()
-                if name.strip()
-            ]
-            if not names:
-                raise InvalidInputError("annotators", "give at least one annotator name")
-            if len(set(names)) != len(names):
-                raise InvalidInputError("annotators", "annotator names must differ")
+            names = annotator_names(form["annotators"])
             session = labeling.create_session(
                 form["name"],
                 form["domain"],
                 form["policy"],
-                _parse_int(form["budget"], "budget"),
-                seed=_parse_int(form["seed"] or "0", "seed"),
-                n_samples=_parse_int(form["samples"] or "500", "samples"),
+                parse_whole_number(form["budget"], "budget", minimum=1, maximum=MAX_BUDGET),
+                seed=parse_whole_number(form["seed"] or "0", "seed", maximum=MAX_SEED),
+                n_samples=parse_whole_number(form["samples"] or "500", "samples", minimum=2, maximum=MAX_SAMPLES),
             )
         except AlignprefError as error:
             return sessions_page(str(error), 400, form)
         return render_template("operator_links.html", session=session, links=new_links(session, names)), 201
 
-    @app.get("/operator/sessions/<int:session_id>")
+    @app.get("/operator/sessions/<id:session_id>")
     def operator_session(session_id: int) -> tuple[str, int]:
         require_operator()
         session = session_or_404(session_id)
@@ -355,7 +453,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             200,
         )
 
-    @app.post("/operator/sessions/<int:session_id>/annotators")
+    @app.post("/operator/sessions/<id:session_id>/annotators")
     def operator_add_annotator(session_id: int) -> tuple[str, int]:
         require_operator()
         session = session_or_404(session_id)
@@ -365,7 +463,7 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
             return render_template("message.html", title="Annotator not added", message=str(error)), 400
         return render_template("operator_links.html", session=session, links=links), 201
 
-    @app.get("/operator/sessions/<int:session_id>/answers.csv")
+    @app.get("/operator/sessions/<id:session_id>/answers.csv")
     def operator_export_csv(session_id: int) -> Response:
         require_operator()
         session = session_or_404(session_id)
@@ -389,10 +487,10 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
         for row in store.answer_log(session_id):
             record = row.as_json()
             record["items"] = items_json(row.items)
-            writer.writerow(["" if record[field] is None else record[field] for field in fields])
+            writer.writerow([spreadsheet_safe(record[field]) for field in fields])
         return _download(buffer.getvalue(), f"{_file_stem(session)}-answers.csv", "text/csv")
 
-    @app.get("/operator/sessions/<int:session_id>/answers.jsonl")
+    @app.get("/operator/sessions/<id:session_id>/answers.jsonl")
     def operator_export_jsonl(session_id: int) -> Response:
         require_operator()
         session = session_or_404(session_id)
@@ -406,16 +504,50 @@ def create_app(labeling: Labeling, domains: tuple[str, ...]) -> Flask:
     return app
 
 
-def _form_int(key: str) -> int | None:
-    value = request.form.get(key, "")
-    return int(value) if value.isdigit() else None
+def refuse_large_bodies() -> None:
+    """Answer 413 to a body declared larger than :data:`MAX_REQUEST_BYTES`, before any token or database is read.
+
+    Werkzeug's own check (``MAX_CONTENT_LENGTH``) runs only when the form is parsed, after the
+    token was looked up; it still catches a chunked body, which declares no length.
+    """
+    if request.content_length is not None and request.content_length > MAX_REQUEST_BYTES:
+        abort(413)
 
 
-def _parse_int(text: str, argument: str) -> int:
+def _form_number(key: str, maximum: int = MAX_ID) -> int | None:
+    """The form field ``key`` as a whole number, or ``None`` when it is missing or anything else."""
     try:
-        return int(text.strip())
-    except ValueError:
-        raise InvalidInputError(argument, f"expected a whole number, got {text!r}") from None
+        return parse_whole_number(request.form.get(key, ""), key, maximum=maximum)
+    except InvalidInputError:
+        return None
+
+
+def annotator_names(text: str) -> list[str]:
+    """The names of a create form's annotators field: one per line or comma, 1 to :data:`MAX_NEW_ANNOTATORS`."""
+    given = [name for name in text.replace(",", "\n").splitlines() if name.strip()]
+    if not given:
+        raise InvalidInputError("annotators", "give at least one annotator name")
+    if len(given) > MAX_NEW_ANNOTATORS:
+        raise InvalidInputError("annotators", f"at most {MAX_NEW_ANNOTATORS} names at once, got {len(given)}")
+    names = [check_name(name, "annotators") for name in given]
+    if len(set(names)) != len(names):
+        raise InvalidInputError("annotators", "annotator names must differ")
+    return names
+
+
+_FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(value: object) -> object:
+    """A CSV cell that no spreadsheet reads as a formula: text starting with ``= + - @``, tab or CR gets a ``'``.
+
+    OWASP's advice against CSV injection; numbers are written as they are, ``None`` as an empty cell.
+    """
+    if value is None:
+        return ""
+    if isinstance(value, str) and value.startswith(_FORMULA_STARTS):
+        return "'" + value
+    return value
 
 
 def _file_stem(session: SessionRecord) -> str:
