@@ -25,6 +25,14 @@ answer it withdraws, so a duplicated or retried request changes nothing more (40
 links, each session's answers and current estimate, CSV and JSON-lines exports. In the CSV,
 a text cell that starts with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a
 leading ``'`` so that no spreadsheet runs it as a formula; the JSON lines keep every value as it is.
+
+A robot's trajectories (a display with a :class:`~alignpref.domains.base.RobotMotion`) play
+as animations side by side, started together by ``static/animation.js`` and replayed with
+``r``, above the static views. Each is an animated WebP
+(``/label/<token>/queries/<id>/option-<n>.webp``), rendered on its first request and cached
+(:func:`~alignpref.interfaces.animation.item_animation_file`), behind the same token check
+as the static views. Where nothing can render, that route answers 503 and the page keeps
+the static views with a one-line notice.
 """
 
 from __future__ import annotations
@@ -41,13 +49,14 @@ from dataclasses import dataclass
 from datetime import timedelta
 from typing import Any
 
-from flask import Flask, Response, abort, make_response, redirect, render_template, request, url_for
+from flask import Flask, Response, abort, make_response, redirect, render_template, request, send_file, url_for
 from werkzeug.routing import BaseConverter, ValidationError
 from werkzeug.wrappers.response import Response as BaseResponse
 
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.animation import item_animation_file
 from alignpref.interfaces.limits import (
     MAX_BUDGET,
     MAX_NEW_ANNOTATORS,
@@ -59,7 +68,7 @@ from alignpref.interfaces.limits import (
 from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
 from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
-from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, Store, items_json
+from alignpref.interfaces.store import AnnotatorRecord, QueryRecord, SessionRecord, StaleQueryError, Store, items_json
 
 OPERATOR_COOKIE = "alignpref_operator"
 OPERATOR_TOKEN_SETTING = "operator_token_sha256"
@@ -198,6 +207,27 @@ class _ImageCache:
         return image
 
 
+class _AnimationGuard:
+    """One rendering at a time per (session, item), so a reload does not render the same animation twice."""
+
+    def __init__(self) -> None:
+        self._locks: dict[tuple[int, int], threading.Lock] = {}
+        self._guard = threading.Lock()
+        self._logged: set[str] = set()
+
+    def lock(self, session_id: int, item: int) -> threading.Lock:
+        with self._guard:
+            return self._locks.setdefault((session_id, item), threading.Lock())
+
+    def log_once(self, app: Flask, error: Exception) -> None:
+        """Log why animations fail, once per distinct reason."""
+        with self._guard:
+            if str(error) in self._logged:
+                return
+            self._logged.add(str(error))
+        app.logger.error("robot animations are unavailable, the pages show the static views: %s", error)
+
+
 def create_app(
     labeling: Labeling, domains: tuple[str, ...], operator_session_lifetime: timedelta = OPERATOR_SESSION_LIFETIME
 ) -> Flask:
@@ -219,6 +249,7 @@ def create_app(
         return trajectory_png(display, items)
 
     images = _ImageCache(render_image)
+    animations = _AnimationGuard()
 
     app.before_request(refuse_large_bodies)
 
@@ -285,7 +316,9 @@ def create_app(
         elif isinstance(display, FeatureDisplay):
             context.update(kind="features", rows=feature_rows(display, items))
         else:
-            context.update(kind="trajectory")
+            context.update(
+                kind="trajectory", animated=isinstance(display, TrajectoryDisplay) and display.motion is not None
+            )
         return context
 
     @app.get("/label/<token>")
@@ -324,18 +357,41 @@ def create_app(
             return annotator_page(token, annotator, f"Nothing undone: {error}.", 409)
         return redirect(url_for("annotator_home", token=token), code=303)
 
-    @app.get("/label/<token>/queries/<id:query_id>.png")
-    def annotator_image(token: str, query_id: int) -> Response:
+    def trajectory_query(token: str, query_id: int) -> tuple[SessionRecord, QueryRecord, TrajectoryDisplay]:
+        """The annotator's session, its query ``query_id`` and its trajectory display; 403 or 404 otherwise."""
         annotator = annotator_for(token)
         query = store.query(query_id)
         if query is None or query.session_id != annotator.session_id:
             abort(403)
         session = store.session(annotator.session_id)
         assert session is not None
-        if not isinstance(labeling.problem(session).display, TrajectoryDisplay):
+        display = labeling.problem(session).display
+        if not isinstance(display, TrajectoryDisplay):
             abort(404)
+        return session, query, display
+
+    @app.get("/label/<token>/queries/<id:query_id>.png")
+    def annotator_image(token: str, query_id: int) -> Response:
+        session, query, _ = trajectory_query(token, query_id)
         response = make_response(images.get(session, query.items))
         response.headers["Content-Type"] = "image/png"
+        response.headers["Cache-Control"] = "private, max-age=3600"
+        return response
+
+    @app.get("/label/<token>/queries/<id:query_id>/option-<int:number>.webp")
+    def annotator_animation(token: str, query_id: int, number: int) -> Response | tuple[str, int]:
+        session, query, display = trajectory_query(token, query_id)
+        if display.motion is None or not 1 <= number <= len(query.items):
+            abort(404)
+        item = query.items[number - 1]
+        try:
+            with animations.lock(session.id, item):
+                path = item_animation_file(display, item, "webp")
+        except AlignprefError as error:  # no OpenGL backend here, or the renderer failed
+            animations.log_once(app, error)
+            return "The robot's motion cannot be drawn here.", 503
+        assert path is not None
+        response = send_file(path, mimetype="image/webp", conditional=True)
         response.headers["Cache-Control"] = "private, max-age=3600"
         return response
 

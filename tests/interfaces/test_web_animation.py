@@ -1,0 +1,127 @@
+"""Robot animations on the annotator page: the page, the WebP route behind the token check, the cache, the fallback."""
+
+from __future__ import annotations
+
+import io
+import re
+
+import pytest
+from conftest import in_ci
+from PIL import Image, ImageSequence
+from robot_problems import ROBOT
+from sites import TRAJECTORIES
+
+from alignpref.domains.feeding import rendering
+from alignpref.domains.feeding.rendering import RenderUnavailableError
+from alignpref.interfaces.session import Labeling
+from alignpref.interfaces.store import QueryRecord, Store
+from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+
+
+class RobotSite:
+    """An app with a robot session (annotators eve and fay) and a tiny trajectory session without a robot (dan)."""
+
+    def __init__(self, database: str) -> None:
+        self.store = Store(database)
+        self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash("operator"))
+        self.labeling = Labeling(self.store, allowed_domains=(ROBOT, TRAJECTORIES))
+        self.app = create_app(self.labeling, (ROBOT, TRAJECTORIES))
+        self.tokens: dict[str, str] = {}
+        self.sessions: dict[str, int] = {}
+        for domain, people in ((ROBOT, ["eve", "fay"]), (TRAJECTORIES, ["dan"])):
+            session = self.labeling.create_session(
+                domain, domain, "mutual_information", 3, learner_seed=1, n_samples=50
+            )
+            self.sessions[domain] = session.id
+            for person in people:
+                self.tokens[person] = new_token()
+                self.store.add_annotator(session.id, person, token_hash(self.tokens[person]))
+
+    def query(self, domain: str) -> QueryRecord | None:
+        return self.labeling.progress(self.sessions[domain]).query
+
+
+@pytest.fixture
+def site(sqlite_database: str, tmp_path, monkeypatch) -> RobotSite:
+    cache = tmp_path / "renders"
+    cache.mkdir()
+    monkeypatch.setattr(rendering, "frames_cache_dir", lambda: cache)
+    return RobotSite(sqlite_database)
+
+
+def animation_urls(html: str) -> list[str]:
+    return re.findall(r'data-animation="([^"]+)"', html)
+
+
+def test_the_page_offers_each_options_animation_a_replay_key_and_the_static_views(site):
+    html = site.app.test_client().get(f"/label/{site.tokens['eve']}").get_data(as_text=True)
+    query = site.query(ROBOT)
+    assert animation_urls(html) == [
+        f"/label/{site.tokens['eve']}/queries/{query.id}/option-{number}.webp" for number in (1, 2)
+    ]
+    assert 'class="replay" data-key="r"' in html and 'data-key="1"' in html and 'data-key="2"' in html
+    assert f"/label/{site.tokens['eve']}/queries/{query.id}.png" in html
+    assert "animation.js" in html
+    plain = site.app.test_client().get(f"/label/{site.tokens['dan']}").get_data(as_text=True)
+    assert animation_urls(plain) == [] and "animation.js" not in plain and 'data-key="r"' not in plain
+
+
+def test_the_animation_is_rendered_once_and_served_behind_the_token_check(site, monkeypatch):
+    query = site.query(ROBOT)
+    client = site.app.test_client()
+    url = f"/label/{site.tokens['eve']}/queries/{query.id}/option-2.webp"
+    response = client.get(url)
+    if response.status_code == 503:
+        if in_ci():
+            pytest.fail("no OpenGL backend renders here (CI must run this test)")
+        pytest.skip("no OpenGL backend renders here")
+    assert response.status_code == 200 and response.mimetype == "image/webp"
+    assert response.headers["Cache-Control"] == "private, max-age=3600"
+    frames = list(ImageSequence.Iterator(Image.open(io.BytesIO(response.data))))
+    assert len(frames) == 3 * rendering.RenderSettings().frames_per_step + 1
+    assert frames[0].size == (320, 240)
+
+    # Served again from the cache, also for the other annotator of the session, without rendering.
+    monkeypatch.setattr(rendering, "run_worker", lambda jobs, settings: pytest.fail("rendered again"))
+    again = client.get(f"/label/{site.tokens['fay']}/queries/{query.id}/option-2.webp?play=3")
+    assert again.status_code == 200 and again.data == response.data
+    # What was cached is option 2's trajectory: its frames come from the cache, keyed by its joint path.
+    joint_path = site.labeling.problem(site.store.session(site.sessions[ROBOT])).display.motion.joint_angles
+    assert len(rendering.render_trajectory("sawyer", joint_path[query.items[1]])) == len(frames)
+
+
+def test_another_sessions_token_or_none_is_refused_and_nothing_is_rendered(site, monkeypatch):
+    monkeypatch.setattr(rendering, "run_worker", lambda jobs, settings: pytest.fail("rendered for a refused request"))
+    query, other = site.query(ROBOT), site.query(TRAJECTORIES)
+    client = site.app.test_client()
+    refused = [
+        client.get(f"/label/{site.tokens['dan']}/queries/{query.id}/option-1.webp"),  # dan labels another session
+        client.get(f"/label/{new_token()}/queries/{query.id}/option-1.webp"),
+        client.get(f"/label/{site.tokens['eve'][:-1]}/queries/{query.id}/option-1.webp"),
+        client.get(f"/label/{site.tokens['eve']}/queries/{other.id}/option-1.webp"),  # a query of dan's session
+    ]
+    assert [response.status_code for response in refused] == [403] * 4
+    assert client.get(f"/label//queries/{query.id}/option-1.webp").status_code == 404
+    missing = [
+        client.get(f"/label/{site.tokens['eve']}/queries/{query.id}/option-3.webp"),  # a query has two options
+        client.get(f"/label/{site.tokens['eve']}/queries/{query.id}/option-0.webp"),
+        client.get(f"/label/{site.tokens['dan']}/queries/{other.id}/option-1.webp"),  # no robot in dan's session
+    ]
+    assert [response.status_code for response in missing] == [404] * 3
+
+
+def test_without_a_renderer_the_route_answers_503_and_the_page_still_works(site, monkeypatch, caplog):
+    def unavailable(jobs, settings):
+        raise RenderUnavailableError("MuJoCo cannot render offscreen here (osmesa: no library)")
+
+    monkeypatch.setattr(rendering, "run_worker", unavailable)
+    query = site.query(ROBOT)
+    client = site.app.test_client()
+    for number in (1, 2, 1):
+        response = client.get(f"/label/{site.tokens['eve']}/queries/{query.id}/option-{number}.webp")
+        assert response.status_code == 503
+        assert response.get_data(as_text=True) == "The robot's motion cannot be drawn here."
+    assert sum("robot animations are unavailable" in record.getMessage() for record in caplog.records) == 1
+    assert client.get(f"/label/{site.tokens['eve']}").status_code == 200
+    assert client.get(f"/label/{site.tokens['eve']}/queries/{query.id}.png").data[:4] == b"\x89PNG"
+    assert site.store.state(site.sessions[ROBOT]).answers == ()
