@@ -7,6 +7,11 @@ query is answered unseen); from a pipe, each line is one key. Every answer is co
 the database before the next query is computed, so quitting, Ctrl-C or a crash loses
 nothing: running the same session again resumes where it stopped. Text from the data is
 shown with its control characters escaped (:func:`~alignpref.interfaces.render.terminal_safe`).
+
+A trajectory query saves a plot of the paths (PNG) and prints its path; when a robot moves
+along the trajectories (:class:`~alignpref.domains.base.RobotMotion`) it also saves each
+option's animation (animated WebP, ``...-option-<n>.webp``) and prints their paths. When no
+OpenGL backend can draw them, one notice says so and the labeler goes on with the plots.
 """
 
 from __future__ import annotations
@@ -21,7 +26,8 @@ from typing import TextIO
 import click
 
 from alignpref.domains.base import Problem, TrajectoryDisplay
-from alignpref.errors import InvalidInputError, StateError
+from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.animation import save_query_animations
 from alignpref.interfaces.parsing import parse_whole_number
 from alignpref.interfaces.render import query_terminal, trajectory_png
 from alignpref.interfaces.session import Labeling, Progress
@@ -31,7 +37,22 @@ UNDO_KEY = "u"
 QUIT_KEY = "q"
 
 
-def _show(progress: Progress, problem: Problem, image_dir: Path, width: int) -> None:
+def _save_animations(problem: Problem, items: tuple[int, ...], image_dir: Path, stem: str, notices: set[str]) -> None:
+    """Save each option's animation beside the plot and print the paths; say once why, if they cannot be drawn."""
+    if notices:
+        return
+    click.echo("Drawing the robot's motion of each option (rendered once, then cached)...")
+    try:
+        files = save_query_animations(problem.display, items, image_dir, stem)
+    except AlignprefError as error:  # no OpenGL backend here, or the renderer failed: the plot is there
+        notices.add(str(error))
+        click.echo(f"Notice: no animations ({error}); the plot shows the paths.")
+        return
+    for number, file in enumerate(files, start=1):
+        click.echo(f"Animation of option {number}: {file}")
+
+
+def _show(progress: Progress, problem: Problem, image_dir: Path, width: int, notices: set[str]) -> None:
     session = progress.session
     query = progress.query
     click.echo("")
@@ -42,9 +63,12 @@ def _show(progress: Progress, problem: Problem, image_dir: Path, width: int) -> 
     click.echo(click.style(title, bold=True))
     click.echo(query_terminal(problem, query.items, width))
     if isinstance(problem.display, TrajectoryDisplay):
-        image = image_dir / f"session-{session.id}-query-{query.position}.png"
+        stem = f"session-{session.id}-query-{query.position}"
+        image = image_dir / f"{stem}.png"
         image.write_bytes(trajectory_png(problem.display, query.items))
         click.echo(f"Plot: {image}")
+        if problem.display.motion is not None:
+            _save_animations(problem, query.items, image_dir, stem, notices)
 
 
 def _option_number(key: str, n_options: int) -> int | None:
@@ -100,8 +124,9 @@ def run_terminal(
     width = min(shutil.get_terminal_size((100, 24)).columns, 140)
     image_dir.mkdir(parents=True, exist_ok=True)
     progress = labeling.progress(session.id)
+    notices: set[str] = set()  # why animations cannot be drawn, once known
     _discard_typed_ahead(stdin)
-    _show(progress, problem, image_dir, width)
+    _show(progress, problem, image_dir, width, notices)
     while progress.query is not None:
         click.echo(_prompt(progress), nl=False)
         key = _read_key(stdin)
@@ -134,5 +159,5 @@ def run_terminal(
             click.echo(f"Unknown key {key!r}.")
             continue
         _discard_typed_ahead(stdin)
-        _show(progress, problem, image_dir, width)
+        _show(progress, problem, image_dir, width, notices)
     return progress
