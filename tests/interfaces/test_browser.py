@@ -1,4 +1,4 @@
-"""End to end in a real browser: create a session, answer, undo, kill the server, restart, resume.
+"""End to end in a real browser: create a session, answer, undo, kill the server, restart, resume; robot animations.
 
 Playwright drives Debian's Chromium (``/usr/bin/chromium``; Playwright cannot download its own
 browser here) against ``alignpref serve`` running in a subprocess that the test SIGKILLs.
@@ -6,6 +6,8 @@ browser here) against ``alignpref serve`` running in a subprocess that the test 
 
 from __future__ import annotations
 
+import re
+import secrets
 import signal
 import subprocess
 from collections.abc import Iterator
@@ -16,6 +18,7 @@ import pytest
 import tiny_problems
 from conftest import running_server
 from playwright.sync_api import Page, expect, sync_playwright
+from robot_problems import ROBOT
 
 from alignpref.interfaces.store import Store
 
@@ -122,4 +125,86 @@ def test_answers_survive_a_killed_server_and_the_session_resumes(tmp_path: Path,
             expect(page.locator("svg.chart circle")).to_have_count(3)
             expect(page.locator("table.list tbody tr")).to_have_count(5)  # four in force, one undone
             expect(page.locator("table.list tr.undone")).to_have_count(1)
+        browser.close()
+
+
+def create_session(page: Page, base: str, name: str, budget: int, seed: int = 0) -> str:
+    """Create a session on the operator page with annotator ``eve``; return eve's link."""
+    page.goto(f"{base}/operator/login?token={OPERATOR_TOKEN}")
+    page.fill("input[name=name]", name)
+    page.fill("input[name=budget]", str(budget))
+    page.fill("input[name=seed]", str(seed))
+    page.fill("input[name=samples]", "50")
+    page.fill("textarea[name=annotators]", "eve")
+    page.click("text=Create session and links")
+    return page.locator("code.link-url").inner_text()
+
+
+def animation_sources(page: Page) -> list[str]:
+    return page.locator(".animations img").evaluate_all(
+        "images => images.map(i => i.complete && i.naturalWidth ? i.src : '')"
+    )
+
+
+def test_robot_queries_play_both_animations_replay_with_r_and_still_answer_with_number_keys(
+    tmp_path: Path, chromium: str
+) -> None:
+    database = tmp_path / "labels.sqlite"
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
+        page = browser.new_page()
+        page.set_default_timeout(30_000)
+        with running_server(database, "--domain", ROBOT, operator_token=OPERATOR_TOKEN) as (_, base):
+            page.goto(create_session(page, base, "robot", budget=2))
+            expect(page.locator(".progress")).to_contain_text("Query 1 of 2")
+            expect(page.locator("img.trajectories")).to_be_visible()  # the static views stay beneath
+            animations = page.locator(".animations")
+            expect(animations).to_have_attribute("data-plays", "1", timeout=240_000)  # rendered on first view
+            sources = animation_sources(page)
+            assert len(sources) == 2 and all(source.endswith(".webp?play=0") for source in sources), sources
+            assert "option-1" in sources[0] and "option-2" in sources[1]
+            expect(page.locator("button.replay")).to_be_enabled()
+            first = shown_items(page)
+
+            page.keyboard.press("r")
+            expect(animations).to_have_attribute("data-plays", "2")
+            assert [source.removesuffix("?play=1") for source in animation_sources(page)] == [
+                source.removesuffix("?play=0") for source in sources
+            ]
+
+            page.keyboard.press("2")
+            expect(page.locator(".progress")).to_contain_text("Query 2 of 2")
+            page.wait_for_load_state()
+            expect(animations).to_have_attribute("data-plays", "1", timeout=240_000)
+            page.keyboard.press("1")
+            expect(page.locator("h1")).to_have_text("All 2 answers are in. Thank you!")
+        store = Store(database)
+        session = store.session_by_name("robot")
+        answers = store.state(session.id).answers
+        assert answers[0].query.items == first and answers[0].choice == first[1]
+        browser.close()
+
+
+def test_without_a_renderer_the_page_says_so_once_and_keeps_the_static_views(
+    tmp_path: Path, chromium: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("MUJOCO_GL", "glfw")  # the server's backend: a window system, with none to talk to
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    database = tmp_path / "labels.sqlite"
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
+        page = browser.new_page()
+        page.set_default_timeout(60_000)
+        with running_server(database, "--domain", ROBOT, operator_token=OPERATOR_TOKEN) as (_, base):
+            # A seed nobody rendered, so that no cached animation answers.
+            page.goto(create_session(page, base, "no-renderer", budget=1, seed=secrets.randbelow(2**32)))
+            expect(page.locator(".animations")).to_have_class(re.compile(r"\bunavailable\b"))
+            expect(page.locator(".animation-status")).to_have_text(
+                "The robot's motion cannot be shown here; the paths are drawn below."
+            )
+            expect(page.locator(".animations img").first).to_be_hidden()
+            assert page.locator("img.trajectories").evaluate("image => image.complete && image.naturalWidth > 0")
+            page.keyboard.press("1")
+            expect(page.locator("h1")).to_have_text("All 1 answers are in. Thank you!")
         browser.close()
