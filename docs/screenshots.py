@@ -7,7 +7,8 @@ photographs the annotator and operator pages with Playwright in Debian's Chromiu
 
     python docs/screenshots.py     # from any directory: nothing outside the repository is read
 
-Needs the web, feeding and nlp extras, the test extra (Playwright) and ``/usr/bin/chromium``.
+Needs the web, feeding and nlp extras, the test extra (Playwright), ``/usr/bin/chromium`` and
+OSMesa or EGL for the robot's animations on the feeding page (Debian: ``libosmesa6``).
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ CHROMIUM_FLAGS = [
     "--disable-sync",
 ]
 TEXT_DOMAIN = "shp"
+ANIMATION_PHOTO_DELAY_MS = 2400
+"""How long after the animations start the feeding page is photographed: the arm is on its way, its trail drawn."""
 
 
 def create_session(page: Page, base: str, name: str, domain: str, policy: str, budget: int, annotators: str) -> str:
@@ -84,6 +87,9 @@ def main() -> None:
                     expect(page.locator(".progress")).to_contain_text(f"Query {number} of 20")
                     page.wait_for_load_state()  # the keyboard script of the new page has run
                 page.locator("img.trajectories").evaluate("image => image.decode()")
+                # The robot's animations (rendered on first view), photographed mid-motion.
+                expect(page.locator(".animations")).to_have_attribute("data-plays", "1", timeout=600_000)
+                page.wait_for_timeout(ANIMATION_PHOTO_DELAY_MS)
                 page.screenshot(path=str(IMAGES / "annotator-feeding.png"), full_page=True)
                 page.goto(text)
                 page.wait_for_load_state()

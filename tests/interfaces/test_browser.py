@@ -199,7 +199,8 @@ def test_without_a_renderer_the_page_says_so_once_and_keeps_the_static_views(
         with running_server(database, "--domain", ROBOT, operator_token=OPERATOR_TOKEN) as (_, base):
             # A seed nobody rendered, so that no cached animation answers.
             page.goto(create_session(page, base, "no-renderer", budget=1, seed=secrets.randbelow(2**32)))
-            expect(page.locator(".animations")).to_have_class(re.compile(r"\bunavailable\b"))
+            # The server finds out in a render worker (seconds), then answers 503 and the page gives up.
+            expect(page.locator(".animations")).to_have_class(re.compile(r"\bunavailable\b"), timeout=120_000)
             expect(page.locator(".animation-status")).to_have_text(
                 "The robot's motion cannot be shown here; the paths are drawn below."
             )

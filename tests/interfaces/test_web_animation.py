@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import io
 import re
+import time
 
 import pytest
 from conftest import in_ci
+from flask.testing import FlaskClient
 from PIL import Image, ImageSequence
 from robot_problems import ROBOT
 from sites import TRAJECTORIES
+from werkzeug.test import TestResponse
 
 from alignpref.domains.feeding import rendering
 from alignpref.domains.feeding.rendering import RenderUnavailableError
@@ -53,7 +56,22 @@ def animation_urls(html: str) -> list[str]:
     return re.findall(r'data-animation="([^"]+)"', html)
 
 
-def test_the_page_offers_each_options_animation_a_replay_key_and_the_static_views(site):
+def drawn(client: FlaskClient, url: str) -> TestResponse:
+    """The route's answer once it stops saying 202 (drawing in the background), as the page's script waits."""
+    for _ in range(1200):
+        response = client.get(url)
+        if response.status_code != 202:
+            return response
+        assert response.headers["Retry-After"] == "1"
+        time.sleep(0.25)
+    raise AssertionError(f"{url} was still being drawn")
+
+
+def test_the_page_offers_each_options_animation_a_replay_key_and_the_static_views(site, monkeypatch):
+    def unavailable(jobs, settings):
+        raise RenderUnavailableError("not drawing in this test")
+
+    monkeypatch.setattr(rendering, "run_worker", unavailable)
     html = site.app.test_client().get(f"/label/{site.tokens['eve']}").get_data(as_text=True)
     query = site.query(ROBOT)
     assert animation_urls(html) == [
@@ -64,13 +82,17 @@ def test_the_page_offers_each_options_animation_a_replay_key_and_the_static_view
     assert "animation.js" in html
     plain = site.app.test_client().get(f"/label/{site.tokens['dan']}").get_data(as_text=True)
     assert animation_urls(plain) == [] and "animation.js" not in plain and 'data-key="r"' not in plain
+    for url in animation_urls(html):  # showing the page started drawing both (here: failing at once)
+        assert drawn(site.app.test_client(), url).status_code == 503
 
 
 def test_the_animation_is_rendered_once_and_served_behind_the_token_check(site, monkeypatch):
     query = site.query(ROBOT)
     client = site.app.test_client()
     url = f"/label/{site.tokens['eve']}/queries/{query.id}/option-2.webp"
-    response = client.get(url)
+    first = client.get(url)
+    assert first.status_code == 202 and first.headers["Cache-Control"] == "no-store"  # drawn in the background
+    response = drawn(client, url)
     if response.status_code == 503:
         if in_ci():
             pytest.fail("no OpenGL backend renders here (CI must run this test)")
@@ -118,7 +140,7 @@ def test_without_a_renderer_the_route_answers_503_and_the_page_still_works(site,
     query = site.query(ROBOT)
     client = site.app.test_client()
     for number in (1, 2, 1):
-        response = client.get(f"/label/{site.tokens['eve']}/queries/{query.id}/option-{number}.webp")
+        response = drawn(client, f"/label/{site.tokens['eve']}/queries/{query.id}/option-{number}.webp")
         assert response.status_code == 503
         assert response.get_data(as_text=True) == "The robot's motion cannot be drawn here."
     assert sum("robot animations are unavailable" in record.getMessage() for record in caplog.records) == 1

@@ -116,9 +116,10 @@ def write_animation(
     return target
 
 
-def item_animation_file(display: object, item: int, fmt: str = "webp") -> Path | None:
+def item_animation_file(display: object, item: int, fmt: str = "webp", *, cached_only: bool = False) -> Path | None:
     """The cached animation of ``item`` of a trajectory display, or ``None`` if the display has no robot motion.
 
+    With ``cached_only``, ``None`` too when the animation is not cached yet (nothing is rendered).
     Raises :class:`~alignpref.errors.ResourceUnavailableError` (its subclass
     ``RenderUnavailableError``) when the robot cannot be drawn here.
     """
@@ -130,7 +131,7 @@ def item_animation_file(display: object, item: int, fmt: str = "webp") -> Path |
     if not 0 <= item < len(joint_angles):
         raise InvalidInputError("item", f"expected an item in 0..{len(joint_angles) - 1}, got {item!r}")
     try:
-        return feeding_animation_file(display.motion.robot, joint_angles[item], fmt)
+        return feeding_animation_file(display.motion.robot, joint_angles[item], fmt, cached_only=cached_only)
     except ImportError as exc:
         raise ResourceUnavailableError(f"drawing the robot needs the feeding extra ({exc.name} is missing)") from exc
 
@@ -163,8 +164,11 @@ def feeding_animation_file(
     settings: object = None,
     *,
     step_seconds: float = STEP_SECONDS,
-) -> Path:
+    cached_only: bool = False,
+) -> Path | None:
     """The cached animation file of one feeding trajectory ``(T+1, 7)`` of ``arm``, rendered and encoded once.
+
+    With ``cached_only``, ``None`` when it is not cached yet (nothing is rendered).
 
     Raises :class:`~alignpref.domains.feeding.rendering.RenderUnavailableError` when no
     OpenGL backend can render here (and nothing is cached yet).
@@ -187,6 +191,8 @@ def feeding_animation_file(
     timing = f"{step_seconds:g}s-{END_PAUSE_SECONDS:g}s"
     target = frames_cache_dir() / f"{frames_cache_key(arm, path, settings)}-{timing}.{fmt}"
     if not target.is_file():
+        if cached_only:
+            return None
         frames = render_trajectory(arm, path, settings)
         write_animation(frames, target, frame_seconds=step_seconds / settings.frames_per_step)
     return target

@@ -29,9 +29,12 @@ leading ``'`` so that no spreadsheet runs it as a formula; the JSON lines keep e
 A robot's trajectories (a display with a :class:`~alignpref.domains.base.RobotMotion`) play
 as animations side by side, started together by ``static/animation.js`` and replayed with
 ``r``, above the static views. Each is an animated WebP
-(``/label/<token>/queries/<id>/option-<n>.webp``), rendered on its first request and cached
-(:func:`~alignpref.interfaces.animation.item_animation_file`), behind the same token check
-as the static views. Where nothing can render, that route answers 503 and the page keeps
+(``/label/<token>/queries/<id>/option-<n>.webp``, behind the same token check as the static
+views), rendered once and cached (:func:`~alignpref.interfaces.animation.item_animation_file`).
+Rendering takes seconds, so it runs in background threads (two at a time, the newest
+request first; it starts when the page is shown): until the file is ready the route answers
+202 and the page asks again a second later, and no request thread waits, so answers are
+never held up by drawing. Where nothing can render the route answers 503 and the page keeps
 the static views with a one-line notice.
 """
 
@@ -42,11 +45,13 @@ import hashlib
 import hmac
 import io
 import json
+import queue
 import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import timedelta
+from pathlib import Path
 from typing import Any
 
 from flask import Flask, Response, abort, make_response, redirect, render_template, request, send_file, url_for
@@ -73,6 +78,7 @@ from alignpref.interfaces.store import AnnotatorRecord, QueryRecord, SessionReco
 OPERATOR_COOKIE = "alignpref_operator"
 OPERATOR_TOKEN_SETTING = "operator_token_sha256"
 _IMAGE_CACHE_SIZE = 64
+_ANIMATION_WORKERS = 2
 
 
 def new_token() -> str:
@@ -207,25 +213,60 @@ class _ImageCache:
         return image
 
 
-class _AnimationGuard:
-    """One rendering at a time per (session, item), so a reload does not render the same animation twice."""
+class _AnimationQueue:
+    """Renders robot animations in the background, the newest request first, ``workers`` at a time.
 
-    def __init__(self) -> None:
-        self._locks: dict[tuple[int, int], threading.Lock] = {}
-        self._guard = threading.Lock()
+    A request never waits for a render (which takes seconds), so answers keep flowing while
+    animations are drawn: :meth:`get` gives the cached file, or ``None`` after queueing the
+    render. A failure (no OpenGL backend, a failed render) is kept and logged once.
+    """
+
+    def __init__(self, app: Flask, workers: int = _ANIMATION_WORKERS) -> None:
+        self._app = app
+        self._workers = workers
+        self._jobs: queue.LifoQueue[tuple[tuple[int, int], TrajectoryDisplay, int]] = queue.LifoQueue()
+        self._results: dict[tuple[int, int], Path | AlignprefError | None] = {}
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
         self._logged: set[str] = set()
 
-    def lock(self, session_id: int, item: int) -> threading.Lock:
-        with self._guard:
-            return self._locks.setdefault((session_id, item), threading.Lock())
+    def get(self, session_id: int, display: TrajectoryDisplay, item: int) -> Path | None:
+        """The animation file of ``item``, or ``None`` while it is being drawn; raises the failure if it failed."""
+        key = (session_id, item)
+        with self._lock:
+            result = self._results.get(key, False)
+        if isinstance(result, AlignprefError):
+            raise result
+        if isinstance(result, Path) or result is None:
+            return result
+        cached = item_animation_file(display, item, "webp", cached_only=True)
+        with self._lock:
+            if cached is not None:
+                self._results[key] = cached
+            elif key not in self._results:
+                self._results[key] = None
+                self._jobs.put((key, display, item))
+                if len(self._threads) < self._workers:
+                    thread = threading.Thread(target=self._work, name="alignpref-animations", daemon=True)
+                    self._threads.append(thread)
+                    thread.start()
+        return cached
 
-    def log_once(self, app: Flask, error: Exception) -> None:
-        """Log why animations fail, once per distinct reason."""
-        with self._guard:
-            if str(error) in self._logged:
-                return
-            self._logged.add(str(error))
-        app.logger.error("robot animations are unavailable, the pages show the static views: %s", error)
+    def _work(self) -> None:
+        while True:
+            key, display, item = self._jobs.get()
+            result: Path | AlignprefError | None
+            try:
+                result = item_animation_file(display, item, "webp")
+            except AlignprefError as error:  # no OpenGL backend here, or the renderer failed
+                result = error
+                with self._lock:
+                    first = str(error) not in self._logged
+                    self._logged.add(str(error))
+                if first:
+                    self._app.logger.error("robot animations are unavailable, pages show the static views: %s", error)
+            with self._lock:
+                self._results[key] = result
 
 
 def create_app(
@@ -249,7 +290,7 @@ def create_app(
         return trajectory_png(display, items)
 
     images = _ImageCache(render_image)
-    animations = _AnimationGuard()
+    animations = _AnimationQueue(app)
 
     app.before_request(refuse_large_bodies)
 
@@ -379,18 +420,16 @@ def create_app(
         return response
 
     @app.get("/label/<token>/queries/<id:query_id>/option-<int:number>.webp")
-    def annotator_animation(token: str, query_id: int, number: int) -> Response | tuple[str, int]:
+    def annotator_animation(token: str, query_id: int, number: int) -> Response | tuple[str, int, dict[str, str]]:
         session, query, display = trajectory_query(token, query_id)
         if display.motion is None or not 1 <= number <= len(query.items):
             abort(404)
-        item = query.items[number - 1]
         try:
-            with animations.lock(session.id, item):
-                path = item_animation_file(display, item, "webp")
-        except AlignprefError as error:  # no OpenGL backend here, or the renderer failed
-            animations.log_once(app, error)
-            return "The robot's motion cannot be drawn here.", 503
-        assert path is not None
+            path = animations.get(session.id, display, query.items[number - 1])
+        except AlignprefError:
+            return "The robot's motion cannot be drawn here.", 503, {}
+        if path is None:
+            return "The robot's motion is being drawn.", 202, {"Retry-After": "1"}
         response = send_file(path, mimetype="image/webp", conditional=True)
         response.headers["Cache-Control"] = "private, max-age=3600"
         return response

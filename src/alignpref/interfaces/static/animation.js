@@ -1,7 +1,8 @@
 // Robot animations of a query: every option's animation starts at the same moment, so they play in sync.
-// Each <img data-animation="URL"> is shown only once all of them are decoded; the replay button (key r)
-// loads them again under a new address, which restarts them together. If one cannot be had, the
-// animations are hidden and the notice beside them says so; the static views stay below.
+// Each <img data-animation="URL"> is shown only once all of them are drawn (the server answers 202 while
+// drawing) and decoded; the replay button (key r) loads them again under a new address, which restarts
+// them together. If one cannot be had, the animations are hidden and the notice beside them says so;
+// the static views stay below.
 (() => {
   const box = document.querySelector(".animations");
   if (!box) return;
@@ -10,17 +11,30 @@
   const status = box.querySelector(".animation-status");
   let plays = 0;
 
+  // Resolves once the server has drawn the animation (it answers 202 while drawing), rejects if it cannot.
+  async function drawn(url) {
+    for (;;) {
+      const response = await fetch(url, { credentials: "same-origin" });
+      if (response.status === 200) { await response.arrayBuffer(); return; }  // read whole, so it is cached
+      if (response.status !== 202) throw new Error(`${url}: ${response.status}`);
+      await new Promise((resolve) => { setTimeout(resolve, 1000); });
+    }
+  }
+
   async function play() {
     const round = plays++;
     if (replay) replay.disabled = true;
-    const loaded = images.map((image) => {
+    const loaded = images.map(async (image) => {
+      const url = `${image.dataset.animation}?play=${round}`;
+      await drawn(url);
       const next = new Image();
-      next.src = `${image.dataset.animation}?play=${round}`;
-      return next.decode().then(() => next.src);
+      next.src = url;  // from the browser's cache: the answer above was kept
+      await next.decode();
+      return url;
     });
     try {
       const sources = await Promise.all(loaded);
-      images.forEach((image, index) => { image.src = sources[index]; });
+      images.forEach((image, index) => { image.src = sources[index]; });  // in one task: they start together
       box.classList.add("playing");
       box.dataset.plays = String(round + 1);
       if (status) status.textContent = "";
@@ -32,5 +46,7 @@
   }
 
   if (replay) replay.addEventListener("click", play);
-  play();
+  // After the page's load event: images loading before it would hold the page "loading" until rendered.
+  if (document.readyState === "complete") play();
+  else window.addEventListener("load", play, { once: true });
 })();
