@@ -73,6 +73,7 @@ class Walk:
             "query_id": str(query.id if query else 1),
             "session_id": str(self.session_id),
             "filename": "style.css",
+            "number": "1",  # an option of a query (its animation)
         }
         self.state = {
             "query_id": str(progress.query.id) if progress.query else "1",
