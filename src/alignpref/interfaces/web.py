@@ -25,6 +25,17 @@ answer it withdraws, so a duplicated or retried request changes nothing more (40
 links, each session's answers and current estimate, CSV and JSON-lines exports. In the CSV,
 a text cell that starts with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a
 leading ``'`` so that no spreadsheet runs it as a formula; the JSON lines keep every value as it is.
+
+A robot's trajectories (a display with a :class:`~alignpref.domains.base.RobotMotion`) play
+as animations side by side, started together by ``static/animation.js`` and replayed with
+``r``, above the static views. Each is an animated WebP
+(``/label/<token>/queries/<id>/option-<n>.webp``, behind the same token check as the static
+views), rendered once and cached (:func:`~alignpref.interfaces.animation.item_animation_file`).
+Rendering takes seconds, so it runs in background threads (two at a time, the newest
+request first; it starts when the page is shown): until the file is ready the route answers
+202 and the page asks again a second later, and no request thread waits, so answers are
+never held up by drawing. Where nothing can render the route answers 503 and the page keeps
+the static views with a one-line notice.
 """
 
 from __future__ import annotations
@@ -34,20 +45,23 @@ import hashlib
 import hmac
 import io
 import json
+import queue
 import secrets
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import timedelta
+from pathlib import Path
 from typing import Any
 
-from flask import Flask, Response, abort, make_response, redirect, render_template, request, url_for
+from flask import Flask, Response, abort, make_response, redirect, render_template, request, send_file, url_for
 from werkzeug.routing import BaseConverter, ValidationError
 from werkzeug.wrappers.response import Response as BaseResponse
 
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.animation import item_animation_file
 from alignpref.interfaces.limits import (
     MAX_BUDGET,
     MAX_NEW_ANNOTATORS,
@@ -59,11 +73,12 @@ from alignpref.interfaces.limits import (
 from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, parameter_ranges, text_query, trajectory_png
 from alignpref.interfaces.session import Estimate, Labeling, Progress, check_name
-from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError, Store, items_json
+from alignpref.interfaces.store import AnnotatorRecord, QueryRecord, SessionRecord, StaleQueryError, Store, items_json
 
 OPERATOR_COOKIE = "alignpref_operator"
 OPERATOR_TOKEN_SETTING = "operator_token_sha256"
 _IMAGE_CACHE_SIZE = 64
+_ANIMATION_WORKERS = 2
 
 
 def new_token() -> str:
@@ -198,6 +213,62 @@ class _ImageCache:
         return image
 
 
+class _AnimationQueue:
+    """Renders robot animations in the background, the newest request first, ``workers`` at a time.
+
+    A request never waits for a render (which takes seconds), so answers keep flowing while
+    animations are drawn: :meth:`get` gives the cached file, or ``None`` after queueing the
+    render. A failure (no OpenGL backend, a failed render) is kept and logged once.
+    """
+
+    def __init__(self, app: Flask, workers: int = _ANIMATION_WORKERS) -> None:
+        self._app = app
+        self._workers = workers
+        self._jobs: queue.LifoQueue[tuple[tuple[int, int], TrajectoryDisplay, int]] = queue.LifoQueue()
+        self._results: dict[tuple[int, int], Path | AlignprefError | None] = {}
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self._logged: set[str] = set()
+
+    def get(self, session_id: int, display: TrajectoryDisplay, item: int) -> Path | None:
+        """The animation file of ``item``, or ``None`` while it is being drawn; raises the failure if it failed."""
+        key = (session_id, item)
+        with self._lock:
+            result = self._results.get(key, False)
+        if isinstance(result, AlignprefError):
+            raise result
+        if isinstance(result, Path) or result is None:
+            return result
+        cached = item_animation_file(display, item, "webp", cached_only=True)
+        with self._lock:
+            if cached is not None:
+                self._results[key] = cached
+            elif key not in self._results:
+                self._results[key] = None
+                self._jobs.put((key, display, item))
+                if len(self._threads) < self._workers:
+                    thread = threading.Thread(target=self._work, name="alignpref-animations", daemon=True)
+                    self._threads.append(thread)
+                    thread.start()
+        return cached
+
+    def _work(self) -> None:
+        while True:
+            key, display, item = self._jobs.get()
+            result: Path | AlignprefError | None
+            try:
+                result = item_animation_file(display, item, "webp")
+            except AlignprefError as error:  # no OpenGL backend here, or the renderer failed
+                result = error
+                with self._lock:
+                    first = str(error) not in self._logged
+                    self._logged.add(str(error))
+                if first:
+                    self._app.logger.error("robot animations are unavailable, pages show the static views: %s", error)
+            with self._lock:
+                self._results[key] = result
+
+
 def create_app(
     labeling: Labeling, domains: tuple[str, ...], operator_session_lifetime: timedelta = OPERATOR_SESSION_LIFETIME
 ) -> Flask:
@@ -219,6 +290,7 @@ def create_app(
         return trajectory_png(display, items)
 
     images = _ImageCache(render_image)
+    animations = _AnimationQueue(app)
 
     app.before_request(refuse_large_bodies)
 
@@ -285,7 +357,9 @@ def create_app(
         elif isinstance(display, FeatureDisplay):
             context.update(kind="features", rows=feature_rows(display, items))
         else:
-            context.update(kind="trajectory")
+            context.update(
+                kind="trajectory", animated=isinstance(display, TrajectoryDisplay) and display.motion is not None
+            )
         return context
 
     @app.get("/label/<token>")
@@ -324,18 +398,39 @@ def create_app(
             return annotator_page(token, annotator, f"Nothing undone: {error}.", 409)
         return redirect(url_for("annotator_home", token=token), code=303)
 
-    @app.get("/label/<token>/queries/<id:query_id>.png")
-    def annotator_image(token: str, query_id: int) -> Response:
+    def trajectory_query(token: str, query_id: int) -> tuple[SessionRecord, QueryRecord, TrajectoryDisplay]:
+        """The annotator's session, its query ``query_id`` and its trajectory display; 403 or 404 otherwise."""
         annotator = annotator_for(token)
         query = store.query(query_id)
         if query is None or query.session_id != annotator.session_id:
             abort(403)
         session = store.session(annotator.session_id)
         assert session is not None
-        if not isinstance(labeling.problem(session).display, TrajectoryDisplay):
+        display = labeling.problem(session).display
+        if not isinstance(display, TrajectoryDisplay):
             abort(404)
+        return session, query, display
+
+    @app.get("/label/<token>/queries/<id:query_id>.png")
+    def annotator_image(token: str, query_id: int) -> Response:
+        session, query, _ = trajectory_query(token, query_id)
         response = make_response(images.get(session, query.items))
         response.headers["Content-Type"] = "image/png"
+        response.headers["Cache-Control"] = "private, max-age=3600"
+        return response
+
+    @app.get("/label/<token>/queries/<id:query_id>/option-<int:number>.webp")
+    def annotator_animation(token: str, query_id: int, number: int) -> Response | tuple[str, int, dict[str, str]]:
+        session, query, display = trajectory_query(token, query_id)
+        if display.motion is None or not 1 <= number <= len(query.items):
+            abort(404)
+        try:
+            path = animations.get(session.id, display, query.items[number - 1])
+        except AlignprefError:
+            return "The robot's motion cannot be drawn here.", 503, {}
+        if path is None:
+            return "The robot's motion is being drawn.", 202, {"Retry-After": "1"}
+        response = send_file(path, mimetype="image/webp", conditional=True)
         response.headers["Cache-Control"] = "private, max-age=3600"
         return response
 
