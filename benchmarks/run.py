@@ -65,9 +65,10 @@ from alignpref.acquisition import (
 from alignpref.domains.synthetic import SyntheticSettings, synthetic_problem
 from alignpref.metrics import EPICAlignment, NextStateReward, Transitions
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.metrics.target import build_metric
+from alignpref.metrics import build_metric
 from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
 from alignpref.priors import BoxPrior
+from alignpref.problems import learner_for
 from alignpref.response import SimulatedHuman
 
 FloatArray = NDArray[np.float64]
@@ -209,7 +210,7 @@ class Setting:
 def posterior_setting(pool: int, n_samples: int, answers: int = 10, seed: int = 0) -> Setting:
     """A posterior after ``answers`` random answers on the synthetic problem with a pool of ``pool``."""
     problem = synthetic_problem(seed, SyntheticSettings(n_source=pool))
-    learner = problem.learner("random", n_samples=n_samples, random_state=seed)
+    learner = learner_for(problem, "random", n_samples=n_samples, random_state=seed)
     human = SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=seed + 1)
     for _ in range(answers):
         query = learner.ask()
@@ -235,9 +236,14 @@ class FixedAlignment(ExpectedAlignment):
         return None
 
 
+def problem_metric(problem: Any, name: str) -> AlignmentMetric:
+    """The metric ``name`` on the problem's target, with the problem's metric options."""
+    return build_metric(name, problem.reward, problem.target, problem.beta, problem.metric_options.get(name))
+
+
 def acquisitions(problem: Any) -> dict[str, AcquisitionFunction]:
     metric = {
-        name: build_metric(name, problem.reward, problem.target, problem.beta) for name in ("loglikelihood", "rho")
+        name: problem_metric(problem, name) for name in ("loglikelihood", "rho")
     }
     return {
         "mutual information": MutualInformation(),
@@ -438,8 +444,8 @@ def section_metrics(sample_counts: Sequence[int], threads: Sequence[int], repeat
     problem = synthetic_problem(0)
     rng = np.random.default_rng(0)
     metrics = {
-        "LL (100 target pairs)": build_metric("loglikelihood", problem.reward, problem.target, problem.beta),
-        "rho (100 trajectories)": build_metric("rho", problem.reward, problem.target, problem.beta),
+        "LL (100 target pairs)": problem_metric(problem, "loglikelihood"),
+        "rho (100 trajectories)": problem_metric(problem, "rho"),
         "EPIC (1,000 transitions)": epic_metric(1000, rng),
     }
     rows = []
@@ -470,7 +476,7 @@ class SamplerRuns:
 def answered_queries(problem: Any, count: int, active: bool) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """``count`` queries (chosen by a mutual-information learner, or at random) and the simulated answers' positions."""
     human = SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=1)
-    learner = problem.learner("mutual_information" if active else "random", n_samples=1000, random_state=0)
+    learner = learner_for(problem, "mutual_information" if active else "random", n_samples=1000, random_state=0)
     queries, answers = [], []
     for _ in range(count):
         query = learner.ask()
@@ -589,7 +595,7 @@ def section_posterior(checkpoints: Sequence[int], runs: int, active: bool, refer
 def synthetic_run(policy: str, seed: int, n_queries: int, n_samples: int) -> dict[str, float]:
     """One synthetic run: ask, tell, evaluate after each answer. Seconds per phase (wall and CPU)."""
     problem = synthetic_problem(seed)
-    learner = problem.learner(policy, n_samples=n_samples, random_state=seed)
+    learner = learner_for(problem, policy, n_samples=n_samples, random_state=seed)
     human = SimulatedHuman(problem.true_item_rewards(), problem.beta, random_state=seed + 10_000)
     phases = dict.fromkeys(("ask", "tell", "evaluate"), 0.0)
     cpu, wall = time.process_time(), time.perf_counter()

@@ -65,9 +65,17 @@ def test_epic_policy_on_a_goal_reward(rng):
     next_states = target_paths[:, 1:].reshape(-1, 3)
     actions = next_states - states
     coverage = Transitions(states, actions, next_states)
-    state_reward = lambda params, s: ap.GoalDistanceReward()(params, s[:, None, :])
-    epic = EPICAlignment(NextStateReward(state_reward), coverage, states[::2], actions[::2], 0.99)
-    target = TargetDomain(items=target_paths, queries=ap.all_queries(20)[::7], epic=epic)
+    def state_reward(params, s):
+        return ap.GoalDistanceReward()(params, s[:, None, :])
+
+    target = TargetDomain(
+        items=target_paths,
+        queries=ap.all_queries(20)[::7],
+        transitions=coverage,
+        transition_reward=NextStateReward(state_reward),
+        state_samples=states[::2],
+        action_samples=actions[::2],
+    )
     truth = mouth + np.array([0.05, -0.1, 0.08])
     reward = ap.GoalDistanceReward()
     beta = ap.calibrate_beta(reward(truth[None], source)[0], ap.all_queries(20))

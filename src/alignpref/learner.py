@@ -20,10 +20,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alignpref._validation import RandomState, as_float_array, as_index_array, as_queries, positive_scalar
-from alignpref.acquisition import AcquisitionFunction, QueryContext, make_acquisition
+from alignpref.acquisition import AcquisitionFunction, ExpectedAlignment, QueryContext, make_acquisition
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.metrics.target import TargetDomain, build_metric, canonical_metric_name
+from alignpref.metrics.registry import MetricOptions, build_metric, check_metric_options, metric_spec
+from alignpref.metrics.target import TargetDomain
 from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
 from alignpref.priors import Prior
 from alignpref.queries import all_queries
@@ -52,9 +53,12 @@ class Learner:
         items: source-domain pool (first axis = item) in the reward family's format.
         prior: prior over the parameters.
         beta: rationality coefficient of the response model.
-        acquisition: a policy name (see :data:`alignpref.acquisition.POLICY_NAMES`)
+        acquisition: a policy name or alias (see :data:`alignpref.acquisition.POLICIES`)
             or an :class:`~alignpref.acquisition.AcquisitionFunction`.
         target: target domain, needed by the pi^f policies and by :meth:`evaluate`.
+        metric_options: options of the metrics built on ``target`` (by a pi^f policy and by
+            :meth:`evaluate`), per metric: ``{"rho": {"beta": 2.0}, "epic": {"discount": 0.9}}``
+            (see :data:`alignpref.metrics.METRICS`); default each metric's defaults.
         candidates: ``(N, k)`` candidate queries over ``items``; default all pairs.
         n_samples: posterior particles ``M``.
         ess_threshold: resample below this fraction of ``M`` effective samples.
@@ -78,6 +82,7 @@ class Learner:
         beta: float,
         acquisition: str | AcquisitionFunction = "mutual_information",
         target: TargetDomain | None = None,
+        metric_options: MetricOptions | None = None,
         candidates: Any = None,
         n_samples: int = 1000,
         ess_threshold: float = 0.5,
@@ -90,6 +95,7 @@ class Learner:
         self.beta = beta
         self.acquisition = acquisition
         self.target = target
+        self.metric_options = metric_options
         self.candidates = candidates
         self.n_samples = n_samples
         self.ess_threshold = ess_threshold
@@ -117,6 +123,7 @@ class Learner:
             candidates = all_queries(n_items, 2)
         else:
             candidates = as_queries(self.candidates, "candidates", n_items=n_items)
+        metric_options = check_metric_options(self.metric_options)
         acquisition = self.acquisition
         if not isinstance(acquisition, AcquisitionFunction):
             if not isinstance(acquisition, str):
@@ -124,7 +131,9 @@ class Learner:
                     "acquisition", f"expected a policy name or an AcquisitionFunction, got {type(acquisition).__name__}"
                 )
             try:
-                acquisition = make_acquisition(acquisition, reward=self.reward, target=self.target, beta=beta)
+                acquisition = make_acquisition(
+                    acquisition, reward=self.reward, target=self.target, beta=beta, metric_options=metric_options
+                )
             except InvalidInputError as error:
                 if error.argument != "policy":
                     raise
@@ -150,6 +159,9 @@ class Learner:
         self.answers_ = np.empty(0, dtype=np.intp)
         self._pending: IndexArray | None = None
         self._metrics: dict[str, AlignmentMetric] = {}
+        if isinstance(self.acquisition, str) and isinstance(self.acquisition_, ExpectedAlignment):
+            # The pi^f policy's metric is the one evaluate() reports under that name: build it once.
+            self._metrics[self.acquisition_.metric.name] = self.acquisition_.metric
         return self
 
     def _ensure_started(self) -> None:
@@ -225,25 +237,35 @@ class Learner:
         return self.posterior_.belief()
 
     def metric(self, name: str | AlignmentMetric) -> AlignmentMetric:
-        """The alignment metric ``name`` on the target domain (built once)."""
+        """The alignment metric ``name`` on the target domain, with its ``metric_options`` (built once)."""
         self._ensure_started()
         if isinstance(name, AlignmentMetric):
             return name
-        canonical = canonical_metric_name(name)
+        canonical = metric_spec(name).name
         if canonical not in self._metrics:
-            self._metrics[canonical] = build_metric(canonical, self.reward, self.target, self.beta_)
+            options = check_metric_options(self.metric_options).get(canonical)
+            self._metrics[canonical] = build_metric(canonical, self.reward, self.target, self.beta_, options)
         return self._metrics[canonical]
 
     def evaluate(
         self, true_params: Any, metrics: Iterable[str | AlignmentMetric] = ("loglikelihood", "rho")
     ) -> dict[str, float]:
-        """Posterior expectation of each metric against the true parameters: ``E_w f(R_w, R_true)``."""
+        """Each metric of the posterior against the true parameters, by the metric's canonical name.
+
+        An alignment metric gives its posterior expectation ``E_w f(R_w, R_true)``; a belief summary
+        (``mean_distance``) its value (see :data:`alignpref.metrics.METRICS`).
+        """
         belief = self.belief()
         truth = as_float_array(true_params, "true_params", ndim=1)
         if truth.shape[0] != self.prior.dimension:
             raise InvalidInputError("true_params", f"expected {self.prior.dimension} parameters, got {truth.shape[0]}")
         results = {}
-        for metric in map(self.metric, metrics):
+        for name in metrics:
+            summary = None if isinstance(name, AlignmentMetric) else metric_spec(name).summary
+            if summary is not None:
+                results[metric_spec(name).name] = summary(belief, truth)
+                continue
+            metric = self.metric(name)
             results[metric.name] = metric.expected(belief.samples, belief.weights, truth)
         return results
 
@@ -329,8 +351,21 @@ class Learner:
         items = np.asarray(self.items_)
         digest.update(np.ascontiguousarray(items).tobytes() if items.dtype != object else repr(items.tolist()).encode())
         digest.update(np.ascontiguousarray(self.candidates_).tobytes())
-        digest.update(repr((self.beta_, self.n_samples, self.prior.dimension, self.acquisition_.name)).encode())
+        settings = (self.beta_, self.n_samples, self.prior.dimension, _fingerprint_name(self.acquisition_))
+        digest.update(repr(settings).encode())
         return digest.hexdigest()
+
+
+def _fingerprint_name(acquisition: AcquisitionFunction) -> str:
+    """The acquisition's name in the fingerprint: its ``name``, but ``expected_<metric>`` for pi^f.
+
+    State format 1 hashed pi^f as ``expected_<metric>``, the name it had then; the fingerprint
+    keeps that spelling so that saved learners and the labeling sessions in people's databases
+    (which store the fingerprint) stay valid.
+    """
+    if isinstance(acquisition, ExpectedAlignment):
+        return f"expected_{acquisition.metric.name}"
+    return acquisition.name
 
 
 def _state_from_bytes(data: Any, name: str) -> dict[str, Any]:

@@ -15,9 +15,9 @@ from click.testing import CliRunner
 from scipy.stats import wilcoxon
 
 from alignpref.cli import main
+from alignpref.domains.registry import domain_spec
 from alignpref.errors import InvalidInputError
 from alignpref.experiments.plotting import plot_results
-from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.results import load_metrics
 from alignpref.experiments.summary import compare, summary_markdown
 from alignpref.experiments.sweep import build_spec, run_single, run_sweep, simulated_person
@@ -42,7 +42,7 @@ def test_policies_of_a_seed_share_the_problem_the_prior_and_the_answer_stream():
     pd.testing.assert_frame_equal(start["mutual_information"], start["random"])
     # The person answers from one random stream per seed: replaying each policy's queries through a fresh
     # person of that seed reproduces every recorded answer, so answer i of every policy used the same draw.
-    problem = get_experiment("synthetic").make_problem(1, get_experiment("synthetic").settings(spec.settings), None)
+    problem = domain_spec("synthetic").make_problem(1, domain_spec("synthetic").settings(spec.settings), None)
     for policy, (_, queries) in runs.items():
         person = simulated_person(problem, 1)
         replayed = [person.answer(row) for row in queries[["item_0", "item_1"]].to_numpy()]
@@ -256,13 +256,14 @@ def test_cli_errors_are_one_clear_line(tmp_path, arguments, message, monkeypatch
 
 
 def test_a_domain_whose_extra_is_missing_says_what_to_install():
+    from alignpref.domains.registry import DomainSpec
     from alignpref.errors import ResourceUnavailableError
-    from alignpref.experiments.registry import Experiment
 
-    experiment = Experiment(
+    experiment = DomainSpec(
         name="robots",
         settings_path="alignpref_robots_not_installed:Settings",
         problem_path="x:y",
+        labeling_path="x:z",
         policies=("mi",),
         pool_size_setting="n",
         n_seeds=1,

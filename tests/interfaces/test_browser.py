@@ -18,6 +18,7 @@ from conftest import running_server
 from playwright.sync_api import Page, expect, sync_playwright
 
 from alignpref.interfaces.store import Store
+from alignpref.problems import learner_for
 
 DOMAIN = "tiny_problems:text_problem"
 OPERATOR_TOKEN = "browser-test-operator-token"
@@ -48,7 +49,7 @@ def shown_items(page: Page) -> tuple[int, ...]:
 
 
 def reference_queries(answers: list[int], learner_seed: int) -> list[tuple[int, ...]]:
-    learner = tiny_problems.text_problem(0).learner("mutual_information", n_samples=100, random_state=learner_seed)
+    learner = learner_for(tiny_problems.text_problem(0), "mutual_information", n_samples=100, random_state=learner_seed)
     asked = []
     for answer in answers:
         asked.append(tuple(int(i) for i in learner.ask()))

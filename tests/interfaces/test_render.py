@@ -21,6 +21,7 @@ from alignpref.interfaces.render import (
     trajectory_png,
     trajectory_terminal,
 )
+from alignpref.problems import learner_for
 
 
 def test_text_options_sit_side_by_side_under_their_post() -> None:
@@ -89,7 +90,7 @@ def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
     )
     assert problem.display.paths.shape == (6, 21, 3) and "mouth" in problem.display.landmarks
     assert trajectory_png(problem.display, [0, 1])[:8] == b"\x89PNG\r\n\x1a\n"
-    learner = problem.learner("loglikelihood", n_samples=50, random_state=0)
+    learner = learner_for(problem, "loglikelihood", n_samples=50, random_state=0)
     assert learner.ask().shape == (2,)
 
 

@@ -11,6 +11,7 @@ from sqlalchemy import delete, update
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.interfaces.session import Labeling
 from alignpref.interfaces.store import Store, queries, sessions, snapshots
+from alignpref.problems import learner_for
 
 DOMAIN = "tiny_problems:feature_problem"
 WEIGHTS = np.array([0.6, 0.5, -0.4, 0.5])
@@ -21,7 +22,7 @@ def reference_queries(
 ) -> list[tuple[int, ...]]:
     """The queries an uninterrupted learner asks when told ``answers`` in order (one more than answers)."""
     problem = tiny_problems.feature_problem(0)
-    learner = problem.learner(policy, n_samples=200, random_state=learner_seed)
+    learner = learner_for(problem, policy, n_samples=200, random_state=learner_seed)
     asked = []
     for answer in answers:
         query = learner.ask()

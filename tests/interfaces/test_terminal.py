@@ -13,6 +13,7 @@ import tiny_problems
 from conftest import alignpref_executable, subprocess_env
 
 from alignpref.interfaces.store import Store
+from alignpref.problems import learner_for
 
 DOMAIN = "tiny_problems:feature_problem"
 
@@ -44,7 +45,7 @@ def answered(database: Path) -> list[tuple[tuple[int, ...], int]]:
 
 def reference(answers: list[int]) -> tuple[int, ...]:
     """The query after ``answers`` of an uninterrupted learner."""
-    learner = tiny_problems.feature_problem(0).learner("mutual_information", n_samples=100, random_state=5)
+    learner = learner_for(tiny_problems.feature_problem(0), "mutual_information", n_samples=100, random_state=5)
     for answer in answers:
         learner.tell(learner.ask(), answer)
     return tuple(int(i) for i in learner.ask())

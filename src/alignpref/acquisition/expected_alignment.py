@@ -219,7 +219,7 @@ class ExpectedAlignment(AcquisitionFunction):
             raise InvalidInputError("precision", f"expected 'mixed' or 'float64', got {precision!r}")
         self.metric = metric
         self.precision = precision
-        self.name = f"expected_{metric.name}"
+        self.name = metric.name
 
     def alignment_matrix(self, context: QueryContext) -> FloatArray:
         """``F (M, M)`` among the current samples."""

@@ -4,17 +4,21 @@ A :class:`Problem` is one instance of a domain (one seed): the source pool the
 person compares, the candidate queries, the target domain the reward is
 deployed on, the reward family and prior, beta, and, for simulated people,
 the true parameters. :class:`ItemDisplay` says how a person sees an item.
+
+A problem is data: :func:`alignpref.problems.learner_for` builds a learner for it
+(nothing under ``domains/`` depends on the learner), and
+:mod:`alignpref.domains.registry` finds a domain's problems by name.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from alignpref.learner import Learner
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import Prior
 from alignpref.rewards import RewardFamily
@@ -64,8 +68,9 @@ class Problem:
         target: the deployment domain the metrics are measured on.
         beta: rationality coefficient (calibrated for simulated people).
         true_params: ``(p,)`` true parameters of a simulated person, else ``None``.
-        metrics: metric names reported for this domain.
+        metrics: metric names reported for this domain (see :data:`alignpref.metrics.METRICS`).
         display: how a person sees the source items.
+        metric_options: options of the metrics on ``target``, per metric (``{"rho": {"beta": 1.0}}``).
     """
 
     domain: str
@@ -79,24 +84,11 @@ class Problem:
     true_params: FloatArray | None
     metrics: tuple[str, ...]
     display: ItemDisplay
-
-    def learner(self, policy: str, *, n_samples: int = 1000, random_state: Any = None, **settings: Any) -> Learner:
-        """A :class:`~alignpref.Learner` for this problem with query policy ``policy``."""
-        return Learner(
-            self.reward,
-            self.source_items,
-            prior=self.prior,
-            beta=self.beta,
-            acquisition=policy,
-            target=self.target,
-            candidates=self.candidates,
-            n_samples=n_samples,
-            random_state=random_state,
-            **settings,
-        )
+    metric_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def true_item_rewards(self) -> FloatArray:
         """``(n_items,)`` rewards of the source items under the true parameters."""
         if self.true_params is None:
             raise ValueError(f"problem {self.domain!r} has no true parameters (a real person answers it)")
-        return self.reward(self.true_params[None, :], self.source_items)[0]
+        rewards: FloatArray = self.reward(self.true_params[None, :], self.source_items)[0]
+        return rewards

@@ -96,9 +96,10 @@ def synthetic_problem(seed: int, settings: SyntheticSettings | None = None) -> P
         prior=prior,
         source_items=source,
         candidates=candidates,
-        target=TargetDomain(items=target_items, queries=target_queries, rho_beta=settings.rho_beta),
+        target=TargetDomain(items=target_items, queries=target_queries),
         beta=beta,
         true_params=truth,
         metrics=("loglikelihood", "rho", "cosine"),
         display=FeatureDisplay(tuple(f"feature {i + 1}" for i in range(settings.n_features)), source),
+        metric_options={"rho": {"beta": settings.rho_beta}},
     )

@@ -23,8 +23,8 @@ from typing import Any
 
 import click
 
+from alignpref.domains.registry import DOMAINS
 from alignpref.errors import AlignprefError
-from alignpref.experiments.registry import EXPERIMENTS
 from alignpref.experiments.results import SETTINGS_FILE
 
 DEFAULT_RESULTS = Path("results")
@@ -139,7 +139,7 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 
 
 @click.command()
-@click.argument("experiment", type=click.Choice(sorted(EXPERIMENTS)))
+@click.argument("experiment", type=click.Choice(sorted(DOMAINS)))
 @click.option(
     "--config",
     "config_file",

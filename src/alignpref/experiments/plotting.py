@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from alignpref.experiments.metric_info import POLICY_LABELS, metric_info
+from alignpref.acquisition.registry import policy_label
+from alignpref.metrics.registry import metric_label
 
 #: Policy order and colours shared by all figures (pi^f first, then pi^MI, then the extra baselines).
 POLICY_ORDER = ("loglikelihood", "rho", "epic", "mutual_information", "volume_removal", "max_regret", "random")
@@ -66,7 +67,7 @@ def plot_results(
             colour = _COLOURS.get(policy)
             width = 2.2 if policy in ("loglikelihood", "rho", "epic", "mutual_information") else 1.2
             axis.plot(
-                line["n_queries"], line["mean"], color=colour, linewidth=width, label=POLICY_LABELS.get(policy, policy)
+                line["n_queries"], line["mean"], color=colour, linewidth=width, label=policy_label(policy)
             )
             axis.fill_between(
                 line["n_queries"],
@@ -77,7 +78,7 @@ def plot_results(
                 linewidth=0,
             )
         axis.set_xlabel("number of queries")
-        axis.set_title(metric_info(metric).label, fontsize=10)
+        axis.set_title(metric_label(metric), fontsize=10)
         axis.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8, frameon=False)
     n_seeds = metrics["seed"].nunique()

@@ -17,8 +17,8 @@ import pandas as pd
 from scipy.stats import wilcoxon
 
 from alignpref.errors import InvalidInputError
-from alignpref.experiments.metric_info import metric_info
 from alignpref.experiments.plotting import PANEL_ORDER, POLICY_ORDER
+from alignpref.metrics.registry import larger_is_better
 
 BASELINE = "mutual_information"
 
@@ -46,7 +46,7 @@ def compare(metrics: pd.DataFrame, metric: str, n_queries: int, baseline: str = 
     if rows.empty:
         raise InvalidInputError("n_queries", f"no results for metric {metric!r} after {n_queries} queries")
     by_seed = rows.pivot_table(index="seed", columns="policy", values="value")
-    sign = 1.0 if metric_info(metric).larger_is_better else -1.0
+    sign = 1.0 if larger_is_better(metric) else -1.0
     out = {}
     for policy in by_seed.columns:
         values = by_seed[policy].dropna()
@@ -72,8 +72,7 @@ def summary_markdown(metrics: pd.DataFrame, query_counts: Sequence[int] | None =
     )
     sections = [preamble]
     for metric in [m for m in PANEL_ORDER if m in present] + sorted(present - set(PANEL_ORDER)):
-        info = metric_info(metric)
-        direction = "higher is better" if info.larger_is_better else "lower is better"
+        direction = "higher is better" if larger_is_better(metric) else "lower is better"
         header = "| policy | " + " | ".join(f"K = {k}" for k in counts) + " |"
         lines = [f"### {metric} ({direction})", "", header, "|---|" + "---|" * len(counts)]
         tables = {k: compare(metrics, metric, k, baseline) for k in counts}

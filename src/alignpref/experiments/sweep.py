@@ -46,16 +46,14 @@ from threadpoolctl import threadpool_limits
 from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
+from alignpref.domains.registry import domain_spec
 from alignpref.errors import AlignprefError, InvalidInputError, ResourceUnavailableError
-from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.results import ResultStore
-from alignpref.metrics.target import METRIC_NAMES
+from alignpref.problems import learner_for
 from alignpref.response import SimulatedHuman
 
 #: Spawn keys of the per-seed random streams (the problem itself uses the first children of the seed).
 HUMAN_STREAM, LEARNER_STREAM = 1001, 1002
-#: A belief summary reported next to the alignment metrics: distance of the posterior mean to the truth.
-MEAN_DISTANCE = "mean_distance"
 #: More seeds than any sweep needs: a bound that turns a typo (``--seeds 5000000000``) into an error, not a hang.
 MAX_SEEDS = 100_000
 #: The keys of a ``--config`` file (those :meth:`SweepSpec.to_toml_dict` writes).
@@ -122,7 +120,7 @@ def build_spec(
     settings: Mapping[str, Any] | None = None,
 ) -> SweepSpec:
     """Combine the experiment's defaults, ``--quick``, a config file and explicit options (later wins)."""
-    experiment = get_experiment(experiment_name)
+    experiment = domain_spec(experiment_name)
     config = _checked_config(config)
     if config.get("experiment", experiment_name) != experiment_name:
         raise InvalidInputError("config", f"is for experiment {config['experiment']!r}, not {experiment_name!r}")
@@ -202,10 +200,7 @@ def _first_given(*values: Any) -> Any:
 
 
 def _evaluate(learner: Any, problem: Problem, n_queries: int, seed: int, policy: str) -> list[dict[str, Any]]:
-    alignment = [m for m in problem.metrics if m in METRIC_NAMES]
-    values = learner.evaluate(problem.true_params, alignment)
-    if MEAN_DISTANCE in problem.metrics:
-        values[MEAN_DISTANCE] = float(np.linalg.norm(learner.belief().mean() - problem.true_params))
+    values = learner.evaluate(problem.true_params, problem.metrics)
     return [
         {"seed": seed, "policy": policy, "n_queries": n_queries, "metric": name, "value": value}
         for name, value in values.items()
@@ -226,11 +221,14 @@ def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) ->
         The metric rows (after 0, 1, ..., K answers) and the query rows.
     """
     with threadpool_limits(limits=1):
-        experiment = get_experiment(spec.experiment)
+        experiment = domain_spec(spec.experiment)
         problem = experiment.make_problem(seed, experiment.settings(spec.settings), prepared)
         human = simulated_person(problem, seed)
-        learner = problem.learner(
-            policy, n_samples=spec.n_samples, random_state=np.random.SeedSequence(seed, spawn_key=(LEARNER_STREAM,))
+        learner = learner_for(
+            problem,
+            policy,
+            n_samples=spec.n_samples,
+            random_state=np.random.SeedSequence(seed, spawn_key=(LEARNER_STREAM,)),
         )
         rows = _evaluate(learner, problem, 0, seed, policy)
         asked = []
@@ -384,7 +382,7 @@ def _run_holding_the_folder(
         )
     store.write_settings(spec.to_toml_dict())
     pending = [(seed, policy) for seed in spec.seeds for policy in spec.policies if not store.is_finished(seed, policy)]
-    experiment = get_experiment(spec.experiment)
+    experiment = domain_spec(spec.experiment)
     prepared = experiment.prepare(experiment.settings(spec.settings)) if pending else None
     total = len(spec.seeds) * len(spec.policies)
     bar = _progress_bar(total, total - len(pending), spec, enabled=progress)

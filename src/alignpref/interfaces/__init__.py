@@ -1,6 +1,5 @@
 """People answer the queries: terminal and browser labeling with durable, resumable sessions.
 
-- :mod:`alignpref.interfaces.problems`: the domains a labeling session can use.
 - :mod:`alignpref.interfaces.store`: the database (SQLite by default, any SQLAlchemy URL).
 - :mod:`alignpref.interfaces.session`: rebuilds a session's learner by replay and decides the next query.
 - :mod:`alignpref.interfaces.render`: how a query looks (text side by side, feature table, trajectory plot).

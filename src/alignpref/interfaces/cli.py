@@ -12,9 +12,9 @@ import click
 
 from alignpref.acquisition import canonical_policy_name
 from alignpref.cache import cache_dir
+from alignpref.domains.registry import DOMAINS, problem_builder
 from alignpref.errors import AlignprefError
 from alignpref.interfaces.limits import MAX_BUDGET, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
-from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
 
 if TYPE_CHECKING:
     from alignpref.interfaces.store import SessionRecord, Store
@@ -130,7 +130,7 @@ def label(
 
     try:
         policy_name = canonical_policy_name(policy)
-        domain_builder(domain)
+        problem_builder(domain)
         store = _open_store(database)
         labeling = Labeling(store)
         name = session_name or f"{domain}-{policy_name}-seed{seed}"
@@ -182,7 +182,7 @@ def label(
     "domains",
     multiple=True,
     help="A domain the operator may create sessions with (repeat; built-in or MODULE:FUNCTION) "
-    f"[default: {', '.join(BUILTIN_DOMAINS)}].",
+    f"[default: {', '.join(DOMAINS)}].",
 )
 @click.option("--threads", type=click.IntRange(min=1), default=4, show_default=True, help="Request threads.")
 @click.option("--new-operator-token", is_flag=True, help="Replace the operator token with a new one (printed).")
@@ -202,9 +202,9 @@ def serve(
     from alignpref.interfaces.web import create_app, create_operator_token, new_token, set_operator_token
 
     try:
-        allowed = domains or tuple(BUILTIN_DOMAINS)
+        allowed = domains or tuple(DOMAINS)
         for domain in allowed:
-            domain_builder(domain)
+            problem_builder(domain)
         store = _open_store(database)
         app = create_app(Labeling(store, allowed_domains=allowed), allowed)
     except AlignprefError as error:

@@ -20,13 +20,14 @@ from numpy.typing import NDArray
 from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
+from alignpref.domains.registry import load_problem
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.interfaces.limits import MAX_BUDGET, MAX_NAME_LENGTH, MAX_SAMPLES, MAX_SEED
 from alignpref.interfaces.parsing import shown_number, shown_value
-from alignpref.interfaces.problems import load_problem
 from alignpref.interfaces.render import parameter_names
 from alignpref.interfaces.store import AnswerRecord, ConflictError, QueryRecord, SessionRecord, SessionState, Store
 from alignpref.learner import Learner
+from alignpref.problems import learner_for
 
 _MAX_POLICY_LENGTH = 64
 _MAX_ATTEMPTS = 20
@@ -155,7 +156,7 @@ class Labeling:
             )
         if self.store.session_by_name(name) is not None:
             raise InvalidInputError("name", f"a session named {name!r} already exists")
-        learner = self._problem(domain, seed).learner(policy, n_samples=n_samples, random_state=learner_seed)
+        learner = learner_for(self._problem(domain, seed), policy, n_samples=n_samples, random_state=learner_seed)
         return self.store.create_session(
             name=name,
             domain=domain,
@@ -205,7 +206,8 @@ class Labeling:
     # ------------------------------------------------------------------ replay
     def fresh_learner(self, session: SessionRecord) -> Learner:
         """A learner with the session's settings and no answers, checked against the stored fingerprint."""
-        learner = self.problem(session).learner(
+        learner = learner_for(
+            self.problem(session),
             session.policy, n_samples=session.n_samples, random_state=session.learner_seed
         )
         if learner.state_dict()["fingerprint"] != session.learner_fingerprint:

@@ -1,5 +1,7 @@
-"""Alignment metrics ``f(R_w, R_w')`` (larger means more aligned) and the target domain they use.
+"""Alignment metrics ``f(R_w, R_w')`` (larger means more aligned), the target domain they use, their registry.
 
+- :mod:`~alignpref.metrics.target`: :class:`TargetDomain`, the deployment domain's data.
+- :mod:`~alignpref.metrics.registry`: every metric by name (:data:`METRICS`) and :func:`build_metric`.
 - :mod:`~alignpref.metrics.loglikelihood`: ``f^LL`` over a target query set.
 - :mod:`~alignpref.metrics.rho`: ``f^rho``, the rho-projection distance over target trajectories.
 - :mod:`~alignpref.metrics.epic`: ``f^EPIC = -EPIC`` over target transitions.
@@ -18,15 +20,25 @@ from alignpref.metrics.epic import (
 )
 from alignpref.metrics.loglikelihood import LogLikelihoodAlignment, loglikelihood_matrix
 from alignpref.metrics.rho import RhoAlignment, rho_matrix, rho_projection
-from alignpref.metrics.target import METRIC_NAMES, TargetDomain, build_metric, canonical_metric_name
+from alignpref.metrics.registry import (
+    METRIC_NAMES,
+    METRICS,
+    MetricSpec,
+    build_metric,
+    canonical_metric_name,
+    metric_spec,
+)
+from alignpref.metrics.target import TargetDomain
 
 __all__ = [
+    "METRICS",
     "METRIC_NAMES",
     "AlignmentMetric",
     "CosineAlignment",
     "EPICAlignment",
     "LinearTransitionReward",
     "LogLikelihoodAlignment",
+    "MetricSpec",
     "NextStateReward",
     "RhoAlignment",
     "TargetDomain",
@@ -37,6 +49,7 @@ __all__ = [
     "cosine_matrix",
     "epic_distance_matrix",
     "loglikelihood_matrix",
+    "metric_spec",
     "rho_matrix",
     "rho_projection",
 ]

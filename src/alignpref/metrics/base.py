@@ -10,7 +10,6 @@ from numpy.typing import NDArray
 
 from alignpref._validation import as_float_array
 from alignpref.errors import InvalidInputError
-from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
 
@@ -23,7 +22,6 @@ class AlignmentMetric(ABC):
     """
 
     name: str = "metric"
-    reward: RewardFamily | None = None
 
     @abstractmethod
     def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:

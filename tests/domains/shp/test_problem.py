@@ -13,6 +13,7 @@ import pytest
 import alignpref as ap
 from alignpref.domains.shp.problem import SHPData, SHPSettings, prepare_shp, shp_problem
 from alignpref.errors import InvalidInputError
+from alignpref.problems import learner_for
 
 
 def _first_posts(source: Path, target: Path, n_posts: int) -> None:
@@ -88,7 +89,7 @@ def test_labeling_problem_reads_its_config(small_data: Path, tmp_path: Path, mon
     problem = labeling_problem(1)
     assert problem.true_params is None and problem.domain == "shp"
     assert len(problem.display.texts) == problem.source_items.shape[0]
-    assert problem.learner("rho", n_samples=50, random_state=0).ask().shape == (2,)
+    assert learner_for(problem, "rho", n_samples=50, random_state=0).ask().shape == (2,)
 
 
 def test_the_offline_config_reads_only_what_ships(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -31,7 +31,7 @@ from alignpref._validation import fraction, positive_int
 from alignpref.domains.base import Problem, TrajectoryDisplay
 from alignpref.domains.feeding.scene import GOAL_BOX, MOUTH, PRIOR_BOX
 from alignpref.domains.feeding.trajectories import generate_trajectories
-from alignpref.metrics.epic import EPICAlignment, NextStateReward, Transitions
+from alignpref.metrics.epic import NextStateReward, Transitions
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import BoxPrior
 from alignpref.queries import all_queries, subsample_queries
@@ -93,18 +93,13 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
     candidates = all_queries(settings.n_source)
     states, actions, next_states = jaco.transitions()
     draw = epic_rng.integers(0, len(states), size=(2, settings.n_epic_samples))
-    epic = EPICAlignment(
-        NextStateReward(spoon_reward),
-        Transitions(states, actions, next_states),
-        state_samples=states[draw[0]],
-        action_samples=actions[draw[1]],
-        discount=settings.epic_discount,
-    )
     target = TargetDomain(
         items=jaco.spoon_positions,
         queries=subsample_queries(all_queries(settings.n_target), settings.n_target_queries, query_rng),
-        epic=epic,
-        rho_beta=settings.rho_beta,
+        transitions=Transitions(states, actions, next_states),
+        transition_reward=NextStateReward(spoon_reward),
+        state_samples=states[draw[0]],
+        action_samples=actions[draw[1]],
     )
     source_items = np.asarray(sawyer.spoon_positions)
     beta = calibrate_beta(reward(truth[None], source_items)[0], candidates, settings.agreement)
@@ -120,6 +115,7 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
         true_params=truth,
         metrics=("loglikelihood", "rho", "epic", "mean_distance"),
         display=TrajectoryDisplay(np.asarray(sawyer.spoon_path), {"mouth": np.asarray(MOUTH)}),
+        metric_options={"rho": {"beta": settings.rho_beta}, "epic": {"discount": settings.epic_discount}},
     )
 
 

@@ -133,13 +133,12 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
         prior=prior,
         source_items=data.source_features,
         candidates=candidates,
-        target=TargetDomain(
-            items=data.target_features, queries=grouped_queries(data.target_groups), rho_beta=settings.rho_beta
-        ),
+        target=TargetDomain(items=data.target_features, queries=grouped_queries(data.target_groups)),
         beta=beta,
         true_params=truth,
         metrics=("loglikelihood", "rho", "cosine"),
         display=TextDisplay(data.source_comments, data.source_posts),
+        metric_options={"rho": {"beta": settings.rho_beta}},
     )
 
 

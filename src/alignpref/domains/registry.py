@@ -1,0 +1,237 @@
+"""The domain registry: every built-in domain by name, for the experiments and for labeling.
+
+A :class:`DomainSpec` says how to build a domain's :class:`~alignpref.domains.base.Problem` of a
+seed for an experiment (from the domain's settings, with defaults and ``--quick`` sizes) and for a
+real person to label. Domain code is named by ``"module:name"`` paths, imported by :func:`resolve`
+only when it is used, so a domain whose optional dependencies are missing does not break the
+others.
+
+Labeling also takes any ``MODULE:FUNCTION``, a function ``f(seed: int) -> Problem`` importable
+from the Python path (:func:`problem_builder`): a domain of your own needs no registration. A
+session stores its domain as that string and rebuilds the problem from it and the stored seed
+whenever it resumes, so a builder must be deterministic in its seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from alignpref._validation import positive_int
+from alignpref.domains.base import Problem
+from alignpref.errors import InvalidInputError, ResourceUnavailableError
+
+ProblemBuilder = Callable[[int], Problem]
+
+#: The baselines every experiment runs after pi^MI and its pi^f policies.
+ALL_BASELINES = ("random", "volume_removal", "max_regret")
+
+
+def resolve(path: str, *, argument: str = "domain", extra: str | None = None, builtin: bool = False) -> Any:
+    """The object at ``"package.module:name"``, imported now.
+
+    Args:
+        path: ``MODULE:NAME``.
+        argument: the argument named in errors about ``path``.
+        extra: the optional-dependency extra the module needs (``None``: the core).
+        builtin: ``path`` belongs to alignpref: a package it cannot import is a missing dependency
+            (an error that says what to install), not a mistake in ``path``.
+
+    Raises:
+        InvalidInputError: ``path`` is not ``MODULE:NAME``, its module cannot be imported, or it has no ``NAME``.
+        ResourceUnavailableError: a built-in path needs a package that is not installed.
+    """
+    module_name, colon, attribute = path.partition(":") if isinstance(path, str) else ("", "", "")
+    if not colon or not module_name or not attribute:
+        raise InvalidInputError(argument, f"expected MODULE:NAME, got {path!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if not builtin:
+            raise InvalidInputError(argument, f"cannot import module {module_name!r} of {path!r}: {error}") from error
+        install = f"pip install 'alignpref[{extra}]'" if extra else "reinstall alignpref"
+        raise ResourceUnavailableError(
+            f"{path} needs the package {error.name!r}, which is not installed: {install}"
+        ) from error
+    except ImportError as error:
+        raise InvalidInputError(argument, f"cannot import module {module_name!r} of {path!r}: {error}") from error
+    value = getattr(module, attribute, None)
+    if not callable(value):
+        raise InvalidInputError(argument, f"module {module_name!r} has no function {attribute!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class DomainSpec:
+    """One built-in domain: how to build its problems for the experiments and for labeling.
+
+    Attributes:
+        name: the name on the command line (``alignpref run NAME``, ``alignpref label NAME``).
+        settings_path: frozen dataclass of the domain's settings (sizes, distributions).
+        problem_path: ``(seed, settings[, prepared]) -> Problem``.
+        labeling_path: ``seed -> Problem`` for a real person (a session rebuilds it from the seed).
+        policies: default policies of the experiment.
+        pool_size_setting: the settings field that ``--pool-size`` sets.
+        n_seeds: default number of seeds (the paper's).
+        n_queries: default queries per run.
+        n_samples: default posterior samples.
+        prepare_path: ``settings -> prepared``, run once by the driver before the
+            runs (for example features computed from a data set); its result is
+            shipped to every worker and passed to the problem function.
+        quick: overrides of ``n_seeds``, ``n_queries``, ``n_samples`` and of domain settings for ``--quick``.
+        extra: the optional-dependency extra the domain needs (``None``: only the core).
+    """
+
+    name: str
+    settings_path: str
+    problem_path: str
+    labeling_path: str
+    policies: tuple[str, ...]
+    pool_size_setting: str
+    n_seeds: int
+    n_queries: int = 50
+    n_samples: int = 500
+    prepare_path: str | None = None
+    quick: Mapping[str, Any] = field(default_factory=dict)
+    extra: str | None = None
+
+    def _resolve(self, path: str) -> Any:
+        return resolve(path, extra=self.extra, builtin=True)
+
+    @property
+    def settings_type(self) -> type:
+        settings_type: type = self._resolve(self.settings_path)
+        return settings_type
+
+    def settings(self, overrides: Mapping[str, Any] | None = None) -> Any:
+        """The domain settings with ``overrides`` applied (unknown names are an error)."""
+        known = {f.name: f for f in dataclasses.fields(self.settings_type)}
+        values = {}
+        for key, value in (overrides or {}).items():
+            if key not in known:
+                raise InvalidInputError("settings", f"{self.name} has no setting {key!r}; known: {', '.join(known)}")
+            values[key] = _coerce(value, known[key], key)
+        return self.settings_type(**values)
+
+    def prepare(self, settings: Any) -> Any:
+        """The data shared by every run (``None`` when the experiment needs none)."""
+        return self._resolve(self.prepare_path)(settings) if self.prepare_path else None
+
+    def make_problem(self, seed: int, settings: Any, prepared: Any = None) -> Problem:
+        """The experiment's problem of ``seed``."""
+        build: Callable[..., Problem] = self._resolve(self.problem_path)
+        return build(seed, settings, prepared) if self.prepare_path else build(seed, settings)
+
+    def labeling_problem(self, seed: int) -> Problem:
+        """The problem of ``seed`` for a real person to label."""
+        build: ProblemBuilder = self._resolve(self.labeling_path)
+        return build(seed)
+
+
+def _coerce(value: Any, spec: dataclasses.Field[Any], key: str) -> Any:
+    """Turn command-line strings into the type of the settings field."""
+    default = spec.default
+    if not isinstance(value, str) or isinstance(default, str):
+        return value
+    try:
+        if isinstance(default, bool):
+            return value.lower() in ("1", "true", "yes", "on")
+        if isinstance(default, int):
+            return int(value)
+        if isinstance(default, float):
+            return float(value)
+    except ValueError as error:
+        kind = "an integer" if isinstance(default, int) else "a number"
+        raise InvalidInputError("settings", f"{key}={value!r} is not {kind}") from error
+    return value
+
+
+DOMAINS: Mapping[str, DomainSpec] = {
+    spec.name: spec
+    for spec in (
+        DomainSpec(
+            name="synthetic",
+            settings_path="alignpref.domains.synthetic:SyntheticSettings",
+            problem_path="alignpref.domains.synthetic:synthetic_problem",
+            labeling_path="alignpref.domains.synthetic:synthetic_problem",
+            policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
+            pool_size_setting="n_source",
+            n_seeds=50,
+            quick={
+                "n_seeds": 3,
+                "n_queries": 8,
+                "n_samples": 150,
+                "n_source": 30,
+                "n_target_items": 30,
+                "n_target_queries": 30,
+            },
+        ),
+        DomainSpec(
+            name="feeding",
+            settings_path="alignpref.domains.feeding.problem:FeedingSettings",
+            problem_path="alignpref.domains.feeding.problem:feeding_problem",
+            # The experiment's Sawyer/Jaco problem with 30 paths to compare and no true goal.
+            labeling_path="alignpref.domains.feeding.problem:labeling_problem",
+            policies=("mutual_information", "loglikelihood", "epic", "rho", *ALL_BASELINES),
+            pool_size_setting="n_source",
+            n_seeds=100,
+            extra="feeding",
+            quick={
+                "n_seeds": 2,
+                "n_queries": 5,
+                "n_samples": 100,
+                "n_source": 20,
+                "n_target": 20,
+                "n_target_queries": 20,
+                "n_epic_samples": 50,
+            },
+        ),
+        DomainSpec(
+            name="shp",
+            settings_path="alignpref.domains.shp.problem:SHPSettings",
+            problem_path="alignpref.domains.shp.problem:shp_problem",
+            prepare_path="alignpref.domains.shp.problem:prepare_shp",
+            # Comments of one source post side by side, configured by $ALIGNPREF_SHP_CONFIG.
+            labeling_path="alignpref.domains.shp.problem:labeling_problem",
+            policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
+            pool_size_setting="max_source_posts",
+            n_seeds=50,
+            extra="nlp",
+            quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
+        ),
+    )
+}
+"""Every built-in domain by name."""
+
+
+def domain_spec(name: str) -> DomainSpec:
+    """The built-in domain ``name``."""
+    if name not in DOMAINS:
+        raise InvalidInputError("experiment", f"unknown experiment {name!r}; choose one of {', '.join(DOMAINS)}")
+    return DOMAINS[name]
+
+
+def problem_builder(domain: str) -> ProblemBuilder:
+    """The labeling problem builder of ``domain``: a name of :data:`DOMAINS` or ``MODULE:FUNCTION``."""
+    if not isinstance(domain, str) or not domain:
+        raise InvalidInputError("domain", f"expected a domain name, got {domain!r}")
+    if domain in DOMAINS:
+        return DOMAINS[domain].labeling_problem
+    if ":" not in domain:
+        raise InvalidInputError(
+            "domain", f"unknown domain {domain!r}; choose one of {', '.join(DOMAINS)} or give MODULE:FUNCTION"
+        )
+    builder: ProblemBuilder = resolve(domain, argument="domain")
+    return builder
+
+
+def load_problem(domain: str, seed: int) -> Problem:
+    """The labeling instance ``seed`` of ``domain``, checked to be a :class:`Problem`."""
+    seed = positive_int(seed, "seed", minimum=0)
+    problem = problem_builder(domain)(seed)
+    if not isinstance(problem, Problem):
+        raise InvalidInputError("domain", f"{domain!r} returned {type(problem).__name__}, not a Problem")
+    return problem
