@@ -56,6 +56,7 @@ from references import (
 import alignpref
 from alignpref.acquisition import (
     AcquisitionFunction,
+    AnswerAcquisition,
     ExpectedAlignment,
     MaxRegret,
     MutualInformation,
@@ -704,7 +705,7 @@ def section_memory(pool: int, n_samples: int) -> None:
     emit("## 6. Peak memory of the largest setting\n")
     problem = synthetic_problem(0, SyntheticSettings(n_source=pool))
     n_queries = problem.candidates.shape[0]
-    default = AcquisitionFunction.max_chunk_entries
+    default = AnswerAcquisition.max_chunk_entries
     unchunked = 2 * n_queries * n_samples
     emit(
         f"Pool of {pool} ({n_queries:,} pairs), M = {n_samples}: peak resident set (VmHWM) of a fresh "

@@ -107,7 +107,9 @@ def scaled_softmax(values: FloatArray, beta: float, axis: int, *, halved: bool =
     return exponentials
 
 
-def query_log_probabilities(item_major_rewards: FloatArray, queries: IndexArray, beta: float) -> FloatArray:
+def query_log_probabilities(
+    item_major_rewards: FloatArray, queries: IndexArray, beta: float, *, halved: bool = False
+) -> FloatArray:
     """Log choice probabilities without input checks (the hot path).
 
     Args:
@@ -115,11 +117,12 @@ def query_log_probabilities(item_major_rewards: FloatArray, queries: IndexArray,
             of the public ``(M, n_items)`` layout) so the gather is contiguous.
         queries: ``(N, k)`` item indices.
         beta: rationality coefficient, > 0.
+        halved: the rewards are already halved (``R / 2``), as in :func:`pairwise_margins`.
 
     Returns:
         ``(N, k, M)`` array, ``[n, a, i] = log P(answer a | query n, sample i)``.
     """
-    halves = 0.5 * item_major_rewards
+    halves = item_major_rewards if halved else 0.5 * item_major_rewards
     if queries.shape[1] == 2:
         # Pairwise: log P(first) = min(m, 0) - log1p(exp(-|m|)) with m = beta (r_0 - r_1); stable for any m.
         margin = pairwise_margins(halves, queries, beta, halved=True)  # (N, M)

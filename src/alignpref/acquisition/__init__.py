@@ -1,15 +1,17 @@
 """Acquisition functions: each scores every candidate query at once.
 
-- :mod:`~alignpref.acquisition.base`: the contract (:class:`AcquisitionFunction`, :class:`QueryContext`).
+- :mod:`~alignpref.acquisition.base`: the contract (:class:`AcquisitionFunction`, :class:`QueryContext`)
+  and the template of the acquisitions computed from answer probabilities (:class:`AnswerAcquisition`).
 - :func:`mutual_information` / :class:`MutualInformation`: pi^MI, the baseline.
 - :func:`expected_alignment` / :class:`ExpectedAlignment`: the paper's pi^f for any metric f.
 - :func:`volume_removal`, :func:`max_regret`, :class:`RandomAcquisition`: further baselines.
+- :mod:`~alignpref.acquisition.precision`: float32 products with rigorous error bounds (pi^f uses them).
 - :mod:`~alignpref.acquisition.registry`: every policy by name; :func:`make_acquisition` builds one.
 """
 
 from __future__ import annotations
 
-from alignpref.acquisition.base import AcquisitionFunction, QueryContext
+from alignpref.acquisition.base import AcquisitionFunction, AnswerAcquisition, QueryContext
 from alignpref.acquisition.baselines import MaxRegret, RandomAcquisition, VolumeRemoval, max_regret, volume_removal
 from alignpref.acquisition.expected_alignment import ExpectedAlignment, expected_alignment
 from alignpref.acquisition.mutual_information import MutualInformation, mutual_information
@@ -27,6 +29,7 @@ __all__ = [
     "POLICIES",
     "POLICY_NAMES",
     "AcquisitionFunction",
+    "AnswerAcquisition",
     "ExpectedAlignment",
     "MaxRegret",
     "MutualInformation",

@@ -1,10 +1,29 @@
-"""The acquisition contract: one call scores every candidate query at once.
+"""The acquisition contract, and the template of the acquisitions computed from answer probabilities.
 
-An :class:`AcquisitionFunction` receives a :class:`QueryContext` (the
-candidates, the rewards of the pool under every posterior sample, the belief,
-beta and a random generator) and returns one score per candidate; the learner
-asks the candidate with the highest score. Work is done in chunks of
-candidates so that memory stays bounded for any pool size.
+**Contract.** An :class:`AcquisitionFunction` receives a :class:`QueryContext` (the candidates,
+the rewards of the pool under every posterior sample, the belief, beta and a random generator)
+and returns one score per candidate, larger is better; the learner asks the candidate with the
+highest score (ties broken at random). One call scores every candidate.
+
+**Template.** Most acquisitions are a function of each candidate's answer distribution under
+every sample, ``P[n, a, i] = P(answer a | Q_n, w_i)`` of shape ``(N, A, M)``, and of the sample
+weights. :class:`AnswerAcquisition` owns the work around that function:
+
+- *chunking*: candidates are scored in chunks of at most ``max_chunk_entries`` entries of
+  ``(chunk, A, M)`` (2 MB of float64), so memory stays bounded for any pool and every
+  elementwise pass over a chunk runs in a core's L2 cache instead of main memory;
+- *the pairwise dispatch*: for a Boltzmann choice between two items every answer probability
+  follows from one ``(N, M)`` array of margins ``m = beta (R(q_0) - R(q_1))``,
+  ``P(first) = sigmoid(m)``. An acquisition that writes a margin kernel receives chunks of
+  margins for such candidates (no ``(N, 2, M)`` log-softmax, half the memory traffic); every
+  other candidate set goes to its answer kernel.
+
+Each acquisition writes its kernels: :meth:`AnswerAcquisition._answer_kernel` (``(n, A, M)``
+probabilities, for any number ``A`` of answers per query) and, optionally,
+:meth:`~AnswerAcquisition._margin_kernel` (``(n, M)`` margins) and
+:meth:`~AnswerAcquisition._prepare` (query-independent work done once per call, such as pi^f's
+``F``). The answer probabilities come from :meth:`QueryContext.answer_log_probabilities`, the one
+place where the response model turns rewards into probabilities.
 """
 
 from __future__ import annotations
@@ -13,7 +32,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,12 +40,12 @@ from numpy.typing import NDArray
 from alignpref._validation import as_float_array, sample_weights
 from alignpref.errors import InvalidInputError
 from alignpref.posterior import Belief
-from alignpref.response import pairwise_margins
+from alignpref.response import pairwise_margins, query_log_probabilities
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
 
-#: Default bound on the entries of one ``(chunk, k, M)`` block: 2 MB of float64, so that the
+#: Default bound on the entries of one ``(chunk, A, M)`` block: 2 MB of float64, so that the
 #: elementwise passes over a chunk run in a core's L2 cache instead of main memory.
 DEFAULT_CHUNK_ENTRIES = 262_144
 
@@ -54,47 +73,135 @@ class QueryContext:
         """``(n_items, M)`` contiguous transpose of ``item_rewards``, for fast gathers by query."""
         return np.ascontiguousarray(self.item_rewards.T)
 
+    @cached_property
+    def halved_item_rewards(self) -> FloatArray:
+        """``item_major_rewards / 2``, halved once for all chunks (see :mod:`alignpref.response`)."""
+        halves: FloatArray = 0.5 * self.item_major_rewards
+        return halves
+
+    @property
+    def has_margins(self) -> bool:
+        """Whether every answer probability follows from the ``(N, M)`` margins (a Boltzmann choice of 2 items)."""
+        return bool(self.queries.shape[1] == 2)
+
+    def answer_log_probabilities(self, rows: slice) -> FloatArray:
+        """``(n, A, M)`` log-probability of every answer of the candidates ``rows`` under every sample."""
+        return query_log_probabilities(self.halved_item_rewards, self.queries[rows], self.beta, halved=True)
+
+    def margins(self, rows: slice, out: FloatArray) -> FloatArray:
+        """``beta (R[q_0] - R[q_1])`` of the pairwise candidates ``rows`` into ``out (n, M)``: ``P(first) = sigmoid``.
+
+        ``+-inf`` where the exact margin is beyond the float64 range.
+        """
+        return pairwise_margins(self.halved_item_rewards, self.queries[rows], self.beta, out=out, halved=True)
+
 
 class AcquisitionFunction(ABC):
-    """Scores ``(N,)`` for all candidates; larger is better."""
+    """The contract: scores ``(N,)`` for all candidates of a :class:`QueryContext`; larger is better."""
 
     name: str = "acquisition"
-    max_chunk_entries: int = DEFAULT_CHUNK_ENTRIES
 
     @abstractmethod
     def __call__(self, context: QueryContext) -> FloatArray:
         """Score every candidate of ``context.queries``."""
 
-    def _chunk_rows(self, k: int, n_samples: int) -> int:
-        """Candidates per chunk: ``max_chunk_entries`` entries of ``(chunk, k, M)``."""
-        return max(1, self.max_chunk_entries // (k * n_samples))
 
-    def _chunks(self, n_queries: int, k: int, n_samples: int) -> Iterator[slice]:
-        rows = self._chunk_rows(k, n_samples)
-        for start in range(0, n_queries, rows):
-            yield slice(start, min(start + rows, n_queries))
+def row_slices(rows: slice, step: int) -> Iterator[slice]:
+    """Consecutive slices of at most ``step`` rows covering ``rows`` (``start`` and ``stop`` given)."""
+    for start in range(rows.start, rows.stop, step):
+        yield slice(start, min(start + step, rows.stop))
 
-    def _pairwise_margin_chunks(
-        self, context: QueryContext, n_scratch: int = 0
-    ) -> Iterator[tuple[slice, tuple[FloatArray, ...]]]:
-        """Chunks of pairwise candidates as ``(rows, (margins, *scratch))``.
 
-        ``margins = beta (R[q_0] - R[q_1])`` of the chunk's candidates, ``(rows, M)``
-        (``+-inf`` where the exact margin is beyond the float64 range);
-        ``scratch`` are ``n_scratch`` more arrays of that shape for the caller's
-        intermediates. All of them are buffers reused by every chunk.
+class AnswerAcquisition(AcquisitionFunction):
+    """The template of acquisitions computed from each candidate's answer probabilities (see the module doc).
+
+    Attributes:
+        max_chunk_entries: entries of ``(chunk, A, M)`` per chunk of candidates.
+        margin_buffers: extra ``(chunk, M)`` float64 buffers :meth:`_margin_kernel` receives; ``None``:
+            the acquisition has no margin kernel and pairwise candidates go to :meth:`_answer_kernel`.
+    """
+
+    max_chunk_entries: int = DEFAULT_CHUNK_ENTRIES
+    margin_buffers: ClassVar[int | None] = None
+
+    def __call__(self, context: QueryContext) -> FloatArray:
+        if self.margin_buffers is not None and context.has_margins:
+            return self._score_margins(context)
+        return self._score_answers(context)
+
+    # ----------------------------------------------------------------- kernels
+    @abstractmethod
+    def _answer_kernel(
+        self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
+    ) -> FloatArray:
+        """Scores ``(n,)`` from ``(n, A, M)`` answer probabilities and their logarithms (``-inf`` for 0).
+
+        Args:
+            probabilities: ``P[n, a, i]``, each ``[n, :, i]`` summing to 1.
+            log_probabilities: ``log P``, exact where ``P`` underflows.
+            weights: ``(M,)`` sample weights summing to 1.
+            state: what :meth:`_prepare` returned.
         """
-        queries = context.queries
-        # Halved once for all chunks: the margins are differences of halves times 2 beta, which cannot
-        # overflow before the scaling (beta R alone does for large rewards, and inf - inf is NaN).
-        halves = 0.5 * context.item_major_rewards
-        n_samples = halves.shape[1]
-        most_rows = min(queries.shape[0], self._chunk_rows(2, n_samples))
+
+    def _margin_kernel(
+        self, margins: FloatArray, scratch: tuple[FloatArray, ...], weights: FloatArray, state: Any
+    ) -> FloatArray:
+        """Scores ``(n,)`` of pairwise candidates from their margins ``(n, M)`` (may be overwritten).
+
+        Args:
+            margins: ``beta (R[q_0] - R[q_1])``, so ``P(first | w_i) = sigmoid(margins[:, i])``.
+            scratch: ``margin_buffers`` arrays of the same shape for intermediates.
+            weights: ``(M,)`` sample weights.
+            state: what :meth:`_prepare` returned.
+        """
+        raise NotImplementedError(f"{type(self).__name__} sets margin_buffers but has no margin kernel")
+
+    def _prepare(self, context: QueryContext) -> Any:
+        """The query-independent part of the scores, computed once per call (default: nothing)."""
+        return None
+
+    # ------------------------------------------------------- chunks and passes
+    def _chunk_rows(self, n_answers: int, n_samples: int) -> int:
+        """Candidates per chunk: ``max_chunk_entries`` entries of ``(chunk, A, M)``."""
+        return max(1, self.max_chunk_entries // (n_answers * n_samples))
+
+    def _score_answers(self, context: QueryContext) -> FloatArray:
+        """Every candidate through the answer kernel, chunk by chunk."""
+        state = self._prepare(context)
+        weights = context.belief.weights
+        n_queries, n_answers = context.queries.shape
+        scores = np.empty(n_queries)
+        for rows in row_slices(slice(0, n_queries), self._chunk_rows(n_answers, weights.shape[0])):
+            log_probabilities = context.answer_log_probabilities(rows)
+            scores[rows] = self._answer_kernel(np.exp(log_probabilities), log_probabilities, weights, state)
+        return scores
+
+    def _score_margins(self, context: QueryContext) -> FloatArray:
+        """Every pairwise candidate through the margin kernel, chunk by chunk."""
+        state = self._prepare(context)
+        weights = context.belief.weights
+        n_queries = context.queries.shape[0]
+        scores = np.empty(n_queries)
+        for rows, (margins, *scratch) in self._margin_chunks(context, slice(0, n_queries), self.margin_buffers or 0):
+            scores[rows] = self._margin_kernel(margins, tuple(scratch), weights, state)
+        return scores
+
+    def _margin_chunks(
+        self, context: QueryContext, rows: slice, n_scratch: int
+    ) -> Iterator[tuple[slice, tuple[FloatArray, ...]]]:
+        """The pairwise candidates ``rows`` in chunks, as ``(chunk, (margins, *scratch))``.
+
+        ``margins`` are those of :meth:`QueryContext.margins`, ``(n, M)``; ``scratch`` are
+        ``n_scratch`` more arrays of that shape. All are buffers reused by every chunk.
+        """
+        n_samples = context.item_rewards.shape[0]
+        chunk_rows = self._chunk_rows(2, n_samples)
+        most_rows = min(rows.stop - rows.start, chunk_rows)
         buffers = [np.empty((most_rows, n_samples)) for _ in range(1 + n_scratch)]
-        for rows in self._chunks(queries.shape[0], 2, n_samples):
-            views = tuple(buffer[: rows.stop - rows.start] for buffer in buffers)
-            pairwise_margins(halves, queries[rows], context.beta, out=views[0], halved=True)
-            yield rows, views
+        for chunk in row_slices(rows, chunk_rows):
+            views = tuple(buffer[: chunk.stop - chunk.start] for buffer in buffers)
+            context.margins(chunk, out=views[0])
+            yield chunk, views
 
 
 def check_probabilities(P: Any, name: str = "P") -> FloatArray:
@@ -111,7 +218,9 @@ def check_probabilities(P: Any, name: str = "P") -> FloatArray:
     sums = array.sum(axis=1)
     if not np.allclose(sums, 1.0, atol=1e-6):
         worst = np.unravel_index(np.argmax(np.abs(sums - 1.0)), sums.shape)
-        raise InvalidInputError(name, f"answer probabilities of query {worst[0]}, sample {worst[1]} sum to {sums[worst]!r}, not 1")
+        raise InvalidInputError(
+            name, f"answer probabilities of query {worst[0]}, sample {worst[1]} sum to {sums[worst]!r}, not 1"
+        )
     return array
 
 

@@ -16,9 +16,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from alignpref._validation import as_float_array, as_queries
-from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
+from alignpref.acquisition.base import (
+    AcquisitionFunction,
+    AnswerAcquisition,
+    QueryContext,
+    check_probabilities,
+    check_weights,
+)
 from alignpref.errors import InvalidInputError
-from alignpref.response import query_log_probabilities, sigmoid
+from alignpref.response import sigmoid
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -58,25 +64,25 @@ def _volume_removal(mean_answer: FloatArray, variant: VolumeVariant) -> FloatArr
     return 1.0 - (mean_answer**2).sum(axis=1)
 
 
-class VolumeRemoval(AcquisitionFunction):
+class VolumeRemoval(AnswerAcquisition):
     """Volume removal; ``variant`` as in :func:`volume_removal`."""
+
+    margin_buffers = 0
 
     def __init__(self, variant: VolumeVariant = "worst_case") -> None:
         self.variant = _check_variant(variant)
         self.name = f"volume_removal_{variant}" if variant != "worst_case" else "volume_removal"
 
-    def __call__(self, context: QueryContext) -> FloatArray:
-        queries, weights = context.queries, context.belief.weights
-        scores = np.empty(queries.shape[0])
-        if queries.shape[1] == 2:
-            for rows, (margins,) in self._pairwise_margin_chunks(context):
-                first = np.clip(sigmoid(margins, out=margins) @ weights, 0.0, 1.0)  # rounding: a few ulps outside
-                scores[rows] = _volume_removal(np.stack([first, 1.0 - first], axis=1), self.variant)
-            return scores
-        for rows in self._chunks(*queries.shape, weights.shape[0]):
-            P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
-            scores[rows] = _volume_removal(P @ weights, self.variant)
-        return scores
+    def _answer_kernel(
+        self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
+    ) -> FloatArray:
+        return _volume_removal(probabilities @ weights, self.variant)
+
+    def _margin_kernel(
+        self, margins: FloatArray, scratch: tuple[FloatArray, ...], weights: FloatArray, state: Any
+    ) -> FloatArray:
+        first = np.clip(sigmoid(margins, out=margins) @ weights, 0.0, 1.0)  # rounding: a few ulps outside
+        return _volume_removal(np.stack([first, 1.0 - first], axis=1), self.variant)
 
 
 def max_regret(item_rewards: Any, queries: Any, log_density: Any) -> FloatArray:

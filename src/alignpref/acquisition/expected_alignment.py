@@ -27,10 +27,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alignpref._validation import as_float_array
-from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
+from alignpref.acquisition.base import (
+    AnswerAcquisition,
+    QueryContext,
+    check_probabilities,
+    check_weights,
+    row_slices,
+)
+from alignpref.acquisition.precision import QuadraticForm, rescore_contenders
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.response import query_log_probabilities, sigmoid
+from alignpref.response import sigmoid
 
 FloatArray = NDArray[np.float64]
 Precision = Literal["mixed", "float64"]
@@ -66,21 +73,16 @@ def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatA
 
 @dataclass(frozen=True)
 class _PairwiseTerms:
-    """The query-independent parts of the pairwise scores, and the product's matrix in its precision.
+    """The query-independent parts of the pairwise scores, and ``F``'s quadratic form in the product's precision.
 
     Attributes:
-        product: ``F - shift`` ``(M, M)``, or ``[A | B]`` ``(M, 2r)`` when ``F = A B^T + B A^T``,
-            in the dtype of the product (float32 or float64).
-        rank: ``r`` of the factored form; 0 for a dense ``F``.
-        shift: the constant taken out of a dense ``F`` before rounding it (0 otherwise).
+        form: ``x -> x^T F x`` (dense or factored, float64 or float32).
         weights: ``v``, ``(M,)``.
         cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross`` for ``x = v * p``.
         total: ``v^T F v``.
     """
 
-    product: NDArray[np.floating[Any]]
-    rank: int
-    shift: float
+    form: QuadraticForm
     weights: FloatArray
     cross: FloatArray
     total: float
@@ -88,21 +90,15 @@ class _PairwiseTerms:
     @classmethod
     def dense(cls, F: FloatArray, weights: FloatArray) -> _PairwiseTerms:
         """The float64 terms of a dense ``F``."""
-        return cls(F, 0, 0.0, weights, weights * (F @ weights + F.T @ weights), float(weights @ F @ weights))
+        cross = weights * (F @ weights + F.T @ weights)
+        return cls(QuadraticForm.dense(F), weights, cross, float(weights @ F @ weights))
 
     @classmethod
     def factored(cls, A: FloatArray, B: FloatArray, weights: FloatArray) -> _PairwiseTerms:
         """The float64 terms of ``F = A B^T + B A^T`` (symmetric, so ``F v + F^T v = 2 F v``)."""
         along_a, along_b = weights @ A, weights @ B
         cross = 2.0 * weights * (A @ along_b + B @ along_a)
-        return cls(np.concatenate([A, B], axis=1), A.shape[1], 0.0, weights, cross, 2.0 * float(along_a @ along_b))
-
-    def quadratic(self, x: NDArray[np.floating[Any]]) -> FloatArray:
-        """``x^T (F - shift) x`` of every row of ``x``, with one matrix product."""
-        product = x @ self.product
-        if self.rank:
-            return 2.0 * np.einsum("ij,ij->i", product[:, : self.rank], product[:, self.rank :]).astype(np.float64)
-        return np.einsum("ij,ij->i", product, x).astype(np.float64)
+        return cls(QuadraticForm.factored(A, B), weights, cross, 2.0 * float(along_a @ along_b))
 
 
 def _unlikely_answers(
@@ -117,7 +113,7 @@ def _unlikely_answers(
         x: ``(n, M)`` output, ``v * p`` rounded once to the product's dtype.
 
     Returns:
-        ``(mean_unlikely, p . cross)``, each ``(n,)``.
+        ``(mass, p . cross)``, each ``(n,)``, with ``mass = sum x`` the less likely answer's probability.
     """
     weights = terms.weights
     # Where the second answer is the less likely, negate the margins: sigmoid(-m) is that
@@ -129,56 +125,17 @@ def _unlikely_answers(
 
 
 def _block_scores(
-    x: NDArray[np.floating[Any]], mean_unlikely: FloatArray, crossed: FloatArray, terms: _PairwiseTerms
+    x: NDArray[np.floating[Any]], mass: FloatArray, crossed: FloatArray, terms: _PairwiseTerms
 ) -> tuple[FloatArray, FloatArray]:
     """Scores and ``x^T F x`` of a block of queries from their less likely answers' ``x`` (one matrix product).
 
-    ``x`` is the block buffer; its first ``len(crossed)`` rows are the block's.
+    ``x`` is the block buffer; its first ``len(crossed)`` rows are the block's. With ``s = mass`` and
+    ``q = x^T F x``, the score is ``q / s + (v^T F v - p . cross + q) / (1 - s)``.
     """
-    numerator_unlikely = terms.quadratic(x[: crossed.shape[0]])
-    numerator_unlikely += terms.shift * mean_unlikely**2
+    numerator_unlikely = terms.form(x[: crossed.shape[0]], mass)
     numerator_likely = terms.total - crossed + numerator_unlikely
-    scores = _ratio(numerator_unlikely, mean_unlikely) + _ratio(numerator_likely, 1.0 - mean_unlikely)
+    scores = _ratio(numerator_unlikely, mass) + _ratio(numerator_likely, 1.0 - mass)
     return scores, numerator_unlikely
-
-
-def _float32_error_bound(mean_unlikely: FloatArray, spread: float, shift: float, n_samples: int) -> FloatArray:
-    """Bound on ``|score_float32 - score|`` of each query for a dense ``F`` (see :class:`ExpectedAlignment`).
-
-    Rounding ``x = v * p`` and ``F - shift`` to float32 and the two sums of ``M``
-    terms of ``x^T (F - shift) x`` give at most ``gamma = (2M + 3) u / (1 - (2M + 3) u)``
-    relative error on ``sum_ij x_i |F_ij - shift| x_j <= spread (sum x)^2``, with
-    ``u = 2^-24`` and ``spread = max|F - shift|``; the score divides that by ``sum x``
-    and by ``1 - sum x``. The bound is doubled, and covers the float64 rounding
-    of the reference and float32 underflow with an absolute term.
-    """
-    gamma = _gamma(2 * n_samples + 3)
-    likely = 1.0 - mean_unlikely
-    relative = np.divide(mean_unlikely, likely, out=np.zeros_like(mean_unlikely), where=likely > 0)
-    return 2.0 * gamma * spread * relative + 8.0 * n_samples * np.finfo(np.float64).eps * (spread + abs(shift)) + 1e-30
-
-
-def _factored_float32_error_bound(
-    numerator: FloatArray, mean_unlikely: FloatArray, n_samples: int, rank: int
-) -> FloatArray:
-    """The same bound for ``F = A B^T + B A^T`` with ``A <= 0 <= B``.
-
-    Every sum in ``2 (x A) . (x B)`` adds terms of one sign, so rounding ``x``,
-    ``A``, ``B`` and the sums of ``M`` and of ``r`` terms give at most
-    ``gamma = (2M + r + 5) u / (1 - (2M + r + 5) u)`` relative error on
-    ``x^T F x`` itself; the score divides it by ``sum x`` and by ``1 - sum x``.
-    Doubled, with an absolute term for the float64 reference and underflow.
-    """
-    gamma = _gamma(2 * n_samples + rank + 5)
-    error = (2.0 * gamma / (1.0 - gamma) + 8.0 * n_samples * np.finfo(np.float64).eps) * np.abs(numerator)
-    likely = 1.0 - mean_unlikely
-    return _ratio(error, mean_unlikely) + np.divide(error, likely, out=np.zeros_like(error), where=likely > 0) + 1e-30
-
-
-def _gamma(n_roundings: int) -> float:
-    """Higham's ``gamma_n = n u / (1 - n u)`` for float32, ``u = 2^-24``."""
-    terms = n_roundings * 2.0**-24
-    return terms / (1.0 - terms)
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -186,17 +143,21 @@ def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
     return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
 
 
-class ExpectedAlignment(AcquisitionFunction):
+class ExpectedAlignment(AnswerAcquisition):
     """pi^f: the query that maximizes the expected alignment ``f`` of the next posterior.
 
     For pairwise queries with at least ``mixed_min_samples`` samples, ``precision="mixed"``
     takes the ``(N, M) @ (M, M)`` product in float32 (twice the throughput of
     float64) on ``F`` minus its mid-range, with a rigorous bound on each score's
     error, and scores again in float64 every candidate whose float32 score is
-    within its bound of the best: the best candidates' scores, hence the argmax
-    and its ties, are the float64 ones; the others are within their bound (at
-    most about ``4 M 2^-24 max|F - shift|``). Below ``mixed_min_samples`` the
-    product is small and is taken in float64.
+    within its bound of the best (:mod:`alignpref.acquisition.precision`): the best
+    candidates' scores, hence the argmax and its ties, are the float64 ones; the
+    others are within their bound (at most about ``4 M 2^-24 max|F - shift|``).
+    Below ``mixed_min_samples`` the product is small and is taken in float64.
+
+    Pairwise candidates are scored in cache-sized chunks (the elementwise work) collected
+    into blocks of about ``product_block_entries`` entries of ``x``, each multiplied by ``F``
+    at once: few large matrix products, which BLAS threads share far better than many small ones.
 
     When the metric has an exact low-rank form ``F = A B^T + B A^T`` with
     ``A <= 0 <= B`` (:meth:`~alignpref.metrics.base.AlignmentMetric.factors`;
@@ -211,6 +172,7 @@ class ExpectedAlignment(AcquisitionFunction):
 
     mixed_min_samples: int = 256
     product_block_entries: int = 1_048_576
+    margin_buffers = 1
 
     def __init__(self, metric: AlignmentMetric, precision: Precision = "mixed") -> None:
         if not isinstance(metric, AlignmentMetric):
@@ -251,65 +213,45 @@ class ExpectedAlignment(AcquisitionFunction):
             raise InvalidInputError("metric", f"{self.metric.name} returned factors without the signs A <= 0 <= B")
         return A, B
 
-    def __call__(self, context: QueryContext) -> FloatArray:
-        queries = context.queries
-        if queries.shape[1] == 2:
-            return self._pairwise(context)
-        F = self.alignment_matrix(context)
-        weights = context.belief.weights
-        scores = np.empty(queries.shape[0])
-        for rows in self._chunks(*queries.shape, weights.shape[0]):
-            P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
-            scores[rows] = _general_scores(P, F, weights)
-        return scores
+    def _prepare(self, context: QueryContext) -> FloatArray:
+        return self.alignment_matrix(context)
 
-    def _pairwise(self, context: QueryContext) -> FloatArray:
+    def _answer_kernel(
+        self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
+    ) -> FloatArray:
+        return _general_scores(probabilities, state, weights)
+
+    def _score_margins(self, context: QueryContext) -> FloatArray:
+        """Pairwise candidates: the product for the less likely answer only, in float32 when it pays."""
         weights = context.belief.weights
         n_samples = weights.shape[0]
         factors = self.alignment_factors(context)
         if factors is not None:
             exact = _PairwiseTerms.factored(*factors, weights)
         else:
-            F = self.alignment_matrix(context)
-            exact = _PairwiseTerms.dense(F, weights)
+            exact = _PairwiseTerms.dense(self.alignment_matrix(context), weights)
         if self.precision == "float64" or n_samples < self.mixed_min_samples:
             return self._pairwise_pass(context, exact)[0]
-        if factors is not None:
-            rounded = replace(exact, product=exact.product.astype(np.float32))
-            scores, mean_unlikely, numerator = self._pairwise_pass(context, rounded)
-            bound = _factored_float32_error_bound(numerator, mean_unlikely, n_samples, exact.rank)
-        else:
-            high, low = float(F.max()), float(F.min())
-            shift, spread = 0.5 * (high + low), 0.5 * (high - low)
-            rounded = replace(exact, product=(F - shift).astype(np.float32), shift=shift)
-            scores, mean_unlikely, _ = self._pairwise_pass(context, rounded)
-            bound = _float32_error_bound(mean_unlikely, spread, shift, n_samples)
-        contenders = np.flatnonzero(scores + bound >= np.max(scores - bound))
-        scores[contenders] = self._pairwise_pass(replace(context, queries=context.queries[contenders]), exact)[0]
-        return scores
+        rounded = replace(exact, form=exact.form.to_float32())
+        scores, mass, numerator = self._pairwise_pass(context, rounded)
+        return rescore_contenders(
+            scores,
+            rounded.form.pairwise_score_bound(mass, numerator),
+            lambda rows: self._pairwise_pass(replace(context, queries=context.queries[rows]), exact)[0],
+        )
 
     def _pairwise_pass(
         self, context: QueryContext, terms: _PairwiseTerms
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Scores, less likely answers' probabilities and their ``x^T F x`` for every candidate of ``context``.
-
-        The probabilities are computed in cache-sized chunks and collected into
-        blocks of about ``product_block_entries`` entries of ``x``, each multiplied
-        by ``F`` at once: few large matrix products, which BLAS threads share
-        far better than many small ones.
-        """
+        """Scores, less likely answers' probabilities and their ``x^T F x`` for every candidate of ``context``."""
         n_queries, n_samples = context.queries.shape[0], terms.weights.shape[0]
-        scores, mean_unlikely, crossed, numerator = (np.empty(n_queries) for _ in range(4))
+        scores, mass, crossed, numerator = (np.empty(n_queries) for _ in range(4))
         chunk_rows = self._chunk_rows(2, n_samples)
         block_rows = chunk_rows * max(1, self.product_block_entries // (chunk_rows * n_samples))
-        x = np.empty((min(block_rows, n_queries), n_samples), terms.product.dtype)
-        block = slice(0, 0)
-        for rows, (margins, probabilities) in self._pairwise_margin_chunks(context, n_scratch=1):
-            if rows.stop - block.start > block_rows:
-                scores[block], numerator[block] = _block_scores(x, mean_unlikely[block], crossed[block], terms)
-                block = slice(rows.start, rows.start)
-            in_block = slice(rows.start - block.start, rows.stop - block.start)
-            mean_unlikely[rows], crossed[rows] = _unlikely_answers(margins, probabilities, terms, x[in_block])
-            block = slice(block.start, rows.stop)
-        scores[block], numerator[block] = _block_scores(x, mean_unlikely[block], crossed[block], terms)
-        return scores, mean_unlikely, numerator
+        x = np.empty((min(block_rows, n_queries), n_samples), terms.form.dtype)
+        for block in row_slices(slice(0, n_queries), block_rows):
+            for rows, (margins, probabilities) in self._margin_chunks(context, block, n_scratch=1):
+                in_block = slice(rows.start - block.start, rows.stop - block.start)
+                mass[rows], crossed[rows] = _unlikely_answers(margins, probabilities, terms, x[in_block])
+            scores[block], numerator[block] = _block_scores(x, mass[block], crossed[block], terms)
+        return scores, mass, numerator

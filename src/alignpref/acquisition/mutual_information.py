@@ -12,8 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import xlogy
 
-from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
-from alignpref.response import query_log_probabilities, sigmoid
+from alignpref.acquisition.base import AnswerAcquisition, check_probabilities, check_weights
+from alignpref.response import sigmoid
 
 FloatArray = NDArray[np.float64]
 _FLOAT_MAX = float(np.finfo(np.float64).max)
@@ -41,40 +41,34 @@ def _mutual_information(P: FloatArray, p_log_p: FloatArray, weights: FloatArray)
     return np.maximum(marginal_entropy - conditional_entropy, 0.0)
 
 
-class MutualInformation(AcquisitionFunction):
+class MutualInformation(AnswerAcquisition):
     """pi^MI: the query whose answer is most informative about the parameters."""
 
     name = "mutual_information"
+    margin_buffers = 2
 
-    def __call__(self, context: QueryContext) -> FloatArray:
-        queries, weights = context.queries, context.belief.weights
-        if queries.shape[1] == 2:
-            return self._pairwise(context)
-        scores = np.empty(queries.shape[0])
-        for rows in self._chunks(*queries.shape, weights.shape[0]):
-            log_p = query_log_probabilities(context.item_major_rewards, queries[rows], context.beta)
-            P = np.exp(log_p)
-            # P log P -> 0 as P -> 0: a log-probability of -inf (beyond the range) must not give 0 * -inf.
-            scores[rows] = _mutual_information(P, P * np.maximum(log_p, -_FLOAT_MAX), weights)
-        return scores
+    def _answer_kernel(
+        self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
+    ) -> FloatArray:
+        # P log P -> 0 as P -> 0: a log-probability of -inf (beyond the range) must not give 0 * -inf.
+        return _mutual_information(probabilities, probabilities * np.maximum(log_probabilities, -_FLOAT_MAX), weights)
 
-    def _pairwise(self, context: QueryContext) -> FloatArray:
+    def _margin_kernel(
+        self, margins: FloatArray, scratch: tuple[FloatArray, ...], weights: FloatArray, state: Any
+    ) -> FloatArray:
         """k = 2 from the margins ``m``: ``P(first) = sigmoid(m)`` and the answer entropy of a sample,
         ``h = |m| sigmoid(-|m|) - log sigmoid(|m|)``, a sum of two nonnegative terms (no cancellation)."""
-        weights = context.belief.weights
-        scores = np.empty(context.queries.shape[0])
-        for rows, (margins, low, high) in self._pairwise_margin_chunks(context, n_scratch=2):
-            # Rounding can put the weighted mean a few ulps outside [0, 1] (weights summing to 1 + 1e-16).
-            first = np.clip(sigmoid(margins, out=low) @ weights, 0.0, 1.0)
-            size = np.abs(margins, out=margins)
-            np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
-            np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
-            with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range) gives inf * 0 = NaN, mended below
-                size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
-            size -= np.log(high, out=high)
-            conditional_entropy = size @ weights
-            if np.isnan(conditional_entropy).any():  # an answer certain beyond the float64 range: entropy 0
-                conditional_entropy = np.where(np.isnan(size), 0.0, size) @ weights
-            marginal_entropy = -(xlogy(first, first) + xlogy(1.0 - first, 1.0 - first))
-            scores[rows] = np.maximum(marginal_entropy - conditional_entropy, 0.0)
-        return scores
+        low, high = scratch
+        # Rounding can put the weighted mean a few ulps outside [0, 1] (weights summing to 1 + 1e-16).
+        first = np.clip(sigmoid(margins, out=low) @ weights, 0.0, 1.0)
+        size = np.abs(margins, out=margins)
+        np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
+        np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
+        with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range) gives inf * 0 = NaN, mended below
+            size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
+        size -= np.log(high, out=high)
+        conditional_entropy = size @ weights
+        if np.isnan(conditional_entropy).any():  # an answer certain beyond the float64 range: entropy 0
+            conditional_entropy = np.where(np.isnan(size), 0.0, size) @ weights
+        marginal_entropy = -(xlogy(first, first) + xlogy(1.0 - first, 1.0 - first))
+        return np.maximum(marginal_entropy - conditional_entropy, 0.0)

@@ -1,0 +1,126 @@
+"""Mixed precision: quadratic forms, their float32 error bounds against exact arithmetic, the rescoring."""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from alignpref.acquisition.precision import QuadraticForm, float32_gamma, rescore_contenders
+
+
+def exact_pairwise_scores(F: np.ndarray, weights: np.ndarray, p: np.ndarray) -> list[Fraction]:
+    """``q(x) / s + q(v - x) / (1 - s)`` with ``x = v * p``, in exact rational arithmetic on the float64 inputs."""
+    exact_F = [[Fraction(value) for value in row] for row in F]
+    v = [Fraction(value) for value in weights]
+    scores = []
+    for row in p:
+        x = [v_i * Fraction(p_i) for v_i, p_i in zip(v, row, strict=True)]
+        y = [v_i - x_i for v_i, x_i in zip(v, x, strict=True)]
+        mass = sum(x)
+        q_x = sum(x[i] * exact_F[i][j] * x[j] for i in range(len(x)) for j in range(len(x)))
+        q_y = sum(y[i] * exact_F[i][j] * y[j] for i in range(len(y)) for j in range(len(y)))
+        scores.append(q_x / mass + q_y / (1 - mass))
+    return scores
+
+
+def float32_pairwise_scores(form: QuadraticForm, F: np.ndarray, weights: np.ndarray, p: np.ndarray):
+    """The scores as pi^f computes them with a float32 form: ``q / s + (v^T F v - p . cross + q) / (1 - s)``."""
+    mass = p @ weights
+    q = form((p * weights).astype(form.dtype), mass)
+    cross = weights * (F @ weights + F.T @ weights)
+    scores = q / mass + (float(weights @ F @ weights) - p @ cross + q) / (1.0 - mass)
+    return scores, form.pairwise_score_bound(mass, q)
+
+
+def less_likely(rng: np.random.Generator, weights: np.ndarray, n_rows: int, sharpness: float) -> np.ndarray:
+    """``(n, M)`` answer probabilities of a query's less likely answer (``p . v <= 1/2``), some near 0."""
+    p = 1.0 / (1.0 + np.exp(-sharpness * rng.standard_normal((n_rows, weights.shape[0]))))
+    return np.where((p @ weights > 0.5)[:, None], 1.0 - p, p)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    scale=st.sampled_from([1e-3, 1.0, 1e4]),
+    offset=st.sampled_from([0.0, 1.0, -50.0]),
+    sharpness=st.sampled_from([0.5, 4.0, 30.0]),
+)
+def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, offset, sharpness):
+    rng = np.random.default_rng(seed)
+    n_samples = 7
+    F = scale * (offset + rng.standard_normal((n_samples, n_samples)))
+    weights = rng.gamma(0.5, size=n_samples) + 1e-3
+    weights /= weights.sum()
+    p = less_likely(rng, weights, 12, sharpness)
+    scores, bound = float32_pairwise_scores(QuadraticForm.dense(F).to_float32(), F, weights, p)
+    exact = exact_pairwise_scores(F, weights, p)
+    errors = [abs(Fraction(score) - reference) for score, reference in zip(scores, exact, strict=True)]
+    assert all(error <= Fraction(limit) for error, limit in zip(errors, bound, strict=True))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), scale=st.sampled_from([1e-3, 1.0, 1e4]), rank=st.integers(1, 3))
+def test_the_factored_float32_bound_holds_against_exact_arithmetic(seed, scale, rank):
+    rng = np.random.default_rng(seed)
+    n_samples = 7
+    A = -scale * np.abs(rng.standard_normal((n_samples, rank)))  # A <= 0 <= B, as the bound assumes
+    B = np.abs(rng.standard_normal((n_samples, rank)))
+    F = A @ B.T + B @ A.T
+    weights = rng.dirichlet(np.ones(n_samples))
+    p = less_likely(rng, weights, 12, 4.0)
+    scores, bound = float32_pairwise_scores(QuadraticForm.factored(A, B).to_float32(), F, weights, p)
+    exact = exact_pairwise_scores(F, weights, p)
+    assert all(abs(Fraction(s) - e) <= Fraction(b) for s, e, b in zip(scores, exact, bound, strict=True))
+
+
+def test_the_float32_forms_lose_digits_that_the_bound_covers(rng):
+    """Negative control: float32 scores are not the float64 ones, so the bound tests above are not vacuous."""
+    n_samples = 7
+    F = 100.0 + rng.standard_normal((n_samples, n_samples))
+    weights = np.full(n_samples, 1 / n_samples)
+    p = less_likely(rng, weights, 12, 4.0)
+    rounded, bound = float32_pairwise_scores(QuadraticForm.dense(F).to_float32(), F, weights, p)
+    exact = np.array([float(score) for score in exact_pairwise_scores(F, weights, p)])
+    error = np.abs(rounded - exact)
+    assert error.max() > 1e3 * np.finfo(np.float64).eps * np.abs(exact).max()  # far beyond float64 rounding
+    assert (error <= bound).all()
+
+
+def test_float64_forms_are_the_quadratic_form(rng):
+    A, B = rng.standard_normal((6, 2)), rng.standard_normal((6, 2))
+    x = rng.random((5, 6))
+    for F, form in ((A @ B.T, QuadraticForm.dense(A @ B.T)), (A @ B.T + B @ A.T, QuadraticForm.factored(A, B))):
+        np.testing.assert_allclose(form(x, x.sum(axis=1)), np.einsum("ni,ij,nj->n", x, F, x), rtol=1e-13)
+    shifted = QuadraticForm.dense(A @ B.T).to_float32()
+    assert shifted.dtype == np.float32
+    assert shifted.shift == pytest.approx(0.5 * ((A @ B.T).max() + (A @ B.T).min()))
+    reference = np.einsum("ni,ij,nj->n", x, A @ B.T, x)
+    np.testing.assert_allclose(shifted(x.astype(np.float32), x.sum(axis=1)), reference, rtol=1e-5)
+
+
+def test_gamma_is_highams():
+    assert float32_gamma(10) == pytest.approx(10 * 2.0**-24 / (1 - 10 * 2.0**-24), rel=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_distinct=st.integers(1, 6))
+def test_rescoring_gives_the_exact_best_candidates(seed, n_distinct):
+    rng = np.random.default_rng(seed)
+    exact = rng.integers(0, n_distinct, 40).astype(float)  # many ties, also at the best
+    bound = rng.uniform(0.0, 1.5, 40)
+    noisy = exact + bound * rng.uniform(-1.0, 1.0, 40)
+    rescored: list[np.ndarray] = []
+
+    def rescore(rows: np.ndarray) -> np.ndarray:
+        rescored.append(rows)
+        return exact[rows]
+
+    scores = rescore_contenders(noisy.copy(), bound, rescore)
+    best = np.flatnonzero(exact == exact.max())
+    np.testing.assert_array_equal(np.flatnonzero(scores == scores.max()), best)
+    assert len(rescored) == 1
+    assert set(best) <= set(rescored[0])
