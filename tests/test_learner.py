@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 import re
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 import alignpref as ap
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.errors import InvalidInputError, StateError
-from alignpref.metrics import EPICAlignment, NextStateReward, TargetDomain, Transitions
+from alignpref.metrics import NextStateReward, TargetDomain, Transitions
 
 D = 4
 
@@ -54,7 +55,8 @@ def test_every_policy_learns_the_reward(problem, policy):
         learner.tell(query, human.answer(query))
     after = learner.evaluate(truth, ["loglikelihood", "rho", "cosine"])
     assert after["cosine"] > max(before, 0.5)
-    assert learner.queries_.shape == (25, 2) and learner.answers_.shape == (25,)
+    assert learner.queries_.shape == (25, 2)
+    assert learner.answers_.shape == (25,)
 
 
 def test_epic_policy_on_a_goal_reward(rng):
@@ -190,6 +192,10 @@ def test_tell_checks_the_answer_and_the_query(problem):
         ({"n_moves": -1}, "n_moves"),
         ({"ess_threshold": 2.0}, "ess_threshold"),
         ({"random_state": -3}, "random_state"),
+        ({"metric_options": {"rho": {"temperature": 2.0}}}, "metric_options"),
+        ({"metric_options": {"kl": {}}}, "metric_options"),
+        ({"metric_options": [("rho", {})]}, "metric_options"),
+        ({"acquisition": "rho", "metric_options": {"rho": {"beta": 0.0}}}, "beta"),
     ],
 )
 def test_bad_settings_are_named_where_the_learner_is_built(problem, settings, argument):
@@ -206,6 +212,39 @@ def test_a_setting_changed_after_construction_is_checked_by_reset(problem):
     with pytest.raises(InvalidInputError) as error:
         learner.ask()
     assert error.value.argument == "acquisition"
+
+
+def test_metric_options_set_the_reported_metric_and_a_belief_summary_is_reported_too(problem):
+    _, target, truth, _ = problem
+    learner = _learner(problem, metric_options={"rho": {"beta": 4.0}})
+    belief = learner.belief()
+    values = learner.evaluate(truth, ["rho", "mean_distance"])
+    rho = ap.metrics.rho_matrix(belief.samples @ target.items.T, (truth @ target.items.T)[None], 4.0)[:, 0]
+    assert values["rho"] == pytest.approx(belief.weights @ rho, rel=1e-12)
+    assert values["mean_distance"] == pytest.approx(np.linalg.norm(belief.mean() - truth), rel=1e-13)
+    with pytest.raises(InvalidInputError, match="'mean_distance' is a summary of the belief"):
+        learner.metric("mean_distance")
+
+
+STATES = Path(__file__).parent / "data" / "learner_state"
+
+
+@pytest.mark.parametrize("policy", ["loglikelihood", "rho", "mutual_information", "max_regret"])
+def test_states_saved_by_state_format_1_still_load(policy):
+    """tests/data/learner_state: learners saved by alignpref before the policy registry (pi^f was then named
+    ``expected_<metric>``), 3 answers into synthetic_problem(3) with 12 source trajectories, 10 target ones and
+    10 target pairs, M = 40, random_state = 11. The same learner today has their fingerprint (which labeling
+    sessions store) and continues with the query they would have asked."""
+    from alignpref.domains.synthetic import SyntheticSettings, synthetic_problem
+    from alignpref.problems import learner_for
+
+    expected = json.loads((STATES / "expected.json").read_text())[policy]
+    problem = synthetic_problem(3, SyntheticSettings(n_source=12, n_target_items=10, n_target_queries=10))
+    learner = learner_for(problem, policy, n_samples=40, random_state=11)
+    assert learner.state_dict()["fingerprint"] == expected["fingerprint"]
+    learner.from_bytes((STATES / f"{policy}.npz").read_bytes())
+    assert len(learner.answers_) == 3
+    assert learner.ask().tolist() == expected["next_query"]
 
 
 def test_policies_that_need_a_target_say_so(problem):
@@ -257,5 +296,5 @@ def test_readme_example_runs():
     match = re.search(r"<!-- example -->\s*```python\n(.*?)```", readme, re.DOTALL)
     assert match, "README.md lost its ask/tell example"
     namespace: dict = {}
-    exec(compile(match.group(1), "README example", "exec"), namespace)  # noqa: S102 - the README's own example
+    exec(compile(match.group(1), "README example", "exec"), namespace)
     assert namespace["learner"].answers_.shape[0] == 15
