@@ -5,7 +5,8 @@ acquisition and the generalized acquisition's throughput against the bare
 matrix product of the same shapes, (2) the same selections by a naive
 per-query reference, (3) building F per metric, (4) the posterior update
 against an APReL-style Metropolis-Hastings chain, (5) end-to-end synthetic
-runs and the paper-scale estimate, (6) peak memory of the largest setting.
+runs and the paper-scale estimate, (6) peak memory of the largest setting,
+(7) max regret's two exact algorithms on all pairs and on pairs within posts.
 
     python benchmarks/run.py --quick          # seconds: small sizes, few repeats
     python benchmarks/run.py                  # the full tables (about 4 minutes)
@@ -730,6 +731,77 @@ def section_memory(pool: int, n_samples: int) -> None:
     emit()
 
 
+# ----------------------------------------------------------------------------- 7. max regret's two algorithms
+def regret_layouts(quick: bool) -> dict[str, NDArray[np.intp]]:
+    """Candidate sets: all pairs of one pool, and pairs within posts (groups) of several sizes."""
+    rng = np.random.default_rng(0)
+    layouts = {
+        "all pairs of 100": alignpref.all_queries(100),
+        "within 160 posts of 2-3 (Stack Exchange pets)": alignpref.grouped_queries(
+            np.repeat(np.arange(160), rng.integers(2, 4, 160))
+        ),
+        "within 250 posts of 8": alignpref.grouped_queries(np.repeat(np.arange(250), 8)),
+    }
+    if not quick:
+        layouts["all pairs of 200"] = alignpref.all_queries(200)
+        layouts["within 125 posts of 16"] = alignpref.grouped_queries(np.repeat(np.arange(125), 16))
+    return layouts
+
+
+def section_max_regret(layouts: dict[str, NDArray[np.intp]], sample_counts: Sequence[int], repeats: int) -> None:
+    from alignpref.acquisition.baselines import (
+        _favourites,
+        _max_regret_by_sample_pairs,
+        _max_regret_by_staircase,
+        _prefers_sample_pairs,
+    )
+
+    emit("## 7. Max regret: its two exact algorithms\n")
+    emit(
+        "Time per selection in ms (median of interleaved repeats, one BLAS thread) of the two exact algorithms, "
+        "which give the same scores bit for bit: block maxima over every pair of samples, group by group "
+        "(`M^2` per group of items that candidates connect, plus a fixed cost per group), and the "
+        "density/regret staircase (`O(N M)`). Random rewards of 15 features; 'chosen' is the one "
+        "`max_regret` runs. Pairs of samples are not timed (-) beyond 5e7 sample pairs in all (several seconds).\n"
+    )
+    rows = []
+    rng = np.random.default_rng(1)
+    with blas_threads(1):
+        for name, queries in layouts.items():
+            n_items = int(queries.max()) + 1
+            items = rng.standard_normal((n_items, 15))
+            for n_samples in sample_counts:
+                rewards = rng.standard_normal((n_samples, 15)) @ items.T
+                log_density = 3.0 * rng.standard_normal(n_samples)
+                component, favourite = _favourites(rewards, queries)
+                n_groups = favourite.shape[1]
+                contestants = {
+                    "staircase": partial(
+                        _max_regret_by_staircase, rewards, queries, log_density, component, favourite
+                    )
+                }
+                if n_groups * n_samples**2 <= 50_000_000:
+                    contestants["pairs"] = partial(_max_regret_by_sample_pairs, rewards, queries, log_density, favourite)
+                turns = timed_interleaved(contestants, repeats)
+                pairs = turns.get("pairs")
+                ratio = f"{median_ratio(turns['staircase'], pairs):.2f}" if pairs else "-"
+                chosen = "pairs" if _prefers_sample_pairs(queries.shape[0], n_groups, n_samples) else "staircase"
+                rows.append(
+                    [
+                        name,
+                        f"{queries.shape[0]:,}",
+                        n_groups,
+                        n_samples,
+                        ms(pairs.median) if pairs else "-",
+                        ms(turns["staircase"].median),
+                        ratio,
+                        chosen,
+                    ]
+                )
+    emit(table(["candidates", "N", "groups", "M", "pairs ms", "staircase ms", "staircase / pairs", "chosen"], rows))
+    emit()
+
+
 # ----------------------------------------------------------------------------- main
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -738,7 +810,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--paper-scale", action="store_true", help="also run the paper-scale reproduction (about 7 minutes)"
     )
     parser.add_argument(
-        "--sections", default="scoring,naive,metrics,posterior,end_to_end,memory", help="comma-separated subset to run"
+        "--sections",
+        default="scoring,naive,metrics,posterior,end_to_end,memory,max_regret",
+        help="comma-separated subset to run",
     )
     args = parser.parse_args(argv)
     sections = set(args.sections.split(","))
@@ -750,14 +824,14 @@ def main(argv: Sequence[str] | None = None) -> None:
             "pools": (50, 100), "samples": (100, 500), "threads": (1, 2), "repeats": 3,
             "naive": [(50, 100)], "naive_per_sample": [(50, 100)], "metric_samples": (100, 500),
             "checkpoints": (5, 10), "runs": 4, "active": False, "reference_steps": 200, "e2e": (10, 500),
-            "memory": (100, 1000),
+            "memory": (100, 1000), "regret_samples": (100, 500),
         }  # fmt: skip
     else:
         plan = {
             "pools": (50, 100, 200), "samples": (100, 500, 1000), "threads": (1, 2), "repeats": 5,
             "naive": [(50, 100), (100, 100), (200, 100), (100, 1000)], "naive_per_sample": [(50, 100), (100, 100)],
             "metric_samples": (100, 250, 500, 1000, 2000), "checkpoints": (10, 30, 50), "runs": 20, "active": True,
-            "reference_steps": 1000, "e2e": (50, 1000), "memory": (200, 2000),
+            "reference_steps": 1000, "e2e": (50, 1000), "memory": (200, 2000), "regret_samples": (100, 500, 1000),
         }  # fmt: skip
     if "scoring" in sections:
         section_scoring(plan["pools"], plan["samples"], plan["threads"], plan["repeats"])
@@ -771,6 +845,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         section_end_to_end(*plan["e2e"], paper_scale=args.paper_scale)
     if "memory" in sections:
         section_memory(*plan["memory"])
+    if "max_regret" in sections:
+        section_max_regret(regret_layouts(args.quick), plan["regret_samples"], plan["repeats"])
     spreads = np.array(SPREADS) if SPREADS else np.array([1.0])
     emit("## Noise\n")
     emit(

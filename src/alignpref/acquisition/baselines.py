@@ -155,15 +155,29 @@ def _staircase(mask: NDArray[np.bool_], values: FloatArray) -> NDArray[np.bool_]
     return mask & (candidates > previous_best)
 
 
-def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
-    """Exact max-regret scores by the cheaper of two exact algorithms for this candidate set.
+#: The fixed cost of one group in :func:`_max_regret_by_sample_pairs` (its per-group sorting and
+#: searching), in units of the cost of one pair of samples: about 2,300 (measured on an
+#: "Intel(R) Xeon(R) Processor", 2 cores, one BLAS thread; ``benchmarks/run.py`` section 7).
+_GROUP_COST_IN_SAMPLE_PAIRS = 2300
 
-    Pairs of samples cost ``M^2`` per group of items; the staircase costs ``O(N M)``.
-    All pairs of one pool is one group with many candidates (pairs of samples win);
-    queries within posts are many small groups (the staircase wins by far).
+
+def _prefers_sample_pairs(n_queries: int, n_groups: int, n_samples: int) -> bool:
+    """Whether pairs of samples are cheaper than the staircase for this candidate set.
+
+    Pairs of samples cost ``G (M^2 + c)`` for ``G`` groups (``c`` the fixed cost of a group), the
+    staircase about ``N M``, at about the same cost per entry. Both are exact and give the same
+    scores bit for bit; their speeds differ by 5 to 100 times either way (``benchmarks/run.py``
+    section 7): all pairs of one pool, one group, favour pairs of samples (10 times faster at
+    4,950 pairs and M = 500); pairs within posts, many small groups, favour the staircase (100
+    times faster for 160 posts of 2-3 comments at M = 500).
     """
+    return n_groups * (n_samples**2 + _GROUP_COST_IN_SAMPLE_PAIRS) < n_queries * n_samples
+
+
+def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
+    """Exact max-regret scores by the cheaper of two exact algorithms for this candidate set."""
     component, favourite = _favourites(rewards, queries)
-    if favourite.shape[1] * rewards.shape[0] < 4 * queries.shape[0]:
+    if _prefers_sample_pairs(queries.shape[0], favourite.shape[1], rewards.shape[0]):
         return _max_regret_by_sample_pairs(rewards, queries, log_density, favourite)
     return _max_regret_by_staircase(rewards, queries, log_density, component, favourite)
 
