@@ -61,3 +61,16 @@ def test_log_density_is_minus_infinity_outside_the_support_even_for_non_finite_p
     params = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0]])
     np.testing.assert_array_equal(sphere.log_density(params), [0.0, -np.inf, -np.inf, -np.inf])
     np.testing.assert_array_equal(box.log_density(params), [0.0, -np.inf, -np.inf, -np.inf])
+
+
+@pytest.mark.parametrize(
+    "log_density",
+    [lambda p: np.zeros(len(p) + 1), lambda p: np.full(len(p), np.nan), lambda p: np.full(len(p), np.inf)],
+    ids=["shape", "nan", "plus-inf"],
+)
+def test_a_custom_log_density_with_bad_output_is_named(log_density):
+    """The output checks of CustomPrior ran never: the constructor stored the function over the checking method."""
+    prior = ap.CustomPrior(log_density, lambda n, rng: rng.standard_normal((n, 3)), 3)
+    with pytest.raises(InvalidInputError) as error:
+        prior.log_density(np.zeros((2, 3)))
+    assert error.value.argument == "log_density output"

@@ -58,7 +58,8 @@ class Prior(ABC):
 
     def proposal_scale(self, params: FloatArray) -> FloatArray:
         """Random-walk scale ``(p,)`` matched to the spread of a particle cloud ``(n, p)``."""
-        return np.maximum(params.std(axis=0), 1e-12)
+        scale: FloatArray = np.maximum(params.std(axis=0), 1e-12)
+        return scale
 
     def propose(self, params: FloatArray, scale: FloatArray, rng: np.random.Generator) -> FloatArray:
         """Symmetric random-walk proposals ``(n, p)`` (``q(x'|x) = q(x|x')``), Gaussian by default."""
@@ -146,12 +147,12 @@ class CustomPrior(Prior):
         for name, value in (("log_density", log_density), ("sampler", sampler)):
             if not callable(value):
                 raise InvalidInputError(name, f"expected a callable, got {type(value).__name__}")
-        self._log_density = log_density
-        self._sampler = sampler
+        self.log_density_function = log_density
+        self.sampler = sampler
         self.dimension = positive_int(dimension, "dimension")
 
     def _sample(self, n_samples: int, rng: np.random.Generator) -> FloatArray:
-        draws = as_float_array(self._sampler(n_samples, rng), "sampler output", ndim=2)
+        draws = as_float_array(self.sampler(n_samples, rng), "sampler output", ndim=2)
         if draws.shape != (n_samples, self.dimension):
             raise InvalidInputError(
                 "sampler output", f"expected shape {(n_samples, self.dimension)}, got {draws.shape}"
@@ -159,7 +160,7 @@ class CustomPrior(Prior):
         return draws
 
     def _log_density(self, params: FloatArray) -> FloatArray:
-        values = np.asarray(self._log_density(params), dtype=np.float64)
+        values = np.asarray(self.log_density_function(params), dtype=np.float64)
         if values.shape != (params.shape[0],):
             raise InvalidInputError("log_density output", f"expected shape {(params.shape[0],)}, got {values.shape}")
         if np.isnan(values).any() or np.isposinf(values).any():
