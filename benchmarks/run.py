@@ -65,9 +65,8 @@ from alignpref.acquisition import (
     VolumeRemoval,
 )
 from alignpref.domains.synthetic import SyntheticSettings, synthetic_problem
-from alignpref.metrics import EPICAlignment, NextStateReward, Transitions
+from alignpref.metrics import EPICAlignment, NextStateReward, Transitions, build_metric
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.metrics import build_metric
 from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
 from alignpref.priors import BoxPrior
 from alignpref.problems import learner_for
@@ -781,7 +780,9 @@ def section_max_regret(layouts: dict[str, NDArray[np.intp]], sample_counts: Sequ
                     )
                 }
                 if n_groups * n_samples**2 <= 50_000_000:
-                    contestants["pairs"] = partial(_max_regret_by_sample_pairs, rewards, queries, log_density, favourite)
+                    contestants["pairs"] = partial(
+                        _max_regret_by_sample_pairs, rewards, queries, log_density, favourite
+                    )
                 turns = timed_interleaved(contestants, repeats)
                 pairs = turns.get("pairs")
                 ratio = f"{median_ratio(turns['staircase'], pairs):.2f}" if pairs else "-"

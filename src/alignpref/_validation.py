@@ -153,7 +153,8 @@ def sample_weights(weights: Any, n_samples: int, name: str = "weights") -> NDArr
     total = array.sum()
     if not np.isclose(total, 1.0, rtol=1e-6, atol=1e-9):
         raise InvalidInputError(name, f"weights must sum to 1, got sum {total!r}")
-    return array / total
+    normalized: NDArray[np.float64] = array / total
+    return normalized
 
 
 def as_generator(random_state: RandomState, name: str = "random_state") -> np.random.Generator:

@@ -261,9 +261,9 @@ class Learner:
             raise InvalidInputError("true_params", f"expected {self.prior.dimension} parameters, got {truth.shape[0]}")
         results = {}
         for name in metrics:
-            summary = None if isinstance(name, AlignmentMetric) else metric_spec(name).summary
-            if summary is not None:
-                results[metric_spec(name).name] = summary(belief, truth)
+            spec = None if isinstance(name, AlignmentMetric) else metric_spec(name)
+            if spec is not None and spec.summary is not None:
+                results[spec.name] = spec.summary(belief, truth)
                 continue
             metric = self.metric(name)
             results[metric.name] = metric.expected(belief.samples, belief.weights, truth)
@@ -319,7 +319,10 @@ class Learner:
         """:meth:`state_dict` as the bytes of an ``.npz`` archive (no pickle)."""
         state = self.state_dict()
         posterior = state.pop("posterior")
-        arrays = {f"posterior.{key}": value for key, value in posterior.items() if isinstance(value, np.ndarray)}
+        # Typed Any: a dict of arrays, which mypy would otherwise match against savez's keyword options.
+        arrays: dict[str, Any] = {
+            f"posterior.{key}": value for key, value in posterior.items() if isinstance(value, np.ndarray)
+        }
         meta = {key: value for key, value in state.items() if not isinstance(value, np.ndarray)}
         meta["pending"] = None if state["pending"] is None else state["pending"].tolist()
         meta["posterior"] = {key: value for key, value in posterior.items() if not isinstance(value, np.ndarray)}

@@ -121,11 +121,13 @@ class PreferenceLikelihood:
             softplus = np.log1p(np.exp(-np.abs(margin)))
             softplus += np.maximum(margin, 0.0)
             with np.errstate(over="ignore"):  # a log-likelihood below -1.8e308 is -inf, its float64 rounding
-                return -softplus.sum(axis=1)
+                pairwise: FloatArray = -softplus.sum(axis=1)
+            return pairwise
         log_p = scaled_log_softmax(halves[:, self._local_queries], self.beta, axis=2, halved=True)  # (M, K, k)
         chosen = np.take_along_axis(log_p, self.answers[None, :, None], axis=2)[:, :, 0]
         with np.errstate(over="ignore"):
-            return chosen.sum(axis=1)
+            total: FloatArray = chosen.sum(axis=1)
+        return total
 
 
 class SMCPosterior:
@@ -206,7 +208,8 @@ class SMCPosterior:
     def weights_(self) -> FloatArray:
         """Normalized importance weights ``(M,)``."""
         self._check_initialized()
-        return np.exp(self.log_weights_)
+        weights: FloatArray = np.exp(self.log_weights_)
+        return weights
 
     @property
     def effective_sample_size_(self) -> float:
@@ -237,7 +240,8 @@ class SMCPosterior:
         samples = as_float_array(state["samples"], "state['samples']", ndim=2)
         if samples.shape != (self.n_samples, self.prior.dimension):
             raise StateError(
-                f"saved particles have shape {samples.shape}, this posterior expects {(self.n_samples, self.prior.dimension)}"
+                f"saved particles have shape {samples.shape}, "
+                f"this posterior expects {(self.n_samples, self.prior.dimension)}"
             )
         self.rng_ = as_generator(self.random_state)
         self.rng_.bit_generator.state = state["rng_state"]
@@ -325,7 +329,8 @@ class SMCPosterior:
         self.log_prior_ = self.log_prior_[ancestors]
         self.log_weights_ = np.full(self.n_samples, -np.log(self.n_samples))
         self.n_resamples_ += 1
-        return ancestors
+        resampled: NDArray[np.intp] = ancestors
+        return resampled
 
     def _move(
         self,
@@ -353,7 +358,8 @@ class SMCPosterior:
                 proposal_new[inside] = current(proposal[inside])
                 if tempered:
                     proposal_old[inside] = previous(proposal[inside]) if previous is not None else 0.0
-            log_ratio = (proposal_prior + target(proposal_old, proposal_new)) - (self.log_prior_ + target(old_ll, new_ll))
+            proposed = proposal_prior + target(proposal_old, proposal_new)
+            log_ratio = proposed - (self.log_prior_ + target(old_ll, new_ll))
             accept = np.log(self.rng_.random(self.n_samples)) < log_ratio
             self.samples_ = np.where(accept[:, None], proposal, self.samples_)
             self.log_prior_ = np.where(accept, proposal_prior, self.log_prior_)

@@ -335,6 +335,7 @@ class SimulatedHuman:
         checked = as_queries(queries, name, n_items=self.true_rewards.shape[0])
         cumulative = np.cumsum(scaled_softmax(self.true_rewards[checked], self.beta, axis=1), axis=1)
         # One uniform draw per answer, so humans sharing a seed share their random stream.
-        draws = self._rng.random(checked.shape[0])[:, None] * cumulative[:, -1:]
+        draws = self._rng.random(int(checked.shape[0]))[:, None] * cumulative[:, -1:]
         positions = np.minimum((cumulative <= draws).sum(axis=1), checked.shape[1] - 1)
-        return checked[np.arange(checked.shape[0]), positions]
+        chosen: IndexArray = checked[np.arange(checked.shape[0]), positions]
+        return chosen

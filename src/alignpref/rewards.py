@@ -92,7 +92,8 @@ class GoalDistanceReward(RewardFamily):
             # Squares beyond 1e300 overflow and below 1e-300 underflow: differences, with each norm scaled.
             distances = _direct_distances(params, flat)
         with np.errstate(over="ignore"):  # a sum beyond the range is -inf, its float64 rounding
-            return -distances.reshape(params.shape[0], n_items, n_steps).sum(axis=2)
+            rewards: FloatArray = -distances.reshape(params.shape[0], n_items, n_steps).sum(axis=2)
+        return rewards
 
     def check_items(self, items: Any, name: str = "items") -> FloatArray:
         return as_float_array(items, name, ndim=3, min_size=1)

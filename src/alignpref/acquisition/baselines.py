@@ -8,7 +8,7 @@ plausible rewards that disagree the most; random is the floor.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,8 +60,8 @@ def _check_variant(variant: str) -> VolumeVariant:
 
 def _volume_removal(mean_answer: FloatArray, variant: VolumeVariant) -> FloatArray:
     if variant == "worst_case":
-        return (1.0 - mean_answer).min(axis=1)
-    return 1.0 - (mean_answer**2).sum(axis=1)
+        return cast(FloatArray, (1.0 - mean_answer).min(axis=1))
+    return cast(FloatArray, 1.0 - (mean_answer**2).sum(axis=1))
 
 
 class VolumeRemoval(AnswerAcquisition):
@@ -182,7 +182,7 @@ def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArra
     return _max_regret_by_staircase(rewards, queries, log_density, component, favourite)
 
 
-def _log_regret(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray) -> FloatArray:
+def _log_regret(a: FloatArray, b: FloatArray | float, c: FloatArray | float, d: FloatArray) -> FloatArray:
     """``log((a - b) + (c - d))`` for ``a >= b`` and ``c >= d`` (``-inf`` for a regret of 0), never overflowing.
 
     A regret of rewards beyond a quarter of the float64 range can overflow
@@ -266,7 +266,7 @@ def _max_regret_by_staircase(
         with np.errstate(over="ignore"):
             margin = item_major[first] - item_major[second]  # (n, M): D
         # A candidate whose margins overflow is ranked by quarter margins (exact for rewards that large).
-        quarter_rows = np.isinf(margin).any(axis=1)
+        quarter_rows = cast(NDArray[np.bool_], np.isinf(margin).any(axis=1))
         if quarter_rows.any():
             margin[quarter_rows] = 0.25 * item_major[first[quarter_rows]] - 0.25 * item_major[second[quarter_rows]]
         group_favourite = favourite_major[component[first]]  # (n, M)
@@ -316,4 +316,4 @@ class RandomAcquisition(AcquisitionFunction):
     name = "random"
 
     def __call__(self, context: QueryContext) -> FloatArray:
-        return context.rng.random(context.queries.shape[0])
+        return context.rng.random(int(context.queries.shape[0]))

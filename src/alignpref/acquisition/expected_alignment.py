@@ -58,7 +58,9 @@ def expected_alignment(P: Any, F: Any, weights: Any = None) -> FloatArray:
     n_samples = probabilities.shape[2]
     matrix = as_float_array(F, "F", ndim=2)
     if matrix.shape != (n_samples, n_samples):
-        raise InvalidInputError("F", f"expected shape ({n_samples}, {n_samples}) for M = {n_samples} samples, got {matrix.shape}")
+        raise InvalidInputError(
+            "F", f"expected shape ({n_samples}, {n_samples}) for M = {n_samples} samples, got {matrix.shape}"
+        )
     w = check_weights(weights, n_samples)
     return _general_scores(probabilities, matrix, w)
 
@@ -68,7 +70,8 @@ def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatA
     n_queries, k, n_samples = P.shape
     x = (P * weights).reshape(n_queries * k, n_samples)
     numerator = np.einsum("ij,ij->i", x @ F, x)
-    return _ratio(numerator, x.sum(axis=1)).reshape(n_queries, k).sum(axis=1)
+    scores: FloatArray = _ratio(numerator, x.sum(axis=1)).reshape(n_queries, k).sum(axis=1)
+    return scores
 
 
 @dataclass(frozen=True)

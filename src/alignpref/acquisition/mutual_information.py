@@ -6,7 +6,7 @@ sample means weighted by the posterior weights.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,14 +31,15 @@ def mutual_information(P: Any, weights: Any = None) -> FloatArray:
     """
     probabilities = check_probabilities(P)
     w = check_weights(weights, probabilities.shape[2])
-    return _mutual_information(probabilities, xlogy(probabilities, probabilities), w)
+    return _mutual_information(probabilities, cast(FloatArray, xlogy(probabilities, probabilities)), w)
 
 
 def _mutual_information(P: FloatArray, p_log_p: FloatArray, weights: FloatArray) -> FloatArray:
     mean_answer = P @ weights  # (N, k)
     marginal_entropy = -xlogy(mean_answer, mean_answer).sum(axis=1)
     conditional_entropy = -(p_log_p @ weights).sum(axis=1)
-    return np.maximum(marginal_entropy - conditional_entropy, 0.0)
+    information: FloatArray = np.maximum(marginal_entropy - conditional_entropy, 0.0)
+    return information
 
 
 class MutualInformation(AnswerAcquisition):

@@ -86,7 +86,7 @@ class QuadraticForm:
         return self.matrix.dtype
 
     def __call__(self, x: NDArray[np.floating[Any]], mass: FloatArray) -> FloatArray:
-        """``x^T F x`` ``(n,)`` of every row of ``x (n, M)`` (in :attr:`dtype`), with ``mass = x.sum(axis=1)`` in float64."""
+        """``x^T F x`` ``(n,)`` of the rows of ``x (n, M)`` (in :attr:`dtype`); ``mass (n,)`` is their float64 sums."""
         product = x @ self.matrix
         if self.rank:
             values: FloatArray = 2.0 * np.einsum(
@@ -126,11 +126,15 @@ class QuadraticForm:
         if self.rank:
             gamma = float32_gamma(2 * n_samples + self.rank + 5)
             error = (2.0 * gamma / (1.0 - gamma) + 8.0 * n_samples * _FLOAT64_EPS) * np.abs(values)
-            return _ratio(error, mass) + np.divide(error, likely, out=np.zeros_like(error), where=likely > 0) + 1e-30
+            bound: FloatArray = (
+                _ratio(error, mass) + np.divide(error, likely, out=np.zeros_like(error), where=likely > 0) + 1e-30
+            )
+            return bound
         gamma = float32_gamma(2 * n_samples + 3)
         relative = np.divide(mass, likely, out=np.zeros_like(mass), where=likely > 0)
         spread, shift = self.spread, self.shift
-        return 2.0 * gamma * spread * relative + 8.0 * n_samples * _FLOAT64_EPS * (spread + abs(shift)) + 1e-30
+        bound = 2.0 * gamma * spread * relative + 8.0 * n_samples * _FLOAT64_EPS * (spread + abs(shift)) + 1e-30
+        return bound
 
 
 def rescore_contenders(

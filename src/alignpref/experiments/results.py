@@ -202,9 +202,9 @@ def load_metrics(results: str | Path) -> pd.DataFrame:
     if given.is_dir() and not path.exists():
         settings = ResultStore(given).read_settings()
         if settings is not None:
+            experiment = str(settings.get("experiment"))
             resume = shlex.join(
-                ["alignpref", "run", str(settings.get("experiment")), "--config", str(given / SETTINGS_FILE)]
-                + ["--out", str(given)]
+                ["alignpref", "run", experiment, "--config", str(given / SETTINGS_FILE), "--out", str(given)]
             )
             raise InvalidInputError(
                 "results", f"the sweep in {given} has not finished (no {METRICS_FILE}); complete it with: {resume}"

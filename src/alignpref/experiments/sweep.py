@@ -417,7 +417,7 @@ def _run_holding_the_folder(
 def _outcome(function: Callable[..., Any], *args: Any) -> Any:
     try:
         return function(*args)
-    except Exception as error:  # noqa: BLE001 - a failing run is reported with its seed and policy, the sweep goes on
+    except Exception as error:  # a failing run is reported with its seed and policy, the sweep goes on
         return error
 
 
@@ -504,7 +504,7 @@ def _run_on_processes(
         pool.shutdown()
 
 
-def _end_pool(pool: ProcessPoolExecutor, processes: list[multiprocessing.process.BaseProcess]) -> None:
+def _end_pool(pool: ProcessPoolExecutor, processes: Sequence[multiprocessing.process.BaseProcess]) -> None:
     """End the workers at once (their runs are redone on resume), then let the pool fail what is left and close."""
     for process in processes:
         process.terminate()

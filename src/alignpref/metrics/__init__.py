@@ -19,7 +19,6 @@ from alignpref.metrics.epic import (
     epic_distance_matrix,
 )
 from alignpref.metrics.loglikelihood import LogLikelihoodAlignment, loglikelihood_matrix
-from alignpref.metrics.rho import RhoAlignment, rho_matrix, rho_projection
 from alignpref.metrics.registry import (
     METRIC_NAMES,
     METRICS,
@@ -28,6 +27,7 @@ from alignpref.metrics.registry import (
     canonical_metric_name,
     metric_spec,
 )
+from alignpref.metrics.rho import RhoAlignment, rho_matrix, rho_projection
 from alignpref.metrics.target import TargetDomain
 
 __all__ = [

@@ -79,7 +79,8 @@ def row_distances(x: FloatArray, y: FloatArray) -> FloatArray:
         block_rows, block_cols = rows[start : start + step], cols[start : start + step]
         difference = x[block_rows] - y[block_cols]
         distances[block_rows, block_cols] = np.sqrt(np.einsum("ij,ij->i", difference, difference))
-    return distances
+    result: FloatArray = distances
+    return result
 
 
 def _row_ids(x: FloatArray, y: FloatArray, same: bool) -> tuple[NDArray[np.intp], NDArray[np.intp]]:

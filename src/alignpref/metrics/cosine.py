@@ -37,7 +37,8 @@ def _unit_rows(vectors: FloatArray) -> FloatArray:
     largest = np.abs(vectors).max(axis=1, keepdims=True)
     scaled = np.ldexp(vectors, -np.frexp(largest)[1])
     norms = np.linalg.norm(scaled, axis=1, keepdims=True)
-    return scaled / np.where(norms > 0, norms, 1.0)
+    units: FloatArray = scaled / np.where(norms > 0, norms, 1.0)
+    return units
 
 
 class CosineAlignment(AlignmentMetric):

@@ -58,7 +58,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from functools import partial
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -167,7 +168,7 @@ class _Expectations:
     @property
     def n_terms(self) -> int:
         """Terms of the largest expectation (for the rounding bound)."""
-        return max(self.actions.shape[0], len(self.between))
+        return max(int(self.actions.shape[0]), len(self.between))
 
 
 def _expectations(
@@ -254,7 +255,7 @@ def _reward_canonicalization(
     canonical, noise = [], []
     for start in range(0, params.shape[0], rows):
         block = params[start : start + rows]
-        values, scale = _canonicalize(lambda t, b=block: reward(b, t), coverage, expectations, discount)
+        values, scale = _canonicalize(partial(reward, block), coverage, expectations, discount)
         canonical.append(values)
         noise.append(_rounding_factor(expectations.n_terms, n) * scale)
     return np.concatenate(canonical), np.concatenate(noise)
@@ -327,7 +328,8 @@ def epic_distance_matrix(
 
 def _checked_noise(noise: Any, values: FloatArray, name: str) -> FloatArray:
     if noise is None:
-        return _rounding_factor(0, values.shape[1]) * np.abs(values).max(axis=1)
+        centring: FloatArray = _rounding_factor(0, values.shape[1]) * np.abs(values).max(axis=1)
+        return centring
     checked = as_float_array(noise, name, ndim=1)
     if checked.shape != (values.shape[0],) or (checked < 0).any():
         raise InvalidInputError(name, f"expected {values.shape[0]} bounds >= 0 (one per row), got {checked.tolist()}")
@@ -443,7 +445,7 @@ class EPICAlignment(AlignmentMetric):
             self._features, feature_scale = self._canonical_features(reward)
             centred = self._features - self.coverage_weights @ self._features
             # Psi = R^T R with Psi the weighted covariance of psi: |R w| is the standard deviation of w . psi.
-            self._factor = np.linalg.qr(centred * np.sqrt(self.coverage_weights)[:, None], mode="r")
+            self._factor = cast(FloatArray, np.linalg.qr(centred * np.sqrt(self.coverage_weights)[:, None], mode="r"))
             n_features = self._features.shape[1]
             self._feature_noise = (
                 _rounding_factor(self._expectations.n_terms, len(coverage), n_features) * feature_scale

@@ -103,12 +103,16 @@ def _loglikelihood(
     return LogLikelihoodAlignment(reward, checked.items, checked.queries, beta)
 
 
-def _rho(reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]) -> AlignmentMetric:
+def _rho(
+    reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]
+) -> AlignmentMetric:
     checked = _needed(target, "rho", ("items",), "the target trajectories")
     return RhoAlignment(reward, checked.items, beta=options["beta"])
 
 
-def _epic(reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]) -> AlignmentMetric:
+def _epic(
+    reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]
+) -> AlignmentMetric:
     fields = ("transitions", "transition_reward", "state_samples", "action_samples")
     checked = _needed(target, "epic", fields, "transitions of the target domain and EPIC's sample sets")
     return EPICAlignment(

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal, overload
 
 import mujoco
 import numpy as np
@@ -91,6 +92,16 @@ class ArmKinematics:
         if array.ndim == 0 or array.shape[-1] != N_JOINTS:
             raise InvalidInputError(name, f"expected shape (..., {N_JOINTS}), got {array.shape}")
         return array.reshape(-1, N_JOINTS), array.shape[:-1]
+
+    @overload
+    def _forward(
+        self, joint_angles: NDArray[np.float64], jacobian: Literal[False] = False
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], None]: ...
+
+    @overload
+    def _forward(
+        self, joint_angles: NDArray[np.float64], jacobian: Literal[True]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]: ...
 
     def _forward(
         self, joint_angles: NDArray[np.float64], jacobian: bool = False

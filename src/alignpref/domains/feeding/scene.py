@@ -10,6 +10,7 @@ measured from Assistive Gym's ``FeedingSawyer-v1`` and ``FeedingJaco-v1``
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,7 +64,7 @@ class Box:
         array = as_float_array(points, "points")
         if array.ndim == 0 or array.shape[-1] != 3:
             raise InvalidInputError("points", f"expected shape (..., 3), got {array.shape}")
-        return ((array >= self.low) & (array <= self.high)).all(axis=-1)
+        return cast(NDArray[np.bool_], ((array >= self.low) & (array <= self.high)).all(axis=-1))
 
 
 @dataclass(frozen=True, eq=False)

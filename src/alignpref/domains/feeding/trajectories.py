@@ -87,12 +87,12 @@ class FeedingTrajectories:
     @property
     def n_trajectories(self) -> int:
         """Number of trajectories ``n``."""
-        return self.joint_angles.shape[0]
+        return int(self.joint_angles.shape[0])
 
     @property
     def n_steps(self) -> int:
         """Steps per trajectory ``T``."""
-        return self.joint_angles.shape[1] - 1
+        return int(self.joint_angles.shape[1]) - 1
 
     @functools.cached_property
     def spoon_positions(self) -> NDArray[np.float64]:
@@ -124,7 +124,7 @@ class FeedingTrajectories:
 
 
 def _nonnegative(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value < 0:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(float(value)) or value < 0:
         raise InvalidInputError(name, f"expected a finite number >= 0, got {value!r}")
     return float(value)
 

@@ -143,7 +143,7 @@ class Community:
         """
         starts = np.flatnonzero(np.r_[True, self.groups[1:] != self.groups[:-1]])
         ends = np.r_[starts[1:], self.n_comments]
-        pairs = [pair for s, e in zip(starts, ends) for pair in combinations(range(s, e), 2)]
+        pairs = [pair for s, e in zip(starts, ends, strict=True) for pair in combinations(range(s, e), 2)]
         return np.array(pairs, dtype=np.intp).reshape(-1, 2)
 
     @classmethod
@@ -358,7 +358,8 @@ def _load_from_hub(subreddit: str | None, split: str | None) -> Community:
         loaded = datasets.load_dataset(SHP_HUB_DATASET, data_dir=subreddit)
     except Exception as exc:  # network, authentication and cache errors all mean "not available here"
         raise ResourceUnavailableError(
-            f"could not load {SHP_HUB_DATASET} (data_dir={subreddit!r}) from the Hugging Face hub: {str(exc).rstrip('.')}. "
+            f"could not load {SHP_HUB_DATASET} (data_dir={subreddit!r}) from the Hugging Face hub: "
+            f"{str(exc).rstrip('.')}. "
             "Offline, pass a local folder in SHP's layout (<subreddit>/train.json, ...) instead"
         ) from exc
 

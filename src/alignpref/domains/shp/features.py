@@ -235,7 +235,7 @@ def _score_with_cache(
     scorer: CommentScorer, comments: Sequence[str], posts: Sequence[str], store: FeatureStore | None
 ) -> NDArray[np.float64]:
     """``(n_comments, len(scorer.columns))`` values, computing each distinct uncached item once."""
-    keys = [item_key(c, p if scorer.uses_post else None) for c, p in zip(comments, posts)]
+    keys = [item_key(c, p if scorer.uses_post else None) for c, p in zip(comments, posts, strict=True)]
     first: dict[str, int] = {}
     for i, key in enumerate(keys):
         first.setdefault(key, i)
@@ -250,7 +250,7 @@ def _score_with_cache(
                 f"scorer {scorer.key} returned shape {computed.shape} (or non-finite values), "
                 f"expected ({len(rows)}, {len(scorer.columns)})",
             )
-        fresh = dict(zip(missing, computed))
+        fresh = dict(zip(missing, computed, strict=True))
         if store is not None:
             store.put(scorer.key, fresh)
         known = {**known, **fresh}

@@ -155,5 +155,6 @@ def labeling_problem(seed: int) -> Problem:
     for a person's consistency on normalized features.
     """
     config_path = os.environ.get(LABELING_CONFIG_ENV)
-    settings = SHPSettings(**tomllib.loads(Path(config_path).read_text()).get("settings", {})) if config_path else SHPSettings()
+    configured = tomllib.loads(Path(config_path).read_text()).get("settings", {}) if config_path else {}
+    settings = SHPSettings(**configured)
     return replace(shp_problem(seed, settings), true_params=None)

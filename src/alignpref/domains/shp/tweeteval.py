@@ -344,7 +344,7 @@ class TfidfTweetEvalModel:
         logistic regression)."""
         union, classifier = pipeline[0], pipeline[-1]
         blocks, vocabularies, idf = {}, {}, {}
-        for name, (_, vectorizer) in zip(_VECTORIZERS, union.transformer_list):
+        for name, (_, vectorizer) in zip(_VECTORIZERS, union.transformer_list, strict=True):
             blocks[name] = {"analyzer": vectorizer.analyzer, "ngram_range": tuple(vectorizer.ngram_range)}
             vocabulary = vectorizer.vocabulary_
             vocabularies[name] = tuple(sorted(vocabulary, key=vocabulary.__getitem__))
@@ -391,7 +391,8 @@ class TfidfTweetEvalModel:
         os.replace(partial, vocabulary)
         partial = arrays.with_name(f"{arrays.name}.{os.getpid()}.tmp")
         with partial.open("wb") as handle:
-            np.savez_compressed(handle, **self._arrays())
+            arrays_by_name: dict[str, Any] = self._arrays()  # (a dict of arrays, not of savez's keyword options)
+            np.savez_compressed(handle, **arrays_by_name)
         os.replace(partial, arrays)
         return [vocabulary, arrays]
 
@@ -481,7 +482,8 @@ class _TweetEvalClassifier(ABC):
 
     def predict_labels(self, task: str, texts: Sequence[str]) -> NDArray[np.intp]:
         """Most probable class id ``(n,)`` of ``task`` for each text."""
-        return np.argmax(self.predict_proba(task, texts), axis=1).astype(np.intp)
+        labels: NDArray[np.intp] = np.argmax(self.predict_proba(task, texts), axis=1).astype(np.intp)
+        return labels
 
     def score(self, comments: Sequence[str], posts: Sequence[str]) -> NDArray[np.float64]:
         """``(n_comments, n_tasks)`` :func:`task_score` of each task, in ``columns`` order."""
@@ -532,9 +534,10 @@ class TfidfTweetEvalScorer(_TweetEvalClassifier):
         if missing:
             splits = [self.data.read(task, self.data.training_split(task)) for task in missing]
             fitted = joblib.Parallel(n_jobs=min(len(missing), os.cpu_count() or 1))(
-                joblib.delayed(_train_tfidf)(task, texts, labels) for task, (texts, labels) in zip(missing, splits)
+                joblib.delayed(_train_tfidf)(task, texts, labels)
+                for task, (texts, labels) in zip(missing, splits, strict=True)
             )
-            for task, model in zip(missing, fitted):
+            for task, model in zip(missing, fitted, strict=True):
                 model.save(folder, self._model_stem(task))
                 self._models[task] = model
         return self._models
@@ -661,7 +664,8 @@ class RobertaTweetEvalScorer(_TweetEvalClassifier):
                 model = AutoModelForSequenceClassification.from_pretrained(name).to(self.device).eval()
             except OSError as exc:  # not in the local cache and the hub unreachable (or offline mode)
                 raise ResourceUnavailableError(
-                    f"cannot load {name}: {str(exc).rstrip('.')}. It needs the Hugging Face hub once (then the local cache); "
+                    f"cannot load {name}: {str(exc).rstrip('.')}. "
+                    "It needs the Hugging Face hub once (then the local cache); "
                     "offline, use backend='offline'"
                 ) from exc
             if model.config.num_labels != len(TWEETEVAL_LABELS[task]):
