@@ -18,7 +18,8 @@ PRIORS = {
 @pytest.mark.parametrize("prior", PRIORS.values(), ids=PRIORS.keys())
 def test_sample_takes_a_generator_a_seed_or_nothing(prior):
     draws = prior.sample(5, np.random.default_rng(4))
-    assert draws.shape == (5, 3) and np.isfinite(prior.log_density(draws)).all()
+    assert draws.shape == (5, 3)
+    assert np.isfinite(prior.log_density(draws)).all()
     np.testing.assert_array_equal(prior.sample(5, 4), draws)  # a seed means default_rng(seed)
     assert prior.sample(5).shape == (5, 3)
     assert prior.sample(5, rng=None).shape == (5, 3)

@@ -60,7 +60,9 @@ def test_a_run_is_reproducible_and_records_every_query():
     assert set(metrics["metric"]) == {"loglikelihood", "rho", "cosine"}
     assert (
         len(queries) == 3
-        and (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
+    )
+    assert (
+        (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
     )
 
 
@@ -69,7 +71,8 @@ def test_sweep_writes_tidy_tables_and_settings(tmp_path):
     metrics = run_sweep(spec, tmp_path, workers=1, progress=False)
     assert list(metrics.columns) == ["seed", "policy", "n_queries", "metric", "value"]
     assert len(metrics) == 2 * 3 * 4 * 3  # seeds x policies x (K + 1) x metrics
-    assert (tmp_path / "settings.toml").exists() and (tmp_path / "queries.parquet").exists()
+    assert (tmp_path / "settings.toml").exists()
+    assert (tmp_path / "queries.parquet").exists()
     pd.testing.assert_frame_equal(load_metrics(tmp_path), metrics)
 
 
@@ -186,15 +189,19 @@ def test_summary_statistics_are_the_paired_ones(rng):
         wilcoxon(at["loglikelihood"] - at["mutual_information"]).pvalue
     )
     assert result["mutual_information"].improvement is None
-    assert result["loglikelihood"].p_value < 0.01 and result["loglikelihood"].improvement > 0
+    assert result["loglikelihood"].p_value < 0.01
+    assert result["loglikelihood"].improvement > 0
     text = summary_markdown(table, [5, 10])
-    assert "| loglikelihood |" in text and "K = 10" in text and "Wilcoxon" in text
+    assert "| loglikelihood |" in text
+    assert "K = 10" in text
+    assert "Wilcoxon" in text
 
 
 def test_figure_is_written_as_png_and_pdf(rng, tmp_path):
     written = plot_results(_toy_table(rng), tmp_path / "figure")
     assert [p.suffix for p in written] == [".png", ".pdf"]
-    assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and written[0].stat().st_size > 10_000
+    assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert written[0].stat().st_size > 10_000
     assert written[1].read_bytes()[:5] == b"%PDF-"
 
 
@@ -228,9 +235,12 @@ def test_cli_run_plot_summarize(tmp_path):
         ],
     )
     assert result.exit_code == 0, result.output
-    assert runner.invoke(main, ["plot", str(out)]).exit_code == 0 and (out / "figure.png").exists()
+    assert runner.invoke(main, ["plot", str(out)]).exit_code == 0
+    assert (out / "figure.png").exists()
     summary = runner.invoke(main, ["summarize", str(out), "--at", "1,2"])
-    assert summary.exit_code == 0 and "| rho |" in summary.output and (out / "summary.md").exists()
+    assert summary.exit_code == 0
+    assert "| rho |" in summary.output
+    assert (out / "summary.md").exists()
     again = runner.invoke(
         main, ["run", "--config", str(out / "settings.toml"), "synthetic", "--no-progress", "--out", str(out)]
     )
@@ -251,8 +261,10 @@ def test_cli_run_plot_summarize(tmp_path):
 def test_cli_errors_are_one_clear_line(tmp_path, arguments, message, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = CliRunner().invoke(main, arguments)
-    assert isinstance(result.exception, SystemExit) and result.exit_code != 0, result.exception
-    assert message in result.output and "Traceback" not in result.output
+    assert isinstance(result.exception, SystemExit), result.exception
+    assert result.exit_code != 0, result.exception
+    assert message in result.output
+    assert "Traceback" not in result.output
 
 
 def test_a_domain_whose_extra_is_missing_says_what_to_install():

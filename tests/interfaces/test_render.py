@@ -28,9 +28,11 @@ def test_text_options_sit_side_by_side_under_their_post() -> None:
     problem = tiny_problems.text_problem(0)
     shown = query_terminal(problem, [0, 1], width=100)
     lines = shown.splitlines()
-    assert lines.count("Post:") == 1 and tiny_problems.POSTS[0] in shown
+    assert lines.count("Post:") == 1
+    assert tiny_problems.POSTS[0] in shown
     header = next(line for line in lines if line.startswith("[1]"))
-    assert "[2]" in header and header.index("[2]") > 40
+    assert "[2]" in header
+    assert header.index("[2]") > 40
     words_of = {text.split()[0] for _, text in tiny_problems.COMMENTS[:2]}
     assert all(any(word in line for line in lines) for word in words_of)
     assert all(len(line) <= 100 for line in lines)
@@ -39,9 +41,11 @@ def test_text_options_sit_side_by_side_under_their_post() -> None:
 def test_options_of_different_contexts_each_show_their_own() -> None:
     display = TextDisplay(("a reply", "another reply"), ("first post", "second post"))
     query = text_query(display, [0, 1])
-    assert query.context is None and [o.context for o in query.options] == ["first post", "second post"]
+    assert query.context is None
+    assert [o.context for o in query.options] == ["first post", "second post"]
     shown = query_terminal(tiny_problems.text_problem(0), [0, 4], width=80)
-    assert "> " in shown and "Post:" not in shown
+    assert "> " in shown
+    assert "Post:" not in shown
 
 
 def test_feature_table_has_a_row_per_feature_and_a_column_per_option() -> None:
@@ -67,7 +71,9 @@ def test_trajectory_terminal_draws_both_paths_and_the_landmark() -> None:
     drawing = trajectory_terminal(problem.display, [0, 3])
     panels = drawing.splitlines()[1:-2]
     assert {"1", "2", "M"} <= set("".join(panels))
-    assert "top view" in drawing and "side view" in drawing and "M = mouth" in drawing
+    assert "top view" in drawing
+    assert "side view" in drawing
+    assert "M = mouth" in drawing
 
 
 def test_parameters_are_named_after_features_or_goal_axes() -> None:
@@ -86,9 +92,16 @@ def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
     again = labeling_problem(3, small)
     np.testing.assert_array_equal(problem.source_items, again.source_items)
     assert (
-        problem.source_items.shape == (6, 20, 3) and problem.candidates.shape == (15, 2) and problem.true_params is None
+        problem.source_items.shape == (6, 20, 3)
     )
-    assert problem.display.paths.shape == (6, 21, 3) and "mouth" in problem.display.landmarks
+    assert (
+        problem.candidates.shape == (15, 2)
+    )
+    assert (
+        problem.true_params is None
+    )
+    assert problem.display.paths.shape == (6, 21, 3)
+    assert "mouth" in problem.display.landmarks
     assert trajectory_png(problem.display, [0, 1])[:8] == b"\x89PNG\r\n\x1a\n"
     learner = learner_for(problem, "loglikelihood", n_samples=50, random_state=0)
     assert learner.ask().shape == (2,)
@@ -117,4 +130,5 @@ def test_terminal_safe_shows_each_control_as_its_escape() -> None:
     for raw, escaped in tiny_problems.HOSTILE_SEQUENCES:
         assert escaped in terminal_safe(raw)
         shown = query_terminal(problem, [0, 1], width=100)
-        assert raw not in shown and escaped in shown
+        assert raw not in shown
+        assert escaped in shown

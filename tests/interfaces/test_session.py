@@ -86,7 +86,8 @@ def test_a_crash_between_the_answer_and_the_next_query_loses_nothing(database: s
     pending = labeling.progress(session_id).query
     store.record_answer(session_id, alice, pending.id, pending.items[1])  # committed; the process dies here
     state = Store(database).state(session_id)
-    assert state.pending is None and len(state.answers) == 3
+    assert state.pending is None
+    assert len(state.answers) == 3
     progress = Labeling(Store(database)).progress(session_id)
     assert progress.query.items == reference_queries([*given, pending.items[1]])[3]
     assert progress.n_answers == 3
@@ -110,9 +111,12 @@ def test_budget_ends_the_session_and_undo_reopens_it(sqlite_database: str) -> No
     labeling, session_id, alice = start(store, budget=2)
     answer_as_person(labeling, session_id, alice, 2)
     progress = labeling.progress(session_id)
-    assert progress.complete and progress.query is None and progress.n_answers == 2
+    assert progress.complete
+    assert progress.query is None
+    assert progress.n_answers == 2
     reopened = labeling.undo(session_id, alice, progress.last_answer.id)
-    assert not reopened.complete and reopened.query is not None
+    assert not reopened.complete
+    assert reopened.query is not None
 
 
 def test_replay_detects_a_changed_history(sqlite_database: str) -> None:
@@ -166,5 +170,7 @@ def test_estimate_names_the_parameters(sqlite_database: str) -> None:
     labeling, session_id, alice = start(store)
     answer_as_person(labeling, session_id, alice, 3)
     estimate = labeling.estimate(session_id)
-    assert estimate.names == ("speed", "comfort", "cost", "noise") and estimate.n_answers == 3
-    assert estimate.mean.shape == estimate.std.shape == (4,) and (estimate.std > 0).all()
+    assert estimate.names == ("speed", "comfort", "cost", "noise")
+    assert estimate.n_answers == 3
+    assert estimate.mean.shape == estimate.std.shape == (4,)
+    assert (estimate.std > 0).all()

@@ -116,7 +116,8 @@ def test_ctrl_c_and_kill_lose_nothing_and_resume_where_they_stopped(tmp_path: Pa
     child.expect(pexpect.EOF)
     expected = reference([choice for _, choice in history])
     values = tiny_problems.feature_problem(0).display.values
-    assert f"{values[expected[0], 0]:.3f}" in shown and f"{values[expected[1], 0]:.3f}" in shown
+    assert f"{values[expected[0], 0]:.3f}" in shown
+    assert f"{values[expected[1], 0]:.3f}" in shown
     assert [items for items, _ in history] == [reference([]), reference([history[0][1]])]
 
 
@@ -133,13 +134,15 @@ def test_the_labeler_ends_when_the_budget_is_used_up(tmp_path: Path) -> None:
     child.expect("2 of 2 answers are saved.")
     child.expect(pexpect.EOF, timeout=30)  # no prompt: the labeler has ended
     child.close()
-    assert child.exitstatus == 0 and "> " not in child.before
+    assert child.exitstatus == 0
+    assert "> " not in child.before
     child = spawn(database, budget=2)  # and so does a session resumed after its last answer
     child.expect("Resuming session")
     child.expect("all 2 answers are in")
     child.expect(pexpect.EOF, timeout=30)
     child.close()
-    assert child.exitstatus == 0 and len(answered(database)) == 2
+    assert child.exitstatus == 0
+    assert len(answered(database)) == 2
 
 
 def test_text_from_the_data_cannot_drive_the_terminal(tmp_path: Path) -> None:
@@ -149,9 +152,11 @@ def test_text_from_the_data_cannot_drive_the_terminal(tmp_path: Path) -> None:
     child.send("q")
     child.expect(pexpect.EOF)
     for raw, escaped in tiny_problems.HOSTILE_SEQUENCES:
-        assert raw not in shown and escaped in shown, escaped
+        assert raw not in shown, escaped
+        assert escaped in shown, escaped
     lines = shown.splitlines()  # newlines and tabs of the data are kept, readable
-    assert any(line.startswith("line one") for line in lines) and any(re.match(r"line two +end", l) for l in lines)
+    assert any(line.startswith("line one") for line in lines)
+    assert any(re.match(r"line two +end", line) for line in lines)
 
 
 def test_trajectory_queries_point_to_a_saved_plot(tmp_path: Path) -> None:
@@ -164,7 +169,8 @@ def test_trajectory_queries_point_to_a_saved_plot(tmp_path: Path) -> None:
     child.expect("> ")
     child.send("q")
     child.expect(pexpect.EOF)
-    assert plot.parent == tmp_path / "plots" and plot.read_bytes()[:4] == b"\x89PNG"
+    assert plot.parent == tmp_path / "plots"
+    assert plot.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_text_queries_show_the_post_and_both_comments(tmp_path: Path) -> None:
@@ -202,7 +208,8 @@ def test_bad_input_gets_a_message_not_a_traceback(tmp_path: Path, options: list[
         timeout=60,
     )
     assert result.returncode != 0
-    assert message in result.stderr and "Traceback" not in result.stderr
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
 
 
 def test_resuming_with_other_settings_is_refused(tmp_path: Path) -> None:
@@ -219,7 +226,8 @@ def test_resuming_with_other_settings_is_refused(tmp_path: Path) -> None:
         result = subprocess.run(
             common + extra, check=False, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60
         )
-        assert result.returncode == 2 and message in result.stderr
+        assert result.returncode == 2
+        assert message in result.stderr
     resumed = subprocess.run(
         [*common, "--budget", "20"],
         check=False,
@@ -229,4 +237,5 @@ def test_resuming_with_other_settings_is_refused(tmp_path: Path) -> None:
         text=True,
         timeout=60,
     )
-    assert "Resuming session 'mine'" in resumed.stdout and answered(database) == []
+    assert "Resuming session 'mine'" in resumed.stdout
+    assert answered(database) == []

@@ -36,7 +36,8 @@ def small_data(stackexchange: Path, tmp_path_factory: pytest.TempPathFactory) ->
 def test_prepare_normalizes_with_source_statistics(small_data: Path) -> None:
     settings = SHPSettings(data=str(small_data), source="pets", target="philosophy")
     data = prepare_shp(settings)
-    assert data.source_features.shape[1] == 11 and data.target_features.shape[1] == 11
+    assert data.source_features.shape[1] == 11
+    assert data.target_features.shape[1] == 11
     varying = data.source_features.std(axis=0) > 0
     np.testing.assert_allclose(data.source_features.mean(axis=0), 0.0, atol=1e-9)
     np.testing.assert_allclose(data.source_features.std(axis=0)[varying], 1.0, rtol=1e-9)
@@ -72,7 +73,8 @@ def test_a_problem_is_determined_by_its_seed(rng: np.random.Generator) -> None:
     assert not np.array_equal(first.true_params, other.true_params)
     assert first.candidates.shape == (1 + 3 + 1 + 3 + 1, 2)  # the post with one comment gives no query
     assert first.target.queries.shape == (1 + 3 + 1, 2)
-    assert first.display.texts[0] == "comment 0" and first.display.contexts[2] == "post 1"
+    assert first.display.texts[0] == "comment 0"
+    assert first.display.contexts[2] == "post 1"
 
 
 def test_settings_are_checked() -> None:
@@ -87,7 +89,8 @@ def test_labeling_problem_reads_its_config(small_data: Path, tmp_path: Path, mon
     config.write_text(f'[settings]\ndata = "{small_data}"\nsource = "pets"\ntarget = "philosophy"\n')
     monkeypatch.setenv(LABELING_CONFIG_ENV, str(config))
     problem = labeling_problem(1)
-    assert problem.true_params is None and problem.domain == "shp"
+    assert problem.true_params is None
+    assert problem.domain == "shp"
     assert len(problem.display.texts) == problem.source_items.shape[0]
     assert learner_for(problem, "rho", n_samples=50, random_state=0).ask().shape == (2,)
 
@@ -98,7 +101,9 @@ def test_the_offline_config_reads_only_what_ships(tmp_path: Path, monkeypatch: p
 
     config = tomllib.loads((Path(__file__).resolve().parents[3] / "configs" / "shp-stackexchange.toml").read_text())
     settings = SHPSettings(**config["settings"])
-    assert config["experiment"] == "shp" and settings.data == "stackexchange" and settings.tweeteval_data == ""
+    assert config["experiment"] == "shp"
+    assert settings.data == "stackexchange"
+    assert settings.tweeteval_data == ""
     monkeypatch.chdir(tmp_path)
     assert load_shp(settings.data, subreddit=settings.source).n_comments == 405
     assert load_shp(settings.data, subreddit=settings.target).n_comments == 245
