@@ -7,9 +7,13 @@ Function for Preference-based Reward Learning"):
 - :mod:`alignpref.rewards`: reward families ``R_w``;
 - :mod:`alignpref.priors` and :mod:`alignpref.posterior`: ``p(w)`` and the SMC posterior ``p(w | D)``;
 - :mod:`alignpref.queries`: candidate queries;
-- :mod:`alignpref.acquisition`: pi^MI, the generalized pi^f and the baselines;
-- :mod:`alignpref.metrics`: alignment metrics f and the target domain;
-- :mod:`alignpref.learner`: the ask/tell loop.
+- :mod:`alignpref.acquisition`: pi^MI, the generalized pi^f and the baselines, and the policy registry;
+- :mod:`alignpref.metrics`: alignment metrics f, the target domain and the metric registry;
+- :mod:`alignpref.learner`: the ask/tell loop;
+- :mod:`alignpref.domains` (the domain registry in :mod:`alignpref.domains.registry`) and
+  :func:`alignpref.problems.learner_for`: the paper's experiments as problems, and a learner on one.
+
+``docs/architecture.md`` describes the layers, the registries and the acquisition contract.
 """
 
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
