@@ -23,6 +23,7 @@ from typing import Any
 
 import click
 
+from alignpref.acquisition.registry import POLICY_NAMES
 from alignpref.domains.registry import DOMAINS
 from alignpref.errors import AlignprefError
 from alignpref.experiments.results import SETTINGS_FILE
@@ -148,7 +149,11 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 )
 @click.option("--quick", is_flag=True, help="A small run for smoke tests.")
 @click.option("--seeds", help="Number of seeds (50), a range (0-9) or a list (0,4,9). Default: the paper's.")
-@click.option("--policies", help="Comma-separated policies, e.g. mi,ll,rho,random. Default: all of the experiment's.")
+@click.option(
+    "--policies",
+    help=f"Comma-separated policies of {', '.join(POLICY_NAMES)} (or aliases: mi, ll, ...). "
+    "Default: all of the experiment's.",
+)
 @click.option("--queries", "n_queries", type=int, help="Answers per run (K).")
 @click.option("--samples", "n_samples", type=int, help="Posterior samples (M).")
 @click.option("--pool-size", type=int, help="Size of the source pool whose pairs are the candidates.")

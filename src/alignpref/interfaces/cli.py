@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
-from alignpref.acquisition import canonical_policy_name
+from alignpref.acquisition import POLICY_NAMES, canonical_policy_name
 from alignpref.cache import cache_dir
 from alignpref.domains.registry import DOMAINS, problem_builder
 from alignpref.errors import AlignprefError
@@ -92,7 +92,10 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
 @click.argument("domain")
 @click.option("--session", "session_name", help="Session to create or resume [default: DOMAIN-POLICY-seedSEED].")
 @click.option(
-    "--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...)."
+    "--policy",
+    default="mutual_information",
+    show_default=True,
+    help=f"Query policy: {', '.join(POLICY_NAMES)} (or an alias: mi, ll, ...).",
 )
 @click.option("--budget", type=click.IntRange(1, MAX_BUDGET), default=20, show_default=True, help="Answers to collect.")
 @click.option(
