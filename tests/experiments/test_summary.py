@@ -11,7 +11,7 @@ from scipy.stats import wilcoxon
 
 from alignpref.experiments.grid import GridResults, build_grid
 from alignpref.experiments.plotting import plot_gain_map
-from alignpref.experiments.registry import CORE_CLAIMS, Claim
+from alignpref.domains.registry import CORE_CLAIMS, Claim
 from alignpref.experiments.statistics import queries_saved
 from alignpref.experiments.summary import claims_table, compare, grid_markdown, grid_table, summary_markdown
 

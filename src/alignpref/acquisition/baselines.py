@@ -8,7 +8,7 @@ plausible rewards that disagree the most; random is the floor.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,9 +16,15 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from alignpref._validation import as_float_array, as_queries
-from alignpref.acquisition.base import AcquisitionFunction, QueryContext, check_probabilities, check_weights
+from alignpref.acquisition.base import (
+    AcquisitionFunction,
+    AnswerAcquisition,
+    QueryContext,
+    check_probabilities,
+    check_weights,
+)
 from alignpref.errors import InvalidInputError
-from alignpref.response import query_log_probabilities, sigmoid
+from alignpref.response import sigmoid
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -54,29 +60,29 @@ def _check_variant(variant: str) -> VolumeVariant:
 
 def _volume_removal(mean_answer: FloatArray, variant: VolumeVariant) -> FloatArray:
     if variant == "worst_case":
-        return (1.0 - mean_answer).min(axis=1)
-    return 1.0 - (mean_answer**2).sum(axis=1)
+        return cast(FloatArray, (1.0 - mean_answer).min(axis=1))
+    return cast(FloatArray, 1.0 - (mean_answer**2).sum(axis=1))
 
 
-class VolumeRemoval(AcquisitionFunction):
+class VolumeRemoval(AnswerAcquisition):
     """Volume removal; ``variant`` as in :func:`volume_removal`."""
+
+    margin_buffers = 0
 
     def __init__(self, variant: VolumeVariant = "worst_case") -> None:
         self.variant = _check_variant(variant)
         self.name = f"volume_removal_{variant}" if variant != "worst_case" else "volume_removal"
 
-    def __call__(self, context: QueryContext) -> FloatArray:
-        queries, weights = context.queries, context.belief.weights
-        scores = np.empty(queries.shape[0])
-        if queries.shape[1] == 2:
-            for rows, (margins,) in self._pairwise_margin_chunks(context):
-                first = np.clip(sigmoid(margins, out=margins) @ weights, 0.0, 1.0)  # rounding: a few ulps outside
-                scores[rows] = _volume_removal(np.stack([first, 1.0 - first], axis=1), self.variant)
-            return scores
-        for rows in self._chunks(*queries.shape, weights.shape[0]):
-            P = np.exp(query_log_probabilities(context.item_major_rewards, queries[rows], context.beta))
-            scores[rows] = _volume_removal(P @ weights, self.variant)
-        return scores
+    def _answer_kernel(
+        self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
+    ) -> FloatArray:
+        return _volume_removal(probabilities @ weights, self.variant)
+
+    def _margin_kernel(
+        self, margins: FloatArray, scratch: tuple[FloatArray, ...], weights: FloatArray, state: Any
+    ) -> FloatArray:
+        first = np.clip(sigmoid(margins, out=margins) @ weights, 0.0, 1.0)  # rounding: a few ulps outside
+        return _volume_removal(np.stack([first, 1.0 - first], axis=1), self.variant)
 
 
 def max_regret(item_rewards: Any, queries: Any, log_density: Any) -> FloatArray:
@@ -149,20 +155,34 @@ def _staircase(mask: NDArray[np.bool_], values: FloatArray) -> NDArray[np.bool_]
     return mask & (candidates > previous_best)
 
 
-def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
-    """Exact max-regret scores by the cheaper of two exact algorithms for this candidate set.
+#: The fixed cost of one group in :func:`_max_regret_by_sample_pairs` (its per-group sorting and
+#: searching), in units of the cost of one pair of samples: about 2,300 (measured on an
+#: "Intel(R) Xeon(R) Processor", 2 cores, one BLAS thread; ``benchmarks/run.py`` section 7).
+_GROUP_COST_IN_SAMPLE_PAIRS = 2300
 
-    Pairs of samples cost ``M^2`` per group of items; the staircase costs ``O(N M)``.
-    All pairs of one pool is one group with many candidates (pairs of samples win);
-    queries within posts are many small groups (the staircase wins by far).
+
+def _prefers_sample_pairs(n_queries: int, n_groups: int, n_samples: int) -> bool:
+    """Whether pairs of samples are cheaper than the staircase for this candidate set.
+
+    Pairs of samples cost ``G (M^2 + c)`` for ``G`` groups (``c`` the fixed cost of a group), the
+    staircase about ``N M``, at about the same cost per entry. Both are exact and give the same
+    scores bit for bit; their speeds differ by 5 to 100 times either way (``benchmarks/run.py``
+    section 7): all pairs of one pool, one group, favour pairs of samples (10 times faster at
+    4,950 pairs and M = 500); pairs within posts, many small groups, favour the staircase (100
+    times faster for 160 posts of 2-3 comments at M = 500).
     """
+    return n_groups * (n_samples**2 + _GROUP_COST_IN_SAMPLE_PAIRS) < n_queries * n_samples
+
+
+def _max_regret(rewards: FloatArray, queries: IndexArray, log_density: FloatArray) -> FloatArray:
+    """Exact max-regret scores by the cheaper of two exact algorithms for this candidate set."""
     component, favourite = _favourites(rewards, queries)
-    if favourite.shape[1] * rewards.shape[0] < 4 * queries.shape[0]:
+    if _prefers_sample_pairs(queries.shape[0], favourite.shape[1], rewards.shape[0]):
         return _max_regret_by_sample_pairs(rewards, queries, log_density, favourite)
     return _max_regret_by_staircase(rewards, queries, log_density, component, favourite)
 
 
-def _log_regret(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray) -> FloatArray:
+def _log_regret(a: FloatArray, b: FloatArray | float, c: FloatArray | float, d: FloatArray) -> FloatArray:
     """``log((a - b) + (c - d))`` for ``a >= b`` and ``c >= d`` (``-inf`` for a regret of 0), never overflowing.
 
     A regret of rewards beyond a quarter of the float64 range can overflow
@@ -246,7 +266,7 @@ def _max_regret_by_staircase(
         with np.errstate(over="ignore"):
             margin = item_major[first] - item_major[second]  # (n, M): D
         # A candidate whose margins overflow is ranked by quarter margins (exact for rewards that large).
-        quarter_rows = np.isinf(margin).any(axis=1)
+        quarter_rows = cast(NDArray[np.bool_], np.isinf(margin).any(axis=1))
         if quarter_rows.any():
             margin[quarter_rows] = 0.25 * item_major[first[quarter_rows]] - 0.25 * item_major[second[quarter_rows]]
         group_favourite = favourite_major[component[first]]  # (n, M)
@@ -296,4 +316,4 @@ class RandomAcquisition(AcquisitionFunction):
     name = "random"
 
     def __call__(self, context: QueryContext) -> FloatArray:
-        return context.rng.random(context.queries.shape[0])
+        return context.rng.random(int(context.queries.shape[0]))

@@ -23,8 +23,9 @@ from typing import Any
 
 import click
 
+from alignpref.acquisition.registry import POLICY_NAMES
+from alignpref.domains.registry import DOMAINS
 from alignpref.errors import AlignprefError
-from alignpref.experiments.registry import EXPERIMENTS
 from alignpref.experiments.results import SETTINGS_FILE
 
 DEFAULT_RESULTS = Path("results")
@@ -156,7 +157,7 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 
 
 @click.command()
-@click.argument("experiment", type=click.Choice(sorted(EXPERIMENTS)))
+@click.argument("experiment", type=click.Choice(sorted(DOMAINS)))
 @click.option(
     "--config",
     "config_file",
@@ -165,7 +166,11 @@ def _parse_settings(pairs: tuple[str, ...]) -> dict[str, str]:
 )
 @click.option("--quick", is_flag=True, help="A small run for smoke tests.")
 @click.option("--seeds", help="Number of seeds (50), a range (0-9) or a list (0,4,9). Default: the paper's.")
-@click.option("--policies", help="Comma-separated policies, e.g. mi,ll,rho,random. Default: all of the experiment's.")
+@click.option(
+    "--policies",
+    help=f"Comma-separated policies of {', '.join(POLICY_NAMES)} (or aliases: mi, ll, ...). "
+    "Default: all of the experiment's.",
+)
 @click.option("--queries", "n_queries", type=int, help="Answers per run (K).")
 @click.option("--samples", "n_samples", type=int, help="Posterior samples (M).")
 @click.option("--pool-size", type=int, help="Size of the source pool whose pairs are the candidates.")
@@ -361,9 +366,9 @@ def summarize(results: Path, query_counts: str | None, output: Path | None) -> N
 
 def _claims_of(folder: Path) -> tuple:
     """The claims of the experiment whose results are in ``folder`` (none when its settings do not say)."""
-    from alignpref.experiments.registry import EXPERIMENTS
+    from alignpref.domains.registry import DOMAINS
     from alignpref.experiments.results import ResultStore
 
     settings = ResultStore(folder).read_settings() or {}
-    experiment = EXPERIMENTS.get(str(settings.get("experiment")))
+    experiment = DOMAINS.get(str(settings.get("experiment")))
     return experiment.claims if experiment is not None else ()

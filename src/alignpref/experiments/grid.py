@@ -8,7 +8,7 @@ sweep each (:func:`~alignpref.experiments.sweep.build_spec`):
 
 - Settings that do not apply given the others (the synthetic domain's
   ``target_scale`` unless ``shift = "scale"``, see
-  :meth:`~alignpref.experiments.registry.Experiment.resolved_settings`) are
+  :meth:`~alignpref.domains.registry.DomainSpec.resolved_settings`) are
   stored at their defaults, so combinations that resolve to the same settings
   are **one cell**. ``shift = none, mixture, scale`` times ``target_scale = 0,
   0.25, 4`` is 9 combinations and 5 cells: ``none``, ``mixture`` and the three
@@ -46,7 +46,7 @@ from typing import Any
 import pandas as pd
 
 from alignpref.errors import InvalidInputError
-from alignpref.experiments.registry import get_experiment
+from alignpref.domains.registry import domain_spec
 from alignpref.experiments.results import METRICS_FILE, SETTINGS_FILE, ResultStore
 from alignpref.experiments.sweep import (
     GRID_KEY,
@@ -154,7 +154,7 @@ def build_grid(
         InvalidInputError: no axis, an unknown setting, a level that does not parse or is repeated, a setting
             both an axis and set, an axis that applies in no cell, two cells with one folder name.
     """
-    experiment = get_experiment(experiment_name)
+    experiment = domain_spec(experiment_name)
     config = dict(config or {})
     merged = {**config_axes(config), **(axes or {})}
     config.pop(GRID_KEY, None)

@@ -133,13 +133,12 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
         prior=prior,
         source_items=data.source_features,
         candidates=candidates,
-        target=TargetDomain(
-            items=data.target_features, queries=grouped_queries(data.target_groups), rho_beta=settings.rho_beta
-        ),
+        target=TargetDomain(items=data.target_features, queries=grouped_queries(data.target_groups)),
         beta=beta,
         true_params=truth,
         metrics=("loglikelihood", "rho", "cosine"),
         display=TextDisplay(data.source_comments, data.source_posts),
+        metric_options={"rho": {"beta": settings.rho_beta}},
     )
 
 
@@ -156,5 +155,6 @@ def labeling_problem(seed: int) -> Problem:
     for a person's consistency on normalized features.
     """
     config_path = os.environ.get(LABELING_CONFIG_ENV)
-    settings = SHPSettings(**tomllib.loads(Path(config_path).read_text()).get("settings", {})) if config_path else SHPSettings()
+    configured = tomllib.loads(Path(config_path).read_text()).get("settings", {}) if config_path else {}
+    settings = SHPSettings(**configured)
     return replace(shp_problem(seed, settings), true_params=None)
