@@ -84,13 +84,15 @@ def postgres_url() -> str:
 
 
 def fresh_postgres(url: str) -> str:
-    """Drop the labeling tables so the test starts from an empty database."""
-    from sqlalchemy import create_engine
+    """Drop the labeling tables and Alembic's version table so the test starts from an empty database."""
+    from sqlalchemy import create_engine, text
 
     from alignpref.interfaces.store import metadata
 
     engine = create_engine(url)
     metadata.drop_all(engine)
+    with engine.begin() as conn:
+        conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
     engine.dispose()
     return url
 

@@ -83,8 +83,9 @@ def test_a_version_1_database_is_upgraded_in_place_and_keeps_its_data(database: 
     alice = store.add_annotator(session_id, "alice", "a" * 64)
     query = store.record_query(session_id, 0, step=0, items=[0, 1])
     store.record_answer(session_id, alice.id, query.id, 1)
-    operator_sessions.drop(store.engine)  # what alignpref with schema version 1 made
+    operator_sessions.drop(store.engine)  # what alignpref with schema version 1 made, before Alembic
     with store.engine.begin() as conn:
+        conn.execute(text("DROP TABLE alembic_version"))
         conn.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="1"))
     store.close()
 

@@ -233,8 +233,8 @@ class Labeling:
             asked = learner.ask()
             if tuple(int(i) for i in asked) != answer.query.items:
                 raise StateError(
-                    f"replay of session {state.session.name!r} diverged at answer {answer.query.step + 1}: the learner asks "
-                    f"{asked.tolist()}, the stored query is {list(answer.query.items)}"
+                    f"replay of session {state.session.name!r} diverged at answer {answer.query.step + 1}: the learner "
+                    f"asks {asked.tolist()}, the stored query is {list(answer.query.items)}"
                 )
             learner.tell(asked, answer.choice)
             new_snapshots.append((answer.id, learner.to_bytes()))

@@ -5,6 +5,10 @@ foreign keys on, ``synchronous=FULL``). The history is append-only: an undo is a
 row of its own that withdraws an answer, and the query shown again after it is a
 new shown-query row, so nothing a person did is ever deleted.
 
+Each table is defined once, as a typed ORM class (``SessionRecord``, ``QueryRecord``, ...) that is
+also the record the store returns: a dataclass of one row, detached from the database, with its
+related rows loaded (an answer's query and undo). Treat records as read-only.
+
 Consistency, across threads and processes:
 
 - every write transaction starts by bumping ``sessions.revision`` of its session,
@@ -16,9 +20,14 @@ Consistency, across threads and processes:
   impossible, and ``UNIQUE(undos.answer_id)`` a second undo of one answer;
 - a session's state is read with a single SELECT, a consistent snapshot.
 
-Schema versions: 1, the labeling tables; 2 adds ``operator_sessions`` (the operator's
-logins). A version-1 database is upgraded in place when opened: the new table is created
-and the stored version set to 2; nothing else changes, so its data stays as it was.
+Schema and upgrades: the schema is managed by the Alembic revisions of
+:mod:`alignpref.interfaces.migrations`. Opening a database with :class:`Store` (which
+``alignpref serve`` and ``alignpref label`` do) upgrades it to the newest revision, under the
+same write lock as the creation of a new database, so servers starting at once on one database
+all come up. There is no command to run: to upgrade a database made by an older alignpref
+(schema version 1 or 2 included, from before Alembic), open it with this one. Keep a copy of the
+file first if an older alignpref must go on reading it. A database made by a newer alignpref is
+refused with a :class:`~alignpref.errors.StateError` naming its schema version.
 """
 
 from __future__ import annotations
@@ -36,31 +45,42 @@ from sqlalchemy import (
     JSON,
     BigInteger,
     CheckConstraint,
-    Column,
     DateTime,
+    Dialect,
     Engine,
     ForeignKey,
-    Integer,
     LargeBinary,
-    MetaData,
     String,
     Table,
     Text,
+    TypeDecorator,
     UniqueConstraint,
     create_engine,
     delete,
     event,
     func,
+    insert,
     select,
     update,
 )
 from sqlalchemy.engine import Connection, make_url
 from sqlalchemy.exc import ArgumentError, IntegrityError
+from sqlalchemy.orm import (
+    DeclarativeBase,
+    Mapped,
+    MappedAsDataclass,
+    Session,
+    contains_eager,
+    mapped_column,
+    relationship,
+    sessionmaker,
+)
 
 from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces import migrations
 
-SCHEMA_VERSION = "2"
-_UPGRADABLE_VERSIONS = ("1",)
+SCHEMA_VERSION = migrations.head()
+"""The schema version (Alembic revision) this alignpref writes."""
 # Seconds an SQLite connection waits for another one's lock before it gives up.
 _SQLITE_BUSY_TIMEOUT = 30
 # A transaction on a connection with this execution option takes the write lock at its start (SQLite).
@@ -68,95 +88,169 @@ _WRITE_LOCK_OPTION = "alignpref_write_lock"
 # Key of the PostgreSQL advisory lock held while the schema is created (the bytes "alignpre", as a bigint).
 _SCHEMA_LOCK_KEY = int.from_bytes(b"alignpre", "big") >> 1
 
-metadata = MetaData()
 
-store_info = Table(
-    "store_info",
-    metadata,
-    Column("key", String(64), primary_key=True),
-    Column("value", Text, nullable=False),
-)
+def _now() -> datetime:
+    return datetime.now(UTC)
 
-sessions = Table(
-    "sessions",
-    metadata,
-    Column("id", Integer, primary_key=True),
-    Column("name", String(200), nullable=False, unique=True),
-    Column("domain", String(200), nullable=False),
-    Column("policy", String(64), nullable=False),
-    Column("budget", Integer, nullable=False),
-    Column("problem_seed", BigInteger, nullable=False),
-    Column("learner_seed", BigInteger, nullable=False),
-    Column("n_samples", Integer, nullable=False),
-    Column("learner_fingerprint", String(64), nullable=False),
-    Column("revision", Integer, nullable=False, default=0),
-    Column("created_at", DateTime(timezone=True), nullable=False),
-    CheckConstraint("budget >= 1", name="budget_positive"),
-    CheckConstraint("n_samples >= 2", name="n_samples_at_least_two"),
-)
 
-annotators = Table(
-    "annotators",
-    metadata,
-    Column("id", Integer, primary_key=True),
-    Column("session_id", ForeignKey("sessions.id"), nullable=False),
-    Column("name", String(200), nullable=False),
-    # SHA-256 of the annotator's link token; NULL for a terminal annotator, who has no link.
-    Column("token_hash", String(64), unique=True),
-    Column("created_at", DateTime(timezone=True), nullable=False),
-    UniqueConstraint("session_id", "name", name="annotator_name_per_session"),
-)
+class UTCDateTime(TypeDecorator[datetime]):
+    """A time-zone-aware timestamp; read back in UTC where the database keeps no zone (SQLite)."""
 
-queries = Table(
-    "queries",
-    metadata,
-    Column("id", Integer, primary_key=True),
-    Column("session_id", ForeignKey("sessions.id"), nullable=False),
+    impl = DateTime
+    cache_ok = True
+
+    def __init__(self) -> None:
+        super().__init__(timezone=True)
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        return value if value is None or value.tzinfo is not None else value.replace(tzinfo=UTC)
+
+
+class ItemList(TypeDecorator[tuple[int, ...]]):
+    """The item indices of a shown query: a JSON list in the database, a tuple of ints in Python."""
+
+    impl = JSON
+    cache_ok = True
+
+    def process_bind_param(self, value: Sequence[int] | None, dialect: Dialect) -> list[int] | None:
+        return None if value is None else [int(i) for i in value]
+
+    def process_result_value(self, value: Sequence[int] | None, dialect: Dialect) -> tuple[int, ...] | None:
+        return None if value is None else tuple(int(i) for i in value)
+
+
+class Base(MappedAsDataclass, DeclarativeBase, kw_only=True):
+    """The store's tables; each mapped class is a dataclass of one row."""
+
+    type_annotation_map = {datetime: UTCDateTime}  # noqa: RUF012 (SQLAlchemy reads it as a class attribute)
+
+
+class StoreSetting(Base):
+    """A store-wide setting: the schema version, the operator token's hash."""
+
+    __tablename__ = "store_info"
+
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[str] = mapped_column(Text)
+
+
+class SessionRecord(Base):
+    """A labeling session's settings; ``revision`` counts its writes (as of the reading)."""
+
+    __tablename__ = "sessions"
+    __table_args__ = (
+        CheckConstraint("budget >= 1", name="budget_positive"),
+        CheckConstraint("n_samples >= 2", name="n_samples_at_least_two"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True, init=False)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    domain: Mapped[str] = mapped_column(String(200))
+    policy: Mapped[str] = mapped_column(String(64))
+    budget: Mapped[int]
+    problem_seed: Mapped[int] = mapped_column(BigInteger)
+    learner_seed: Mapped[int] = mapped_column(BigInteger)
+    n_samples: Mapped[int]
+    learner_fingerprint: Mapped[str] = mapped_column(String(64))
+    revision: Mapped[int] = mapped_column(default=0, compare=False)
+    created_at: Mapped[datetime] = mapped_column(default_factory=_now)
+
+
+class AnnotatorRecord(Base):
+    """A person who answers a session's queries."""
+
+    __tablename__ = "annotators"
+    __table_args__ = (UniqueConstraint("session_id", "name", name="annotator_name_per_session"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, init=False)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"))
+    name: Mapped[str] = mapped_column(String(200))
+    # SHA-256 of the annotator's link token; None for a terminal annotator, who has no link.
+    token_hash: Mapped[str | None] = mapped_column(String(64), unique=True, repr=False)
+    created_at: Mapped[datetime] = mapped_column(default_factory=_now)
+
+
+class QueryRecord(Base):
+    """A query as shown: ``items`` are item indices into the problem's source items."""
+
+    __tablename__ = "queries"
+    __table_args__ = (UniqueConstraint("session_id", "position", name="one_query_per_position"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, init=False)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"))
     # Order in which the session's queries were shown: 0, 1, 2, ... without gaps.
-    Column("position", Integer, nullable=False),
+    position: Mapped[int]
     # Number of answers the learner had been told when it asked this query.
-    Column("step", Integer, nullable=False),
-    Column("shown_items", JSON, nullable=False),
-    Column("shown_at", DateTime(timezone=True), nullable=False),
-    UniqueConstraint("session_id", "position", name="one_query_per_position"),
-)
-
-answers = Table(
-    "answers",
-    metadata,
-    Column("id", Integer, primary_key=True),
-    Column("query_id", ForeignKey("queries.id"), nullable=False, unique=True),
-    Column("annotator_id", ForeignKey("annotators.id"), nullable=False),
-    Column("choice", Integer, nullable=False),
-    Column("answered_at", DateTime(timezone=True), nullable=False),
-)
-
-undos = Table(
-    "undos",
-    metadata,
-    Column("id", Integer, primary_key=True),
-    Column("answer_id", ForeignKey("answers.id"), nullable=False, unique=True),
-    Column("annotator_id", ForeignKey("annotators.id"), nullable=False),
-    Column("undone_at", DateTime(timezone=True), nullable=False),
-)
-
-snapshots = Table(
-    "snapshots",
-    metadata,
-    # The learner's state right after it was told this answer (and every effective answer before it).
-    Column("answer_id", ForeignKey("answers.id"), primary_key=True),
-    Column("state", LargeBinary, nullable=False),
-)
+    step: Mapped[int]
+    items: Mapped[tuple[int, ...]] = mapped_column("shown_items", ItemList, key="shown_items")
+    shown_at: Mapped[datetime] = mapped_column(default_factory=_now)
 
 
-operator_sessions = Table(
-    "operator_sessions",
-    metadata,
-    # SHA-256 of the random session id in the operator's cookie; the id itself is never stored.
-    Column("id_hash", String(64), primary_key=True),
-    Column("created_at", DateTime(timezone=True), nullable=False),
-    Column("expires_at", DateTime(timezone=True), nullable=False),
-)
+class AnswerRecord(Base):
+    """An answer to a shown query: ``choice`` is the chosen item index; ``undo`` the undo that withdrew it, if any."""
+
+    __tablename__ = "answers"
+
+    id: Mapped[int] = mapped_column(primary_key=True, init=False)
+    query_id: Mapped[int] = mapped_column(ForeignKey("queries.id"), unique=True, init=False)
+    annotator_id: Mapped[int] = mapped_column(ForeignKey("annotators.id"))
+    choice: Mapped[int]
+    # Loaded with the answer by every reading of the store (``contains_eager``), never on its own.
+    query: Mapped[QueryRecord] = relationship(lazy="raise")
+    answered_at: Mapped[datetime] = mapped_column(default_factory=_now)
+    undo: Mapped[UndoRecord | None] = relationship(lazy="joined", default=None)
+
+    @property
+    def undone_at(self) -> datetime | None:
+        """When the answer was withdrawn (``None``: it is in force)."""
+        return None if self.undo is None else self.undo.undone_at
+
+
+class UndoRecord(Base):
+    """The withdrawal of an answer, by the annotator who gave it."""
+
+    __tablename__ = "undos"
+
+    id: Mapped[int] = mapped_column(primary_key=True, init=False)
+    answer_id: Mapped[int] = mapped_column(ForeignKey("answers.id"), unique=True)
+    annotator_id: Mapped[int] = mapped_column(ForeignKey("annotators.id"))
+    undone_at: Mapped[datetime] = mapped_column(default_factory=_now)
+
+
+class SnapshotRecord(Base):
+    """The learner's state right after it was told this answer (and every effective answer before it)."""
+
+    __tablename__ = "snapshots"
+
+    answer_id: Mapped[int] = mapped_column(ForeignKey("answers.id"), primary_key=True)
+    state: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class OperatorSessionRecord(Base):
+    """An operator login, by the SHA-256 of the random session id in the operator's cookie (never the id itself)."""
+
+    __tablename__ = "operator_sessions"
+
+    id_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    created_at: Mapped[datetime]
+    expires_at: Mapped[datetime]
+
+
+def _table(record: type[Base]) -> Table:
+    table = record.__table__
+    assert isinstance(table, Table)
+    return table
+
+
+metadata = Base.metadata
+store_info = _table(StoreSetting)
+sessions = _table(SessionRecord)
+annotators = _table(AnnotatorRecord)
+queries = _table(QueryRecord)
+answers = _table(AnswerRecord)
+undos = _table(UndoRecord)
+snapshots = _table(SnapshotRecord)
+operator_sessions = _table(OperatorSessionRecord)
 
 
 class ConflictError(StateError):
@@ -169,56 +263,6 @@ class StaleQueryError(StateError):
 
 class StaleUndoError(StateError):
     """The answer to withdraw is no longer the last answer in force (withdrawn already, or answered after)."""
-
-
-@dataclass(frozen=True)
-class SessionRecord:
-    """A labeling session's settings."""
-
-    id: int
-    name: str
-    domain: str
-    policy: str
-    budget: int
-    problem_seed: int
-    learner_seed: int
-    n_samples: int
-    learner_fingerprint: str
-    created_at: datetime
-
-
-@dataclass(frozen=True)
-class AnnotatorRecord:
-    """A person who answers a session's queries."""
-
-    id: int
-    session_id: int
-    name: str
-    created_at: datetime
-
-
-@dataclass(frozen=True)
-class QueryRecord:
-    """A query as shown: ``items`` are item indices into the problem's source items."""
-
-    id: int
-    session_id: int
-    position: int
-    step: int
-    items: tuple[int, ...]
-    shown_at: datetime
-
-
-@dataclass(frozen=True)
-class AnswerRecord:
-    """An answer to a shown query: ``choice`` is the chosen item index."""
-
-    id: int
-    query: QueryRecord
-    annotator_id: int
-    choice: int
-    answered_at: datetime
-    undone_at: datetime | None
 
 
 @dataclass(frozen=True)
@@ -306,26 +350,6 @@ def database_url(database: str | Path) -> str:
     return f"sqlite:///{Path(text).expanduser().resolve()}"
 
 
-def _now() -> datetime:
-    return datetime.now(UTC)
-
-
-def _utc(value: datetime) -> datetime:
-    """SQLite returns naive datetimes; every stored time is UTC."""
-    return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
-
-
-def _check_schema_version(conn: Connection) -> None:
-    """Record the schema version of a new database, upgrade an older one, refuse any other."""
-    found = conn.scalar(select(store_info.c.value).where(store_info.c.key == "schema_version"))
-    if found is None:
-        conn.execute(store_info.insert().values(key="schema_version", value=SCHEMA_VERSION))
-    elif found in _UPGRADABLE_VERSIONS:
-        _upgrade_schema(conn, found)
-    elif found != SCHEMA_VERSION:
-        raise StateError(f"the database has schema version {found}, this alignpref needs {SCHEMA_VERSION}")
-
-
 def _enable_wal(cursor: sqlite3.Cursor) -> None:
     """Put the SQLite file in WAL mode (a lasting setting of the file; a no-op once done).
 
@@ -362,7 +386,7 @@ def _configure_sqlite(engine: Engine) -> None:
 
 
 class Store:
-    """The labeling database behind a SQLAlchemy engine.
+    """The labeling database behind a SQLAlchemy engine; opening it upgrades its schema to the newest revision.
 
     Args:
         database: a SQLAlchemy URL, or a path of an SQLite file (created with its folder).
@@ -380,7 +404,9 @@ class Store:
             _configure_sqlite(self.engine)
         else:
             self.engine = create_engine(self.url, pool_pre_ping=True)
-        self._create_schema()
+        # Records stay readable after their transaction ends, detached from it.
+        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._migrate()
 
     @property
     def display_url(self) -> str:
@@ -391,28 +417,28 @@ class Store:
         """Release the connections."""
         self.engine.dispose()
 
-    def _create_schema(self) -> None:
-        """Create the missing tables and check (or upgrade) the schema version, one process at a time.
+    def _migrate(self) -> None:
+        """Create the schema of a new database or upgrade an older one, one process at a time.
 
         Processes opening a new database at once would otherwise race: on SQLite, a transaction
         that reads the catalogue and then writes to it fails at once with "database is locked"
         when another process wrote in between (the busy timeout does not apply). So the whole
         step is one transaction holding the write lock from its start (``BEGIN IMMEDIATE`` on
-        SQLite, a transaction-scoped advisory lock on PostgreSQL); the others wait for it.
+        SQLite, a transaction-scoped advisory lock on PostgreSQL); the others wait for it, then
+        find the database at the newest revision.
         """
         with self.engine.connect() as conn:
             conn.execution_options(**{_WRITE_LOCK_OPTION: True})
             with conn.begin():
                 if conn.dialect.name == "postgresql":
                     conn.execute(select(func.pg_advisory_xact_lock(_SCHEMA_LOCK_KEY)))
-                metadata.create_all(conn)
-                _check_schema_version(conn)
+                migrations.upgrade(conn)
 
     # ---------------------------------------------------------------- settings
     def get_setting(self, key: str) -> str | None:
         """A value of the store-wide settings (for example the operator token's hash)."""
-        with self.engine.connect() as conn:
-            return conn.scalar(select(store_info.c.value).where(store_info.c.key == key))
+        with self._sessions() as session:
+            return session.scalar(select(StoreSetting.value).where(StoreSetting.key == key))
 
     def set_setting(self, key: str, value: str) -> None:
         """Set a store-wide setting (another process setting it at the same moment is no error)."""
@@ -426,8 +452,8 @@ class Store:
     def add_setting(self, key: str, value: str) -> bool:
         """Store a setting that has no value yet; ``False`` (and nothing changed) if it has one."""
         try:
-            with self.engine.begin() as conn:
-                conn.execute(store_info.insert().values(key=key, value=value))
+            with self._sessions.begin() as session:
+                session.add(StoreSetting(key=key, value=value))
         except IntegrityError:
             return False
         return True
@@ -439,23 +465,21 @@ class Store:
         Logins that have expired are deleted first.
         """
         created_at = _now()
-        expires_at = created_at + lifetime
-        with self.engine.begin() as conn:
-            conn.execute(delete(operator_sessions).where(operator_sessions.c.expires_at <= created_at))
-            conn.execute(
-                operator_sessions.insert().values(id_hash=id_hash, created_at=created_at, expires_at=expires_at)
-            )
-        return expires_at
+        login = OperatorSessionRecord(id_hash=id_hash, created_at=created_at, expires_at=created_at + lifetime)
+        with self._sessions.begin() as session:
+            session.execute(delete(operator_sessions).where(operator_sessions.c.expires_at <= created_at))
+            session.add(login)
+        return login.expires_at
 
     def operator_session(self, id_hash: str) -> tuple[str, datetime] | None:
         """The operator login with this id hash, if it has not expired: ``(stored hash, expiry)``."""
-        with self.engine.connect() as conn:
-            row = conn.execute(
-                select(operator_sessions.c.id_hash, operator_sessions.c.expires_at).where(
-                    operator_sessions.c.id_hash == id_hash, operator_sessions.c.expires_at > _now()
+        with self._sessions() as session:
+            login = session.scalar(
+                select(OperatorSessionRecord).where(
+                    OperatorSessionRecord.id_hash == id_hash, OperatorSessionRecord.expires_at > _now()
                 )
-            ).first()
-        return None if row is None else (str(row.id_hash), _utc(row.expires_at))
+            )
+        return None if login is None else (login.id_hash, login.expires_at)
 
     def revoke_operator_session(self, id_hash: str) -> None:
         """End the operator login with this id hash (logout)."""
@@ -481,40 +505,34 @@ class Store:
         learner_fingerprint: str,
     ) -> SessionRecord:
         """Store a new session; its name must be new."""
-        values = {
-            "name": name,
-            "domain": domain,
-            "policy": policy,
-            "budget": budget,
-            "problem_seed": problem_seed,
-            "learner_seed": learner_seed,
-            "n_samples": n_samples,
-            "learner_fingerprint": learner_fingerprint,
-            "revision": 0,
-            "created_at": _now(),
-        }
+        record = SessionRecord(
+            name=name,
+            domain=domain,
+            policy=policy,
+            budget=budget,
+            problem_seed=problem_seed,
+            learner_seed=learner_seed,
+            n_samples=n_samples,
+            learner_fingerprint=learner_fingerprint,
+        )
         try:
-            with self.engine.begin() as conn:
-                session_id = conn.execute(sessions.insert().values(**values).returning(sessions.c.id)).scalar_one()
+            with self._sessions.begin() as session:
+                session.add(record)
         except IntegrityError as exc:
             if self.session_by_name(name) is not None:
                 raise InvalidInputError("name", f"a session named {name!r} already exists") from exc
             raise
-        record = self.session(int(session_id))
-        assert record is not None
         return record
 
     def session(self, session_id: int) -> SessionRecord | None:
         """The session with this id, if any."""
-        with self.engine.connect() as conn:
-            row = conn.execute(select(sessions).where(sessions.c.id == session_id)).first()
-        return None if row is None else _session_record(row._mapping)
+        with self._sessions() as session:
+            return session.get(SessionRecord, session_id)
 
     def session_by_name(self, name: str) -> SessionRecord | None:
         """The session with this name, if any."""
-        with self.engine.connect() as conn:
-            row = conn.execute(select(sessions).where(sessions.c.name == name)).first()
-        return None if row is None else _session_record(row._mapping)
+        with self._sessions() as session:
+            return session.scalar(select(SessionRecord).where(SessionRecord.name == name))
 
     def summaries(self) -> list[SessionSummary]:
         """Every session with its number of answers in force and of annotators, newest first."""
@@ -539,168 +557,121 @@ class Store:
             .subquery()
         )
         statement = (
-            select(sessions, in_force.c.n_answers, in_force.c.last, people.c.n_annotators)
-            .select_from(
-                sessions.outerjoin(in_force, in_force.c.session_id == sessions.c.id).outerjoin(
-                    people, people.c.session_id == sessions.c.id
-                )
-            )
-            .order_by(sessions.c.id.desc())
+            select(SessionRecord, in_force.c.n_answers, in_force.c.last, people.c.n_annotators)
+            .outerjoin(in_force, in_force.c.session_id == SessionRecord.id)
+            .outerjoin(people, people.c.session_id == SessionRecord.id)
+            .order_by(SessionRecord.id.desc())
         )
-        with self.engine.connect() as conn:
-            rows = conn.execute(statement).all()
+        with self._sessions() as session:
+            rows = session.execute(statement).all()
         return [
             SessionSummary(
-                session=_session_record(row._mapping),
-                n_answers=int(row.n_answers or 0),
-                n_annotators=int(row.n_annotators or 0),
-                last_answer_at=None if row.last is None else _utc(row.last),
+                session=record,
+                n_answers=int(n_answers or 0),
+                n_annotators=int(n_annotators or 0),
+                last_answer_at=last,
             )
-            for row in rows
+            for record, n_answers, last, n_annotators in rows
         ]
 
     # -------------------------------------------------------------- annotators
     def add_annotator(self, session_id: int, name: str, token_hash: str | None) -> AnnotatorRecord:
         """Add a person to a session; ``token_hash`` is the SHA-256 of their link token (``None``: terminal)."""
-        created_at = _now()
+        record = AnnotatorRecord(session_id=session_id, name=name, token_hash=token_hash)
         try:
-            with self.engine.begin() as conn:
-                annotator_id = conn.execute(
-                    annotators.insert()
-                    .values(session_id=session_id, name=name, token_hash=token_hash, created_at=created_at)
-                    .returning(annotators.c.id)
-                ).scalar_one()
+            with self._sessions.begin() as session:
+                session.add(record)
         except IntegrityError as exc:
             if self.annotator_by_name(session_id, name) is not None:
                 raise InvalidInputError(
                     "annotator", f"session {session_id} already has an annotator named {name!r}"
                 ) from exc
             raise
-        return AnnotatorRecord(int(annotator_id), session_id, name, created_at)
+        return record
 
     def annotator_by_name(self, session_id: int, name: str) -> AnnotatorRecord | None:
         """The session's annotator of this name, if any."""
-        with self.engine.connect() as conn:
-            row = conn.execute(
-                select(annotators).where(annotators.c.session_id == session_id, annotators.c.name == name)
-            ).first()
-        return None if row is None else _annotator_record(row._mapping)
+        with self._sessions() as session:
+            return session.scalar(
+                select(AnnotatorRecord).where(AnnotatorRecord.session_id == session_id, AnnotatorRecord.name == name)
+            )
 
     def annotator_by_token_hash(self, token_hash: str) -> tuple[AnnotatorRecord, str] | None:
         """The annotator whose token has this hash, with the stored hash (to compare in constant time)."""
-        with self.engine.connect() as conn:
-            row = conn.execute(select(annotators).where(annotators.c.token_hash == token_hash)).first()
-        return None if row is None else (_annotator_record(row._mapping), str(row.token_hash))
+        with self._sessions() as session:
+            found = session.scalar(select(AnnotatorRecord).where(AnnotatorRecord.token_hash == token_hash))
+        return None if found is None or found.token_hash is None else (found, found.token_hash)
 
     def annotators_of(self, session_id: int) -> list[AnnotatorRecord]:
         """The session's annotators, in the order added."""
-        with self.engine.connect() as conn:
-            rows = conn.execute(
-                select(annotators).where(annotators.c.session_id == session_id).order_by(annotators.c.id)
-            ).all()
-        return [_annotator_record(row._mapping) for row in rows]
+        with self._sessions() as session:
+            return list(
+                session.scalars(
+                    select(AnnotatorRecord).where(AnnotatorRecord.session_id == session_id).order_by(AnnotatorRecord.id)
+                )
+            )
 
     # ------------------------------------------------------------------- state
     def state(self, session_id: int) -> SessionState:
         """The session's state, read in one statement."""
         statement = (
-            select(
-                sessions,
-                queries.c.id.label("q_id"),
-                queries.c.position,
-                queries.c.step,
-                queries.c.shown_items,
-                queries.c.shown_at,
-                answers.c.id.label("a_id"),
-                answers.c.annotator_id,
-                answers.c.choice,
-                answers.c.answered_at,
-                undos.c.undone_at,
-            )
-            .select_from(
-                sessions.outerjoin(queries, queries.c.session_id == sessions.c.id)
-                .outerjoin(answers, answers.c.query_id == queries.c.id)
-                .outerjoin(undos, undos.c.answer_id == answers.c.id)
-            )
-            .where(sessions.c.id == session_id)
-            .order_by(queries.c.position)
+            select(SessionRecord, QueryRecord, AnswerRecord)
+            .outerjoin(QueryRecord, QueryRecord.session_id == SessionRecord.id)
+            .outerjoin(AnswerRecord, AnswerRecord.query_id == QueryRecord.id)
+            .options(contains_eager(AnswerRecord.query))
+            .where(SessionRecord.id == session_id)
+            .order_by(QueryRecord.position)
         )
-        with self.engine.connect() as conn:
-            rows = conn.execute(statement).all()
+        with self._sessions() as session:
+            rows = session.execute(statement).all()
         if not rows:
             raise InvalidInputError("session", f"no session with id {session_id}")
-        session = _session_record(rows[0]._mapping)
-        in_force: list[AnswerRecord] = []
-        latest_query: QueryRecord | None = None
-        latest_answer: AnswerRecord | None = None
-        for row in rows:
-            if row.q_id is None:
-                continue
-            latest_query = QueryRecord(
-                row.q_id, session_id, row.position, row.step, tuple(int(i) for i in row.shown_items), _utc(row.shown_at)
-            )
-            latest_answer = None
-            if row.a_id is not None:
-                latest_answer = AnswerRecord(
-                    row.a_id,
-                    latest_query,
-                    row.annotator_id,
-                    row.choice,
-                    _utc(row.answered_at),
-                    None if row.undone_at is None else _utc(row.undone_at),
-                )
-                if latest_answer.undone_at is None:
-                    in_force.append(latest_answer)
-        return SessionState(session, int(rows[0].revision), tuple(in_force), latest_query, latest_answer)
+        record = rows[0][0]
+        shown = [(query, answer) for _, query, answer in rows if query is not None]
+        in_force = tuple(answer for _, answer in shown if answer is not None and answer.undo is None)
+        latest_query, latest_answer = shown[-1] if shown else (None, None)
+        return SessionState(record, record.revision, in_force, latest_query, latest_answer)
 
     def query(self, query_id: int) -> QueryRecord | None:
         """A shown query by id, if any."""
-        with self.engine.connect() as conn:
-            row = conn.execute(select(queries).where(queries.c.id == query_id)).first()
-        if row is None:
-            return None
-        return QueryRecord(
-            row.id, row.session_id, row.position, row.step, tuple(int(i) for i in row.shown_items), _utc(row.shown_at)
-        )
+        with self._sessions() as session:
+            return session.get(QueryRecord, query_id)
 
     # ------------------------------------------------------------------ writes
     @staticmethod
-    def _lock(conn: Connection, session_id: int, expected_revision: int | None = None) -> None:
+    def _lock(session: Session, session_id: int, expected_revision: int | None = None) -> None:
         """Take the session's write lock by bumping its revision (first statement of every write)."""
         statement = update(sessions).where(sessions.c.id == session_id).values(revision=sessions.c.revision + 1)
         if expected_revision is not None:
             statement = statement.where(sessions.c.revision == expected_revision)
-        if conn.execute(statement).rowcount != 1:
+        if session.connection().execute(statement).rowcount != 1:
             if expected_revision is None:
                 raise InvalidInputError("session", f"no session with id {session_id}")
             raise ConflictError(f"session {session_id} changed since revision {expected_revision}")
 
     @staticmethod
-    def _latest_query_row(conn: Connection, session_id: int) -> Any:
-        return conn.execute(
-            select(queries, answers.c.id.label("a_id"))
-            .select_from(queries.outerjoin(answers, answers.c.query_id == queries.c.id))
-            .where(queries.c.session_id == session_id)
-            .order_by(queries.c.position.desc())
+    def _latest_query(session: Session, session_id: int) -> tuple[QueryRecord, bool] | None:
+        """The session's last shown query and whether it has an answer."""
+        row = session.execute(
+            select(QueryRecord, AnswerRecord.id)
+            .outerjoin(AnswerRecord, AnswerRecord.query_id == QueryRecord.id)
+            .where(QueryRecord.session_id == session_id)
+            .order_by(QueryRecord.position.desc())
             .limit(1)
         ).first()
+        return None if row is None else (row[0], row[1] is not None)
 
     def record_query(self, session_id: int, expected_revision: int, step: int, items: Sequence[int]) -> QueryRecord:
         """Store a newly computed query, if the session is still at ``expected_revision``."""
-        shown_at = _now()
-        item_list = [int(i) for i in items]
-        with self.engine.begin() as conn:
-            self._lock(conn, session_id, expected_revision)
-            latest = self._latest_query_row(conn, session_id)
-            if latest is not None and latest.a_id is None:
-                raise ConflictError(f"session {session_id} already shows query {latest.id}")
-            position = 0 if latest is None else latest.position + 1
-            query_id = conn.execute(
-                queries.insert()
-                .values(session_id=session_id, position=position, step=step, shown_items=item_list, shown_at=shown_at)
-                .returning(queries.c.id)
-            ).scalar_one()
-        return QueryRecord(int(query_id), session_id, position, step, tuple(item_list), shown_at)
+        with self._sessions.begin() as session:
+            self._lock(session, session_id, expected_revision)
+            latest = self._latest_query(session, session_id)
+            if latest is not None and not latest[1]:
+                raise ConflictError(f"session {session_id} already shows query {latest[0].id}")
+            position = 0 if latest is None else latest[0].position + 1
+            query = QueryRecord(session_id=session_id, position=position, step=step, items=tuple(int(i) for i in items))
+            session.add(query)
+        return query
 
     def record_answer(self, session_id: int, annotator_id: int, query_id: int, choice: int) -> AnswerRecord:
         """Store an answer to the query the session shows now.
@@ -709,22 +680,17 @@ class Store:
             StaleQueryError: the query was answered already or withdrawn by an undo.
             InvalidInputError: ``choice`` is not an item of the query.
         """
-        answered_at = _now()
-        with self.engine.begin() as conn:
-            self._lock(conn, session_id)
-            latest = self._latest_query_row(conn, session_id)
-            if latest is None or latest.id != query_id or latest.a_id is not None:
+        with self._sessions.begin() as session:
+            self._lock(session, session_id)
+            latest = self._latest_query(session, session_id)
+            if latest is None or latest[0].id != query_id or latest[1]:
                 raise StaleQueryError(f"query {query_id} is not waiting for an answer")
-            items = tuple(int(i) for i in latest.shown_items)
-            if choice not in items:
-                raise InvalidInputError("choice", f"item {choice} is not in the shown query {list(items)}")
-            answer_id = conn.execute(
-                answers.insert()
-                .values(query_id=query_id, annotator_id=annotator_id, choice=choice, answered_at=answered_at)
-                .returning(answers.c.id)
-            ).scalar_one()
-        query = QueryRecord(latest.id, session_id, latest.position, latest.step, items, _utc(latest.shown_at))
-        return AnswerRecord(int(answer_id), query, annotator_id, choice, answered_at, None)
+            query = latest[0]
+            if choice not in query.items:
+                raise InvalidInputError("choice", f"item {choice} is not in the shown query {list(query.items)}")
+            answer = AnswerRecord(query=query, annotator_id=annotator_id, choice=choice)
+            session.add(answer)
+        return answer
 
     def record_undo(self, session_id: int, annotator_id: int, answer_id: int) -> QueryRecord:
         """Withdraw answer ``answer_id``, the session's last answer in force and this annotator's; show its query again.
@@ -739,45 +705,38 @@ class Store:
             StaleUndoError: ``answer_id`` is not the last answer in force.
             StateError: the last answer is another annotator's.
         """
-        undone_at = _now()
-        with self.engine.begin() as conn:
-            self._lock(conn, session_id)
-            last = conn.execute(
-                select(answers.c.id, answers.c.annotator_id, queries.c.step, queries.c.shown_items)
-                .select_from(
-                    answers.join(queries, answers.c.query_id == queries.c.id).outerjoin(
-                        undos, undos.c.answer_id == answers.c.id
-                    )
-                )
-                .where(queries.c.session_id == session_id, undos.c.id.is_(None))
-                .order_by(queries.c.position.desc())
+        with self._sessions.begin() as session:
+            self._lock(session, session_id)
+            last = session.scalar(
+                select(AnswerRecord)
+                .join(QueryRecord, AnswerRecord.query_id == QueryRecord.id)
+                .outerjoin(UndoRecord, UndoRecord.answer_id == AnswerRecord.id)
+                .options(contains_eager(AnswerRecord.query), contains_eager(AnswerRecord.undo))
+                .where(QueryRecord.session_id == session_id, UndoRecord.id.is_(None))
+                .order_by(QueryRecord.position.desc())
                 .limit(1)
-            ).first()
+            )
             if last is None or last.id != answer_id:
-                withdrawn = conn.scalar(select(undos.c.id).where(undos.c.answer_id == answer_id)) is not None
+                withdrawn = session.scalar(select(UndoRecord.id).where(UndoRecord.answer_id == answer_id)) is not None
                 raise StaleUndoError(
                     f"answer {answer_id} is not the last answer in force"
                     + (" (it was already withdrawn)" if withdrawn else "")
                 )
             if last.annotator_id != annotator_id:
                 raise StateError("the last answer was given by another annotator; only they can undo it")
-            conn.execute(undos.insert().values(answer_id=last.id, annotator_id=annotator_id, undone_at=undone_at))
-            latest = self._latest_query_row(conn, session_id)
-            position = latest.position + 1
-            query_id = conn.execute(
-                queries.insert()
-                .values(
-                    session_id=session_id,
-                    position=position,
-                    step=last.step,
-                    shown_items=list(last.shown_items),
-                    shown_at=undone_at,
-                )
-                .returning(queries.c.id)
-            ).scalar_one()
-        return QueryRecord(
-            int(query_id), session_id, position, int(last.step), tuple(int(i) for i in last.shown_items), undone_at
-        )
+            undo = UndoRecord(answer_id=last.id, annotator_id=annotator_id)
+            session.add(undo)
+            latest = self._latest_query(session, session_id)
+            assert latest is not None  # the withdrawn answer's query at least
+            again = QueryRecord(
+                session_id=session_id,
+                position=latest[0].position + 1,
+                step=last.query.step,
+                items=last.query.items,
+                shown_at=undo.undone_at,
+            )
+            session.add(again)
+        return again
 
     # --------------------------------------------------------------- snapshots
     def save_snapshots(self, states: Iterable[tuple[int, bytes]]) -> None:
@@ -785,7 +744,7 @@ class Store:
         for answer_id, state in states:
             try:
                 with self.engine.begin() as conn:
-                    conn.execute(snapshots.insert().values(answer_id=answer_id, state=state))
+                    conn.execute(insert(snapshots).values(answer_id=answer_id, state=state))
             except IntegrityError:
                 continue
 
@@ -793,13 +752,15 @@ class Store:
         """The snapshot of the last answer in ``answer_ids`` that has one: ``(its index, state)``."""
         if not answer_ids:
             return None
-        with self.engine.connect() as conn:
-            stored = set(conn.scalars(select(snapshots.c.answer_id).where(snapshots.c.answer_id.in_(list(answer_ids)))))
+        with self._sessions() as session:
+            stored = set(
+                session.scalars(select(SnapshotRecord.answer_id).where(SnapshotRecord.answer_id.in_(list(answer_ids))))
+            )
             for index in range(len(answer_ids) - 1, -1, -1):
                 if answer_ids[index] in stored:
-                    state = conn.execute(
-                        select(snapshots.c.state).where(snapshots.c.answer_id == answer_ids[index])
-                    ).scalar_one()
+                    state = session.scalars(
+                        select(SnapshotRecord.state).where(SnapshotRecord.answer_id == answer_ids[index])
+                    ).one()
                     return index, bytes(state)
         return None
 
@@ -807,77 +768,32 @@ class Store:
     def answer_log(self, session_id: int) -> list[AnswerLogRow]:
         """Every answer of the session, undone ones included, in the order given."""
         statement = (
-            select(
-                answers.c.id,
-                sessions.c.name.label("session"),
-                queries.c.id.label("query_id"),
-                queries.c.position,
-                queries.c.step,
-                queries.c.shown_items,
-                answers.c.choice,
-                annotators.c.name.label("annotator"),
-                queries.c.shown_at,
-                answers.c.answered_at,
-                undos.c.undone_at,
-            )
-            .select_from(
-                answers.join(queries, answers.c.query_id == queries.c.id)
-                .join(sessions, sessions.c.id == queries.c.session_id)
-                .join(annotators, annotators.c.id == answers.c.annotator_id)
-                .outerjoin(undos, undos.c.answer_id == answers.c.id)
-            )
-            .where(queries.c.session_id == session_id)
-            .order_by(queries.c.position)
+            select(AnswerRecord, SessionRecord.name, AnnotatorRecord.name)
+            .join(QueryRecord, AnswerRecord.query_id == QueryRecord.id)
+            .join(SessionRecord, SessionRecord.id == QueryRecord.session_id)
+            .join(AnnotatorRecord, AnnotatorRecord.id == AnswerRecord.annotator_id)
+            .options(contains_eager(AnswerRecord.query))
+            .where(QueryRecord.session_id == session_id)
+            .order_by(QueryRecord.position)
         )
-        with self.engine.connect() as conn:
-            rows = conn.execute(statement).all()
+        with self._sessions() as session:
+            rows = session.execute(statement).all()
         return [
             AnswerLogRow(
-                answer_id=row.id,
-                session=row.session,
-                query_id=row.query_id,
-                position=row.position,
-                step=row.step,
-                items=tuple(int(i) for i in row.shown_items),
-                choice=row.choice,
-                annotator=row.annotator,
-                shown_at=_utc(row.shown_at),
-                answered_at=_utc(row.answered_at),
-                undone_at=None if row.undone_at is None else _utc(row.undone_at),
+                answer_id=answer.id,
+                session=session_name,
+                query_id=answer.query.id,
+                position=answer.query.position,
+                step=answer.query.step,
+                items=answer.query.items,
+                choice=answer.choice,
+                annotator=annotator,
+                shown_at=answer.query.shown_at,
+                answered_at=answer.answered_at,
+                undone_at=answer.undone_at,
             )
-            for row in rows
+            for answer, session_name, annotator in rows
         ]
-
-
-def _upgrade_schema(conn: Connection, found: str) -> None:
-    """Bring a database of an older schema version to :data:`SCHEMA_VERSION` (its new tables exist already).
-
-    Version 1 to 2 only added ``operator_sessions``, which ``create_all`` has just created.
-    """
-    conn.execute(
-        update(store_info)
-        .where(store_info.c.key == "schema_version", store_info.c.value == found)
-        .values(value=SCHEMA_VERSION)
-    )
-
-
-def _session_record(row: Any) -> SessionRecord:
-    return SessionRecord(
-        id=row["id"],
-        name=row["name"],
-        domain=row["domain"],
-        policy=row["policy"],
-        budget=row["budget"],
-        problem_seed=row["problem_seed"],
-        learner_seed=row["learner_seed"],
-        n_samples=row["n_samples"],
-        learner_fingerprint=row["learner_fingerprint"],
-        created_at=_utc(row["created_at"]),
-    )
-
-
-def _annotator_record(row: Any) -> AnnotatorRecord:
-    return AnnotatorRecord(row["id"], row["session_id"], row["name"], _utc(row["created_at"]))
 
 
 def items_json(items: Sequence[int]) -> str:

@@ -1,0 +1,1 @@
+"""The revisions of the labeling schema, one module each (loaded by Alembic)."""
