@@ -72,7 +72,11 @@ def build(store: Any) -> None:
 
 
 def _time(value: datetime | None) -> str | None:
-    return None if value is None else value.astimezone(UTC).isoformat()
+    """The time in UTC, ISO 8601 (every time a store returns knows its zone)."""
+    if value is None:
+        return None
+    assert value.tzinfo is not None, f"{value} has no time zone"
+    return value.astimezone(UTC).isoformat()
 
 
 def _query(query: Any) -> dict[str, Any] | None:

@@ -1,0 +1,263 @@
+"""Schema migrations: databases made before Alembic upgrade in place, read back as before and go on labeling.
+
+The old databases are SQL dumps of what the stores of schema versions 1 and 2 wrote, with
+what those stores read back from them (made by ``legacy_history.py``, see its docstring).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import urllib.request
+from contextlib import closing
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import tiny_problems
+from alembic import command
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from conftest import fresh_postgres, postgres_url, running_server
+from legacy_history import DATA, FEATURES, SESSION_NAMES, TEXT, TOKENS, describe
+from sqlalchemy import create_engine, delete, inspect, text, update
+from sqlalchemy.engine import Connection, make_url
+from sqlalchemy.pool import NullPool
+from test_startup_race import open_at_once
+
+from alignpref.errors import StateError
+from alignpref.interfaces import migrations
+from alignpref.interfaces.session import Labeling
+from alignpref.interfaces.store import SCHEMA_VERSION, Store, metadata, snapshots, store_info
+
+LEGACY = [(dialect, version) for dialect in ("sqlite", "postgresql") for version in ("1", "2")]
+
+
+def empty_database(dialect: str, tmp_path: Path) -> str:
+    if dialect == "sqlite":
+        return f"sqlite:///{tmp_path / 'labels.sqlite'}"
+    return fresh_postgres(postgres_url())
+
+
+def load_dump(url: str, dialect: str, version: str) -> dict[str, Any]:
+    """Fill the empty database at ``url`` with the dump of ``version``; what the old store read from it."""
+    dump = (DATA / f"v{version}.{dialect}.sql").read_text()
+    if dialect == "sqlite":
+        with closing(sqlite3.connect(str(make_url(url).database))) as connection:
+            connection.executescript(dump)
+    else:
+        engine = create_engine(url, poolclass=NullPool)  # the dump changes its connection's search_path
+        connection = engine.raw_connection()
+        try:
+            connection.cursor().execute(dump)
+            connection.commit()
+        finally:
+            connection.close()
+            engine.dispose()
+    expected: dict[str, Any] = json.loads((DATA / f"v{version}.{dialect}.json").read_text())
+    return expected
+
+
+def schema(url: str) -> dict[str, Any]:
+    """The labeling tables as the database describes them (Alembic's own table left out)."""
+    engine = create_engine(url, poolclass=NullPool)
+    try:
+        inspector = inspect(engine)
+        described: dict[str, Any] = {}
+        for table in sorted(set(inspector.get_table_names()) - {"alembic_version"}):
+            described[table] = {
+                "columns": [
+                    (column["name"], str(column["type"]), column["nullable"]) for column in inspector.get_columns(table)
+                ],
+                "primary_key": inspector.get_pk_constraint(table)["constrained_columns"],
+                "foreign_keys": sorted(
+                    (tuple(key["constrained_columns"]), key["referred_table"], tuple(key["referred_columns"]))
+                    for key in inspector.get_foreign_keys(table)
+                ),
+                "unique": sorted(
+                    (str(unique["name"]), tuple(unique["column_names"]))
+                    for unique in inspector.get_unique_constraints(table)
+                ),
+                "checks": sorted(
+                    (str(check["name"]), check["sqltext"]) for check in inspector.get_check_constraints(table)
+                ),
+                "indexes": sorted(
+                    (str(index["name"]), tuple(map(str, index["column_names"])), bool(index["unique"]))
+                    for index in inspector.get_indexes(table)
+                ),
+            }
+        if engine.dialect.name == "sqlite":
+            with engine.connect() as connection:
+                described["sqlite_master"] = sorted(
+                    connection.exec_driver_sql(
+                        "SELECT name, sql FROM sqlite_master WHERE name NOT LIKE '%alembic_version%'"
+                    ).all()
+                )
+        return described
+    finally:
+        engine.dispose()
+
+
+def revision_of(url: str) -> str | None:
+    engine = create_engine(url, poolclass=NullPool)
+    try:
+        with engine.connect() as connection:
+            return MigrationContext.configure(connection).get_current_revision()
+    finally:
+        engine.dispose()
+
+
+def as_upgraded(expected: dict[str, Any]) -> dict[str, Any]:
+    """What the old store read, with the schema version the upgrade records."""
+    upgraded = json.loads(json.dumps(expected))
+    upgraded["settings"]["schema_version"] = SCHEMA_VERSION
+    return upgraded
+
+
+@pytest.mark.parametrize(("dialect", "version"), LEGACY)
+def test_an_old_database_is_upgraded_and_every_record_reads_back_as_before(
+    tmp_path: Path, dialect: str, version: str
+) -> None:
+    url = empty_database(dialect, tmp_path)
+    expected = load_dump(url, dialect, version)
+    assert revision_of(url) is None  # made before Alembic
+
+    store = Store(url)
+    described = describe(store)
+    if version == "1":
+        assert described.pop("operator_login") is None  # the new table is empty
+    assert described == as_upgraded(expected)
+    assert revision_of(url) == SCHEMA_VERSION
+    store.close()
+    assert describe(Store(url)) == described | ({"operator_login": None} if version == "1" else {})
+
+
+@pytest.mark.parametrize(("dialect", "version"), LEGACY)
+def test_an_upgraded_database_has_the_schema_of_a_new_one(tmp_path: Path, dialect: str, version: str) -> None:
+    if dialect == "sqlite":
+        new_url = empty_database(dialect, tmp_path / "new")
+        Store(new_url).close()
+        new_schema = schema(new_url)
+    else:
+        Store(empty_database(dialect, tmp_path)).close()
+        new_schema = schema(postgres_url())
+    url = empty_database(dialect, tmp_path)
+    load_dump(url, dialect, version)
+    Store(url).close()
+    assert schema(url) == new_schema
+
+
+@pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
+def test_a_new_database_has_exactly_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
+    url = empty_database(dialect, tmp_path)
+    load_dump(url, dialect, "2")
+    before = schema(url)
+    url = empty_database(dialect, tmp_path / "new")
+    Store(url).close()
+    assert schema(url) == before
+
+
+@pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
+def test_the_orm_classes_match_the_migrated_schema(tmp_path: Path, dialect: str) -> None:
+    store = Store(empty_database(dialect, tmp_path))
+    with store.engine.connect() as connection:
+        assert compare_metadata(MigrationContext.configure(connection), metadata) == []
+    store.close()
+
+
+@pytest.mark.parametrize(("dialect", "version"), LEGACY)
+def test_replay_continues_an_upgraded_session(tmp_path: Path, dialect: str, version: str) -> None:
+    url = empty_database(dialect, tmp_path)
+    expected = load_dump(url, dialect, version)["sessions"]
+    store = Store(url)
+    features = expected[SESSION_NAMES[0]]
+    settings = features["session"]
+    reference = tiny_problems.feature_problem(settings["problem_seed"]).learner(
+        settings["policy"], n_samples=settings["n_samples"], random_state=settings["learner_seed"]
+    )
+    for answer in features["answers"]:
+        assert reference.ask().tolist() == answer["query"]["items"]
+        reference.tell(np.array(answer["query"]["items"]), answer["choice"])
+    assert reference.ask().tolist() == features["pending"]["items"]
+
+    # From the old snapshots: the stored pending query, then the next one an uninterrupted learner asks.
+    labeling = Labeling(store, allowed_domains=(FEATURES, TEXT))
+    pending = labeling.progress(settings["id"]).query
+    assert pending is not None
+    assert list(pending.items) == features["pending"]["items"]
+    alice = store.annotator_by_name(settings["id"], "alice")
+    assert alice is not None
+    progress = labeling.answer(settings["id"], alice.id, pending.id, pending.items[1])
+    reference.tell(np.array(pending.items), pending.items[1])
+    assert progress.query is not None
+    assert progress.query.items == tuple(reference.ask().tolist())
+
+    # With no snapshot at all, a full replay of the old answers and the new one.
+    with store.engine.begin() as connection:
+        connection.execute(delete(snapshots))
+    resumed = Labeling(Store(url), allowed_domains=(FEATURES, TEXT))
+    assert resumed.progress(settings["id"]).query == progress.query
+    estimate = resumed.estimate(settings["id"])
+    assert estimate.n_answers == len(features["answers"]) + 1
+
+    text_session = expected[SESSION_NAMES[1]]["session"]
+    assert resumed.progress(text_session["id"]).complete
+    assert resumed.estimate(text_session["id"]).n_answers == text_session["budget"]
+
+
+@pytest.mark.parametrize(("dialect", "version"), LEGACY)
+def test_processes_opening_an_old_database_at_once_upgrade_it_once(tmp_path: Path, dialect: str, version: str) -> None:
+    url = empty_database(dialect, tmp_path)
+    expected = load_dump(url, dialect, version)
+    outcomes = open_at_once(url)
+    assert outcomes == [SCHEMA_VERSION] * len(outcomes)
+    described = describe(Store(url))
+    described.pop("operator_login")
+    assert described == {key: value for key, value in as_upgraded(expected).items() if key != "operator_login"}
+
+
+def test_serve_upgrades_an_old_database_and_its_annotators_go_on(tmp_path: Path) -> None:
+    path = tmp_path / "labels.sqlite"
+    load_dump(f"sqlite:///{path}", "sqlite", "1")
+    with running_server(path, "--domain", FEATURES, "--domain", TEXT) as (_, base):
+        with urllib.request.urlopen(f"{base}/label/{TOKENS['alice']}") as response:
+            page = response.read().decode()
+        assert "Query <strong>4</strong> of 5" in page
+        assert revision_of(f"sqlite:///{path}") == SCHEMA_VERSION
+
+
+def test_a_database_of_a_newer_alignpref_is_refused(database: str) -> None:
+    Store(database).close()
+    engine = create_engine(database, poolclass=NullPool)
+    with engine.begin() as connection:
+        connection.execute(text("UPDATE alembic_version SET version_num = '3'"))
+    engine.dispose()
+    with pytest.raises(StateError, match="schema version 3, newer than this alignpref knows"):
+        Store(database)
+
+
+def test_an_unknown_version_from_before_alembic_is_refused(tmp_path: Path) -> None:
+    url = empty_database("sqlite", tmp_path)
+    load_dump(url, "sqlite", "2")
+    engine = create_engine(url, poolclass=NullPool)
+    with engine.begin() as connection:
+        connection.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="0"))
+    engine.dispose()
+    with pytest.raises(StateError, match="schema version 0, this alignpref needs 2"):
+        Store(url)
+    assert revision_of(url) is None  # left as it was
+
+
+def _tables(connection: Connection) -> set[str]:
+    return set(inspect(connection).get_table_names())
+
+
+def test_the_first_revision_downgrades_to_an_empty_database_and_upgrades_again(database: str) -> None:
+    store = Store(database)
+    with store.engine.begin() as connection:
+        command.downgrade(migrations.config(connection), "base")
+        assert _tables(connection) == {"alembic_version"}
+        command.upgrade(migrations.config(connection), "head")
+        assert _tables(connection) == {*metadata.tables, "alembic_version"}
+    assert store.get_setting("schema_version") == SCHEMA_VERSION
