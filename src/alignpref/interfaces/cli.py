@@ -41,7 +41,7 @@ def _require_web_extra() -> None:
     except ImportError as error:
         raise click.ClickException(
             f"labeling needs the web extra ({error.name} is missing): pip install 'alignpref[web]'"
-        )
+        ) from error
 
 
 def _open_store(database: str) -> Store:
@@ -196,7 +196,7 @@ def serve(
     printed once (only its hash is stored).
     """
     _require_web_extra()
-    from waitress import create_server
+    from waitress.server import MultiSocketServer, create_server
 
     from alignpref.interfaces.session import Labeling
     from alignpref.interfaces.web import create_app, create_operator_token, new_token, set_operator_token
@@ -214,7 +214,9 @@ def serve(
         server = create_server(app, host=host, port=port, threads=threads, max_request_body_size=MAX_REQUEST_BYTES + 1)
     except OSError as error:
         raise click.ClickException(f"cannot listen on {host}:{port}: {error.strerror or error}") from error
-    base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
+    # One server per address the host name resolves to, or a single one.
+    bound = server.effective_listen[0][1] if isinstance(server, MultiSocketServer) else server.getsockname()[1]
+    base = f"http://{host}:{bound}"
     given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
     created = None
     if given:

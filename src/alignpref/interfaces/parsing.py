@@ -2,7 +2,7 @@
 
 Every number a person or a browser sends goes through :func:`parse_whole_number`. It accepts
 ASCII digits only: ``str.isdigit()`` also accepts ``'²'`` and ``'①'`` (which ``int()``
-refuses) and ``int()`` accepts ``'٣'``, ``'１'``, ``'1_000'`` and ``' +1'``, so neither is the
+refuses) and ``int()`` accepts ``'٣'``, a fullwidth ``'\\uff11'``, ``'1_000'`` and ``' +1'``, so neither is the
 test. The length is checked before conversion (``int()`` refuses texts of more than 4,300
 digits with a ``ValueError``), and the range after, so a value too large for the database's
 integer columns (SQLite raises ``OverflowError`` from 2**63 on) never reaches it.
