@@ -102,7 +102,7 @@ class Walk:
             client = self.site.client()
         else:  # logged in once, again after each logout
             client = self.operator = self.operator or self.site.operator()
-            if rule.endpoint == "operator_logout":
+            if rule.rule == "/operator/logout":
                 self.operator = None
         if method == "GET":
             return client.get(f"{url}?{urlencode(form)}" if form else url).status_code

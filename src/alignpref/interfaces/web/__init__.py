@@ -1,0 +1,115 @@
+"""The browser app: annotator pages behind per-annotator links, an operator page behind the operator token.
+
+Server-rendered Flask pages; one small script adds keyboard shortcuts. :func:`create_app`
+registers two blueprints, :mod:`~alignpref.interfaces.web.annotator` (``/label/<token>``) and
+:mod:`~alignpref.interfaces.web.operator` (``/operator``), over what both use:
+:mod:`~alignpref.interfaces.web.tokens` (tokens from :func:`secrets.token_urlsafe`, stored as
+SHA-256 hashes only and compared in constant time) and :mod:`~alignpref.interfaces.web.shared`.
+Any request without a valid token, or touching a query of another session, gets the same
+bare 403 page. Every response carries the same security headers (no referrer, no framing, a
+same-origin content security policy, ``no-store`` unless the route caches on purpose).
+
+Malformed input is a 4xx, never a 500: every number a form or URL carries goes through
+:func:`~alignpref.interfaces.parsing.parse_whole_number` (ids in URLs through the ``<id:...>``
+converter: 404 beyond 2**63 - 1), a body over
+:data:`~alignpref.interfaces.limits.MAX_REQUEST_BYTES` is answered 413 before any token or
+database is read, and the operator's settings are bounded (:mod:`~alignpref.interfaces.limits`).
+"""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+from flask import Flask, Response, current_app, render_template
+
+from alignpref.errors import AlignprefError
+from alignpref.interfaces.limits import MAX_REQUEST_BYTES, OPERATOR_SESSION_LIFETIME
+from alignpref.interfaces.session import Labeling
+from alignpref.interfaces.web import annotator, operator
+from alignpref.interfaces.web.shared import IdConverter, refuse_large_bodies
+from alignpref.interfaces.web.tokens import (
+    OPERATOR_COOKIE,
+    OPERATOR_TOKEN_SETTING,
+    create_operator_token,
+    is_operator_session,
+    is_operator_token,
+    new_token,
+    set_operator_token,
+    start_operator_session,
+    token_hash,
+)
+
+__all__ = [
+    "OPERATOR_COOKIE",
+    "OPERATOR_TOKEN_SETTING",
+    "create_app",
+    "create_operator_token",
+    "is_operator_session",
+    "is_operator_token",
+    "new_token",
+    "set_operator_token",
+    "start_operator_session",
+    "token_hash",
+]
+
+_CONTENT_SECURITY_POLICY = (
+    "default-src 'self'; style-src 'self' 'unsafe-inline'; frame-ancestors 'none'; form-action 'self'"
+)
+
+
+def create_app(
+    labeling: Labeling, domains: tuple[str, ...], operator_session_lifetime: timedelta = OPERATOR_SESSION_LIFETIME
+) -> Flask:
+    """The Flask app over ``labeling``; the operator token's hash must be in the store's settings.
+
+    Args:
+        labeling: the sessions.
+        domains: the domains the operator may create sessions with.
+        operator_session_lifetime: how long an operator login lasts.
+    """
+    # Named after the package that holds templates/ and static/.
+    app = Flask("alignpref.interfaces")
+    app.config["MAX_CONTENT_LENGTH"] = MAX_REQUEST_BYTES
+    app.url_map.converters["id"] = IdConverter
+    app.before_request(refuse_large_bodies)
+    app.after_request(_security_headers)
+    app.register_error_handler(403, _forbidden)
+    app.register_error_handler(404, _not_found)
+    app.register_error_handler(413, _too_large)
+    app.register_error_handler(AlignprefError, _cannot_continue)
+    annotator.register(app, labeling)
+    operator.register(app, labeling, domains, operator_session_lifetime)
+    app.add_url_rule("/", "index", _index)
+    return app
+
+
+def _security_headers(response: Response) -> Response:
+    response.headers["Referrer-Policy"] = "no-referrer"
+    response.headers["X-Frame-Options"] = "DENY"
+    response.headers["X-Content-Type-Options"] = "nosniff"
+    response.headers["Content-Security-Policy"] = _CONTENT_SECURITY_POLICY
+    response.headers.setdefault("Cache-Control", "no-store")
+    return response
+
+
+def _forbidden(_error: Exception) -> tuple[str, int]:
+    return render_template("forbidden.html"), 403
+
+
+def _not_found(_error: Exception) -> tuple[str, int]:
+    return render_template("message.html", title="Not found", message="There is nothing here."), 404
+
+
+def _too_large(_error: Exception) -> tuple[str, int]:
+    message = f"The request is too large: at most {MAX_REQUEST_BYTES // 1024} KiB."
+    return render_template("message.html", title="Too large", message=message), 413
+
+
+def _cannot_continue(error: AlignprefError) -> tuple[str, int]:
+    current_app.logger.error("session cannot continue: %s", error)
+    message = "This session cannot continue right now; every answer given is saved. Please tell the operator."
+    return render_template("message.html", title="Session unavailable", message=message), 500
+
+
+def _index() -> tuple[str, int]:
+    return render_template("message.html", title="alignpref labeling", message="Open the link you were given."), 200

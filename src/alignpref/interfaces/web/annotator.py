@@ -1,0 +1,260 @@
+"""The annotator's pages (``/label/<token>``): the query waiting for an answer, answering, undoing, query images.
+
+Every route looks up the annotator by the link's token first: an unknown token, or a query
+of another session, gets the bare 403 page. An answer names its query and an undo the answer
+it withdraws, so a duplicated or retried request changes nothing more (409). The page shows
+the query waiting for an answer and the progress; an answer is a click or a number key, an
+undo the key ``u``.
+
+A robot's trajectories (a display with a :class:`~alignpref.domains.base.RobotMotion`) play
+as animations side by side, started together by ``static/animation.js`` and replayed with
+``r``, above the static views. Each is an animated WebP
+(``/label/<token>/queries/<id>/option-<n>.webp``, behind the same token check as the static
+views), rendered once and cached (:func:`~alignpref.interfaces.animation.item_animation_file`).
+Rendering takes seconds, so it runs in background threads (two at a time, the newest
+request first; it starts when the page is shown): until the file is ready the route answers
+202 and the page asks again a second later, and no request thread waits, so answers are
+never held up by drawing. Where nothing can render the route answers 503 and the page keeps
+the static views with a one-line notice.
+"""
+
+from __future__ import annotations
+
+import hmac
+import queue
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from flask import Blueprint, Flask, Response, abort, make_response, redirect, render_template, send_file, url_for
+from werkzeug.wrappers.response import Response as BaseResponse
+
+from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
+from alignpref.errors import AlignprefError, InvalidInputError, StateError
+from alignpref.interfaces.animation import item_animation_file
+from alignpref.interfaces.render import feature_rows, option_color, text_query, trajectory_png
+from alignpref.interfaces.session import Labeling, Progress
+from alignpref.interfaces.store import AnnotatorRecord, QueryRecord, SessionRecord, StaleQueryError
+from alignpref.interfaces.web.shared import app_state, form_number, keep_state
+from alignpref.interfaces.web.tokens import token_hash
+
+_IMAGE_CACHE_SIZE = 64
+_ANIMATION_WORKERS = 2
+
+blueprint = Blueprint("annotator", __name__, url_prefix="/label")
+
+
+class _ImageCache:
+    """PNG bytes of recently shown trajectory queries."""
+
+    def __init__(self, render: Callable[[SessionRecord, tuple[int, ...]], bytes]) -> None:
+        self._render = render
+        self._images: dict[tuple[int, tuple[int, ...]], bytes] = {}
+        self._lock = threading.Lock()
+
+    def get(self, session: SessionRecord, items: tuple[int, ...]) -> bytes:
+        key = (session.id, items)
+        with self._lock:
+            image = self._images.get(key)
+        if image is None:
+            image = self._render(session, items)
+            with self._lock:
+                if len(self._images) >= _IMAGE_CACHE_SIZE:
+                    self._images.pop(next(iter(self._images)))
+                self._images[key] = image
+        return image
+
+
+class _AnimationQueue:
+    """Renders robot animations in the background, the newest request first, ``workers`` at a time.
+
+    A request never waits for a render (which takes seconds), so answers keep flowing while
+    animations are drawn: :meth:`get` gives the cached file, or ``None`` after queueing the
+    render. A failure (no OpenGL backend, a failed render) is kept and logged once.
+    """
+
+    def __init__(self, app: Flask, workers: int = _ANIMATION_WORKERS) -> None:
+        self._app = app
+        self._workers = workers
+        self._jobs: queue.LifoQueue[tuple[tuple[int, int], TrajectoryDisplay, int]] = queue.LifoQueue()
+        self._results: dict[tuple[int, int], Path | AlignprefError | None] = {}
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self._logged: set[str] = set()
+
+    def get(self, session_id: int, display: TrajectoryDisplay, item: int) -> Path | None:
+        """The animation file of ``item``, or ``None`` while it is being drawn; raises the failure if it failed."""
+        key = (session_id, item)
+        with self._lock:
+            result = self._results.get(key, False)
+        if isinstance(result, AlignprefError):
+            raise result
+        if isinstance(result, Path) or result is None:
+            return result
+        cached = item_animation_file(display, item, "webp", cached_only=True)
+        with self._lock:
+            if cached is not None:
+                self._results[key] = cached
+            elif key not in self._results:
+                self._results[key] = None
+                self._jobs.put((key, display, item))
+                if len(self._threads) < self._workers:
+                    thread = threading.Thread(target=self._work, name="alignpref-animations", daemon=True)
+                    self._threads.append(thread)
+                    thread.start()
+        return cached
+
+    def _work(self) -> None:
+        while True:
+            key, display, item = self._jobs.get()
+            result: Path | AlignprefError | None
+            try:
+                result = item_animation_file(display, item, "webp")
+            except AlignprefError as error:  # no OpenGL backend here, or the renderer failed
+                result = error
+                with self._lock:
+                    first = str(error) not in self._logged
+                    self._logged.add(str(error))
+                if first:
+                    self._app.logger.error("robot animations are unavailable, pages show the static views: %s", error)
+            with self._lock:
+                self._results[key] = result
+
+
+@dataclass(frozen=True)
+class _Annotating:
+    """An app's annotator side: the sessions, and the query images and animations drawn for them."""
+
+    labeling: Labeling
+    images: _ImageCache
+    animations: _AnimationQueue
+
+
+def register(app: Flask, labeling: Labeling) -> None:
+    """Serve the annotator pages of ``labeling``'s sessions on ``app``."""
+
+    def render_image(session: SessionRecord, items: tuple[int, ...]) -> bytes:
+        display = labeling.problem(session).display
+        assert isinstance(display, TrajectoryDisplay)
+        return trajectory_png(display, items)
+
+    keep_state(app, _Annotating(labeling, _ImageCache(render_image), _AnimationQueue(app)))
+    app.register_blueprint(blueprint)
+
+
+def _annotator_for(token: str) -> AnnotatorRecord:
+    """The annotator whose link carries ``token``; 403 for any other token."""
+    digest = token_hash(token)
+    found = app_state(_Annotating).labeling.store.annotator_by_token_hash(digest)
+    if found is None or not hmac.compare_digest(found[1], digest):
+        abort(403)
+    return found[0]
+
+
+def _page(token: str, annotator: AnnotatorRecord, notice: str | None = None, status: int = 200) -> tuple[str, int]:
+    progress = app_state(_Annotating).labeling.progress(annotator.session_id)
+    return render_template("annotator.html", **_query_context(token, annotator, progress), notice=notice), status
+
+
+def _query_context(token: str, annotator: AnnotatorRecord, progress: Progress) -> dict[str, Any]:
+    display = app_state(_Annotating).labeling.problem(progress.session).display
+    context: dict[str, Any] = {
+        "token": token,
+        "annotator": annotator,
+        "progress": progress,
+        "can_undo": progress.last_answer is not None and progress.last_answer.annotator_id == annotator.id,
+        "kind": None,
+    }
+    if progress.query is None:
+        return context
+    items = progress.query.items
+    context["options"] = [{"number": n + 1, "item": item, "color": option_color(n)} for n, item in enumerate(items)]
+    if isinstance(display, TextDisplay):
+        context.update(kind="text", text=text_query(display, items))
+    elif isinstance(display, FeatureDisplay):
+        context.update(kind="features", rows=feature_rows(display, items))
+    else:
+        context.update(
+            kind="trajectory", animated=isinstance(display, TrajectoryDisplay) and display.motion is not None
+        )
+    return context
+
+
+def _trajectory_query(token: str, query_id: int) -> tuple[SessionRecord, QueryRecord, TrajectoryDisplay]:
+    """The annotator's session, its query ``query_id`` and its trajectory display; 403 or 404 otherwise."""
+    annotator = _annotator_for(token)
+    labeling = app_state(_Annotating).labeling
+    query = labeling.store.query(query_id)
+    if query is None or query.session_id != annotator.session_id:
+        abort(403)
+    session = labeling.store.session(annotator.session_id)
+    assert session is not None
+    display = labeling.problem(session).display
+    if not isinstance(display, TrajectoryDisplay):
+        abort(404)
+    return session, query, display
+
+
+@blueprint.get("/<token>")
+def home(token: str) -> tuple[str, int]:
+    return _page(token, _annotator_for(token))
+
+
+@blueprint.post("/<token>/answer")
+def answer(token: str) -> BaseResponse | tuple[str, int]:
+    annotator = _annotator_for(token)
+    query_id = form_number("query_id")
+    choice = form_number("choice")
+    if query_id is None or choice is None:
+        return _page(token, annotator, "The answer was not understood; choose again.", 400)
+    labeling = app_state(_Annotating).labeling
+    query = labeling.store.query(query_id)
+    if query is None or query.session_id != annotator.session_id:
+        abort(403)
+    try:
+        labeling.answer(annotator.session_id, annotator.id, query_id, choice)
+    except StaleQueryError:
+        return _page(token, annotator, "That query was already answered; here is the current one.", 409)
+    except InvalidInputError:
+        return _page(token, annotator, f"Item {choice} is not one of the options shown; choose again.", 400)
+    return redirect(url_for(".home", token=token), code=303)
+
+
+@blueprint.post("/<token>/undo")
+def undo(token: str) -> BaseResponse | tuple[str, int]:
+    annotator = _annotator_for(token)
+    answer_id = form_number("answer_id")
+    if answer_id is None:
+        return _page(token, annotator, "The undo was not understood; nothing was undone.", 400)
+    try:
+        app_state(_Annotating).labeling.undo(annotator.session_id, annotator.id, answer_id)
+    except StateError as error:
+        return _page(token, annotator, f"Nothing undone: {error}.", 409)
+    return redirect(url_for(".home", token=token), code=303)
+
+
+@blueprint.get("/<token>/queries/<id:query_id>.png")
+def image(token: str, query_id: int) -> Response:
+    session, query, _ = _trajectory_query(token, query_id)
+    response = make_response(app_state(_Annotating).images.get(session, query.items))
+    response.headers["Content-Type"] = "image/png"
+    response.headers["Cache-Control"] = "private, max-age=3600"
+    return response
+
+
+@blueprint.get("/<token>/queries/<id:query_id>/option-<int:number>.webp")
+def animation(token: str, query_id: int, number: int) -> Response | tuple[str, int, dict[str, str]]:
+    session, query, display = _trajectory_query(token, query_id)
+    if display.motion is None or not 1 <= number <= len(query.items):
+        abort(404)
+    try:
+        path = app_state(_Annotating).animations.get(session.id, display, query.items[number - 1])
+    except AlignprefError:
+        return "The robot's motion cannot be drawn here.", 503, {}
+    if path is None:
+        return "The robot's motion is being drawn.", 202, {"Retry-After": "1"}
+    response = send_file(path, mimetype="image/webp", conditional=True)
+    response.headers["Cache-Control"] = "private, max-age=3600"
+    return response

@@ -1,0 +1,340 @@
+"""The operator's pages (``/operator``, after ``/operator/login?token=...``): sessions, annotator links, exports.
+
+The operator logs in with the operator token once; the cookie then holds a new random session
+id, never the token. The database keeps only the id's hash and its expiry
+(:data:`~alignpref.interfaces.limits.OPERATOR_SESSION_LIFETIME`); logout deletes it, and a new
+operator token ends every login. The cookie is ``HttpOnly``, ``SameSite=Strict``, limited to
+``/operator``, and ``Secure`` when the request came over https (behind a TLS-terminating proxy
+the WSGI server must be told so, e.g. waitress' ``url_scheme``). Every page but the login and
+logout needs that login (else the bare 403 page).
+
+The pages: the sessions, a form to create one with annotator links, each session's answers
+and current estimate, CSV and JSON-lines exports. In the CSV, a text cell that starts with
+``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a leading ``'`` so that no
+spreadsheet runs it as a formula; the JSON lines keep every value as it is.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import timedelta
+from typing import ParamSpec, TypeVar
+
+from flask import Blueprint, Flask, Response, abort, make_response, redirect, render_template, request, url_for
+from werkzeug.wrappers.response import Response as BaseResponse
+
+from alignpref.acquisition import POLICY_NAMES
+from alignpref.errors import AlignprefError, InvalidInputError
+from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.parsing import parse_whole_number
+from alignpref.interfaces.render import parameter_ranges
+from alignpref.interfaces.session import Estimate, Labeling, check_name
+from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, items_json
+from alignpref.interfaces.web.shared import app_state, keep_state
+from alignpref.interfaces.web.tokens import (
+    OPERATOR_COOKIE,
+    is_operator_session,
+    is_operator_token,
+    new_token,
+    start_operator_session,
+    token_hash,
+)
+
+Params = ParamSpec("Params")
+Result = TypeVar("Result")
+
+blueprint = Blueprint("operator", __name__, url_prefix="/operator")
+
+
+@dataclass(frozen=True)
+class _Operating:
+    """An app's operator side: the sessions, the domains new ones may use, how long a login lasts."""
+
+    labeling: Labeling
+    domains: tuple[str, ...]
+    login_lifetime: timedelta
+
+
+def register(app: Flask, labeling: Labeling, domains: tuple[str, ...], login_lifetime: timedelta) -> None:
+    """Serve the operator pages of ``labeling`` on ``app``: new sessions may use ``domains``; a login lasts as given."""
+    keep_state(app, _Operating(labeling, domains, login_lifetime))
+    app.register_blueprint(blueprint)
+
+
+@dataclass(frozen=True)
+class AnnotatorLink:
+    """A new annotator and the link to give them (its token is not stored, so it is shown once)."""
+
+    annotator: AnnotatorRecord
+    url: str
+
+
+@dataclass(frozen=True)
+class ChartRow:
+    """One parameter of the estimate chart, in SVG coordinates of a 0..1 scale."""
+
+    name: str
+    mean: float
+    std: float
+    low: float
+    high: float
+    x_mean: float
+    x_low: float
+    x_high: float
+    x_zero: float | None
+
+
+def chart_rows(estimate: Estimate, ranges: list[tuple[float, float]]) -> list[ChartRow]:
+    """Place each parameter's mean and mean +- sd on its own range, as fractions of the chart width."""
+    rows = []
+    for name, mean, std, (low, high) in zip(estimate.names, estimate.mean, estimate.std, ranges, strict=True):
+
+        def place(value: float, low: float = low, high: float = high) -> float:
+            return min(max((value - low) / (high - low), 0.0), 1.0)
+
+        rows.append(
+            ChartRow(
+                name,
+                float(mean),
+                float(std),
+                low,
+                high,
+                place(mean),
+                place(mean - std),
+                place(mean + std),
+                place(0.0) if low < 0.0 < high else None,
+            )
+        )
+    return rows
+
+
+def annotator_names(text: str) -> list[str]:
+    """The names of a create form's annotators field: one per line or comma, 1 to :data:`MAX_NEW_ANNOTATORS`."""
+    given = [name for name in text.replace(",", "\n").splitlines() if name.strip()]
+    if not given:
+        raise InvalidInputError("annotators", "give at least one annotator name")
+    if len(given) > MAX_NEW_ANNOTATORS:
+        raise InvalidInputError("annotators", f"at most {MAX_NEW_ANNOTATORS} names at once, got {len(given)}")
+    names = [check_name(name, "annotators") for name in given]
+    if len(set(names)) != len(names):
+        raise InvalidInputError("annotators", "annotator names must differ")
+    return names
+
+
+_FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(value: object) -> object:
+    """A CSV cell that no spreadsheet reads as a formula: text starting with ``= + - @``, tab or CR gets a ``'``.
+
+    OWASP's advice against CSV injection; numbers are written as they are, ``None`` as an empty cell.
+    """
+    if value is None:
+        return ""
+    if isinstance(value, str) and value.startswith(_FORMULA_STARTS):
+        return "'" + value
+    return value
+
+
+def _logged_in(view: Callable[Params, Result]) -> Callable[Params, Result]:
+    """``view`` for a logged-in operator only: without a valid login cookie, the bare 403 page."""
+
+    @functools.wraps(view)
+    def checked(*args: Params.args, **kwargs: Params.kwargs) -> Result:
+        store = app_state(_Operating).labeling.store
+        if not is_operator_session(store, request.cookies.get(OPERATOR_COOKIE, "")):
+            abort(403)
+        return view(*args, **kwargs)
+
+    return checked
+
+
+def _session_or_404(session_id: int) -> SessionRecord:
+    session = app_state(_Operating).labeling.store.session(session_id)
+    if session is None:
+        abort(404)
+    return session
+
+
+def _new_links(session: SessionRecord, names: list[str]) -> list[AnnotatorLink]:
+    """Add an annotator per name, each with a new link token."""
+    store = app_state(_Operating).labeling.store
+    links = []
+    for name in names:
+        token = new_token()
+        annotator = store.add_annotator(session.id, name, token_hash(token))
+        links.append(AnnotatorLink(annotator, url_for("annotator.home", token=token, _external=True)))
+    return links
+
+
+def _sessions_page(error: str | None = None, status: int = 200, form: dict[str, str] | None = None) -> tuple[str, int]:
+    operating = app_state(_Operating)
+    page = render_template(
+        "operator_sessions.html",
+        summaries=operating.labeling.store.summaries(),
+        domains=operating.domains,
+        policies=POLICY_NAMES,
+        error=error,
+        form=form or {},
+    )
+    return page, status
+
+
+def _file_stem(session: SessionRecord) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "-" for c in session.name) or f"session-{session.id}"
+
+
+def _download(body: str, filename: str, mimetype: str) -> Response:
+    response = make_response(body)
+    response.headers["Content-Type"] = f"{mimetype}; charset=utf-8"
+    response.headers["Content-Disposition"] = f'attachment; filename="{filename}"'
+    return response
+
+
+@blueprint.route("/login", methods=["GET", "POST"])
+def login() -> BaseResponse | tuple[str, int]:
+    """The login form, or, given the operator token, a new login in the cookie."""
+    operating = app_state(_Operating)
+    token = request.values.get("token", "")
+    if not token:
+        return render_template("operator_login.html"), 200
+    if not is_operator_token(operating.labeling.store, token):
+        abort(403)
+    response = redirect(url_for(".home"), code=303)
+    response.set_cookie(
+        OPERATOR_COOKIE,
+        start_operator_session(operating.labeling.store, operating.login_lifetime),
+        max_age=int(operating.login_lifetime.total_seconds()),
+        httponly=True,
+        samesite="Strict",
+        secure=request.is_secure,
+        path="/operator",
+    )
+    return response
+
+
+@blueprint.post("/logout")
+def logout() -> BaseResponse:
+    """End the cookie's login (in the database too)."""
+    session_id = request.cookies.get(OPERATOR_COOKIE, "")
+    if session_id:
+        app_state(_Operating).labeling.store.revoke_operator_session(token_hash(session_id))
+    response = redirect(url_for(".login"), code=303)
+    response.delete_cookie(
+        OPERATOR_COOKIE, path="/operator", httponly=True, samesite="Strict", secure=request.is_secure
+    )
+    return response
+
+
+@blueprint.get("")
+@_logged_in
+def home() -> tuple[str, int]:
+    """The sessions and the form to create one."""
+    return _sessions_page()
+
+
+@blueprint.post("/sessions")
+@_logged_in
+def create_session() -> tuple[str, int]:
+    """Create a session with its annotators; show their links."""
+    form = {
+        key: request.form.get(key, "")
+        for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")
+    }
+    try:
+        names = annotator_names(form["annotators"])
+        session = app_state(_Operating).labeling.create_session(
+            form["name"],
+            form["domain"],
+            form["policy"],
+            parse_whole_number(form["budget"], "budget", minimum=1, maximum=MAX_BUDGET),
+            seed=parse_whole_number(form["seed"] or "0", "seed", maximum=MAX_SEED),
+            n_samples=parse_whole_number(form["samples"] or "500", "samples", minimum=2, maximum=MAX_SAMPLES),
+        )
+    except AlignprefError as error:
+        return _sessions_page(str(error), 400, form)
+    return render_template("operator_links.html", session=session, links=_new_links(session, names)), 201
+
+
+@blueprint.get("/sessions/<id:session_id>")
+@_logged_in
+def session_page(session_id: int) -> tuple[str, int]:
+    """A session: its settings, current estimate, annotators and answers."""
+    session = _session_or_404(session_id)
+    labeling = app_state(_Operating).labeling
+    try:
+        estimate = labeling.estimate(session_id)
+        rows = chart_rows(estimate, parameter_ranges(labeling.problem(session), estimate.mean, estimate.std))
+        estimate_error = None
+    except AlignprefError as error:
+        estimate, rows, estimate_error = None, [], str(error)
+    page = render_template(
+        "operator_session.html",
+        session=session,
+        state=labeling.store.state(session_id),
+        annotators=labeling.store.annotators_of(session_id),
+        log=labeling.store.answer_log(session_id),
+        estimate=estimate,
+        chart=rows,
+        estimate_error=estimate_error,
+    )
+    return page, 200
+
+
+@blueprint.post("/sessions/<id:session_id>/annotators")
+@_logged_in
+def add_annotator(session_id: int) -> tuple[str, int]:
+    """Add an annotator to a session; show their link."""
+    session = _session_or_404(session_id)
+    try:
+        links = _new_links(session, [check_name(request.form.get("name", ""), "annotator")])
+    except AlignprefError as error:
+        return render_template("message.html", title="Annotator not added", message=str(error)), 400
+    return render_template("operator_links.html", session=session, links=links), 201
+
+
+_CSV_FIELDS = (
+    "answer_id",
+    "session",
+    "query_id",
+    "position",
+    "step",
+    "items",
+    "choice",
+    "annotator",
+    "shown_at",
+    "answered_at",
+    "undone",
+    "undone_at",
+)
+
+
+@blueprint.get("/sessions/<id:session_id>/answers.csv")
+@_logged_in
+def export_csv(session_id: int) -> Response:
+    """Every answer of a session, undone ones included, as CSV (spreadsheet-safe cells)."""
+    session = _session_or_404(session_id)
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow(_CSV_FIELDS)
+    for row in app_state(_Operating).labeling.store.answer_log(session_id):
+        record = row.as_json()
+        record["items"] = items_json(row.items)
+        writer.writerow([spreadsheet_safe(record[field]) for field in _CSV_FIELDS])
+    return _download(buffer.getvalue(), f"{_file_stem(session)}-answers.csv", "text/csv")
+
+
+@blueprint.get("/sessions/<id:session_id>/answers.jsonl")
+@_logged_in
+def export_jsonl(session_id: int) -> Response:
+    """Every answer of a session, undone ones included, as JSON lines."""
+    session = _session_or_404(session_id)
+    lines = "".join(
+        json.dumps(row.as_json()) + "\n" for row in app_state(_Operating).labeling.store.answer_log(session_id)
+    )
+    return _download(lines, f"{_file_stem(session)}-answers.jsonl", "application/jsonl")

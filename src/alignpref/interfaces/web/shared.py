@@ -1,0 +1,63 @@
+"""What both blueprints use: row ids in URLs, whole numbers in forms, the request-size limit, each app's state."""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+from flask import Flask, abort, current_app, request
+from werkzeug.routing import BaseConverter, ValidationError
+
+from alignpref.errors import InvalidInputError
+from alignpref.interfaces.limits import MAX_REQUEST_BYTES
+from alignpref.interfaces.parsing import MAX_ID, parse_whole_number
+
+State = TypeVar("State")
+
+
+class IdConverter(BaseConverter):
+    """A row id in a URL (``<id:name>``): ASCII digits up to :data:`~alignpref.interfaces.parsing.MAX_ID`, else 404."""
+
+    regex = "[0-9]{1,19}"
+
+    def to_python(self, value: str) -> int:
+        try:
+            return parse_whole_number(value, "id")
+        except InvalidInputError:
+            raise ValidationError() from None
+
+    def to_url(self, value: int) -> str:
+        return str(int(value))
+
+
+def refuse_large_bodies() -> None:
+    """Answer 413 to a body declared larger than :data:`MAX_REQUEST_BYTES`, before any token or database is read.
+
+    Werkzeug's own check (``MAX_CONTENT_LENGTH``) runs only when the form is parsed, after the
+    token was looked up; it still catches a chunked body, which declares no length.
+    """
+    if request.content_length is not None and request.content_length > MAX_REQUEST_BYTES:
+        abort(413)
+
+
+def form_number(key: str, maximum: int = MAX_ID) -> int | None:
+    """The form field ``key`` as a whole number, or ``None`` when it is missing or anything else."""
+    try:
+        return parse_whole_number(request.form.get(key, ""), key, maximum=maximum)
+    except InvalidInputError:
+        return None
+
+
+def keep_state(app: Flask, state: object) -> None:
+    """Keep a blueprint's state for ``app`` (one per class), for :func:`app_state` in its views."""
+    app.extensions[_state_key(type(state))] = state
+
+
+def app_state(kind: type[State]) -> State:
+    """The current app's state of class ``kind`` (kept by :func:`keep_state` when the blueprint was registered)."""
+    state = current_app.extensions[_state_key(kind)]
+    assert isinstance(state, kind)
+    return state
+
+
+def _state_key(kind: type) -> str:
+    return f"{kind.__module__}.{kind.__qualname__}"
