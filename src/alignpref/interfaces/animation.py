@@ -82,7 +82,7 @@ def encode_animation(frames: object, fmt: str, *, frame_seconds: float, end_paus
 
 def _encode_mp4(frames: NDArray[np.uint8], frame_seconds: float, end_pause: float) -> bytes:
     try:
-        import imageio_ffmpeg
+        import imageio_ffmpeg  # type: ignore[import-untyped]  # (it ships no type hints)
     except ImportError as exc:
         raise ResourceUnavailableError(
             "writing MP4 needs imageio-ffmpeg: pip install 'alignpref[video]' (or write .gif or .webp)"

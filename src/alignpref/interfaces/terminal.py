@@ -127,7 +127,7 @@ def run_terminal(
     notices: set[str] = set()  # why animations cannot be drawn, once known
     _discard_typed_ahead(stdin)
     _show(progress, problem, image_dir, width, notices)
-    while progress.query is not None:
+    while (query := progress.query) is not None:
         click.echo(_prompt(progress), nl=False)
         key = _read_key(stdin)
         if key is None:
@@ -147,11 +147,9 @@ def run_terminal(
                 click.echo(f"Nothing undone: {error}.")
                 continue
             click.echo("Last answer withdrawn; its query again:")
-        elif (number := _option_number(key, len(progress.query.items))) is not None:
+        elif (number := _option_number(key, len(query.items))) is not None:
             try:
-                progress = labeling.answer(
-                    session.id, annotator.id, progress.query.id, progress.query.items[number - 1]
-                )
+                progress = labeling.answer(session.id, annotator.id, query.id, query.items[number - 1])
             except StaleQueryError:
                 progress = labeling.progress(session.id)
                 click.echo("Someone else answered this query meanwhile; here is the current one:")
