@@ -19,6 +19,7 @@ database is read, and the operator's settings are bounded (:mod:`~alignpref.inte
 from __future__ import annotations
 
 from datetime import timedelta
+from pathlib import Path
 
 from flask import Flask, Response, current_app, render_template
 
@@ -67,8 +68,8 @@ def create_app(
         domains: the domains the operator may create sessions with.
         operator_session_lifetime: how long an operator login lasts.
     """
-    # Named after the package that holds templates/ and static/.
-    app = Flask("alignpref.interfaces")
+    # templates/ and static/ are beside this package, in alignpref/interfaces.
+    app = Flask(__name__, root_path=str(Path(__file__).resolve().parent.parent))
     app.config["MAX_CONTENT_LENGTH"] = MAX_REQUEST_BYTES
     app.url_map.converters["id"] = IdConverter
     app.before_request(refuse_large_bodies)

@@ -199,11 +199,13 @@ def _trajectory_query(token: str, query_id: int) -> tuple[SessionRecord, QueryRe
 
 @blueprint.get("/<token>")
 def home(token: str) -> tuple[str, int]:
+    """The query waiting for the annotator's answer and the progress (or the thanks at the end)."""
     return _page(token, _annotator_for(token))
 
 
 @blueprint.post("/<token>/answer")
 def answer(token: str) -> BaseResponse | tuple[str, int]:
+    """Record the answer to the query the form names, then show the next query."""
     annotator = _annotator_for(token)
     query_id = form_number("query_id")
     choice = form_number("choice")
@@ -224,6 +226,7 @@ def answer(token: str) -> BaseResponse | tuple[str, int]:
 
 @blueprint.post("/<token>/undo")
 def undo(token: str) -> BaseResponse | tuple[str, int]:
+    """Withdraw the answer the form names (the annotator's last), then show its query again."""
     annotator = _annotator_for(token)
     answer_id = form_number("answer_id")
     if answer_id is None:
@@ -237,6 +240,7 @@ def undo(token: str) -> BaseResponse | tuple[str, int]:
 
 @blueprint.get("/<token>/queries/<id:query_id>.png")
 def image(token: str, query_id: int) -> Response:
+    """The PNG of a trajectory query's options in top, front and side views."""
     session, query, _ = _trajectory_query(token, query_id)
     response = make_response(app_state(_Annotating).images.get(session, query.items))
     response.headers["Content-Type"] = "image/png"
@@ -246,6 +250,7 @@ def image(token: str, query_id: int) -> Response:
 
 @blueprint.get("/<token>/queries/<id:query_id>/option-<int:number>.webp")
 def animation(token: str, query_id: int, number: int) -> Response | tuple[str, int, dict[str, str]]:
+    """Option ``number`` of a robot query as an animated WebP: 202 while it is drawn, 503 where nothing can draw."""
     session, query, display = _trajectory_query(token, query_id)
     if display.motion is None or not 1 <= number <= len(query.items):
         abort(404)
