@@ -23,8 +23,8 @@ Adding a revision, for a developer: on an SQLite file at the newest revision (op
     with create_engine("sqlite:///labels.sqlite").begin() as connection:
         command.revision(migrations.config(connection), "what changed", autogenerate=True, rev_id="3")
 
-then check the new file, make its ``upgrade`` also set ``store_info.schema_version`` to its id,
-and add a test that upgrades a database of the revision before it.
+(``script.py.mako`` makes its ``upgrade`` and ``downgrade`` also set ``store_info.schema_version``),
+then check the new file and add a test that upgrades a database of the revision before it.
 """
 
 from __future__ import annotations
