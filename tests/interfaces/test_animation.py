@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import alignpref_executable, in_ci, subprocess_env
+from labeling_helpers import alignpref_executable, in_ci, subprocess_env
 from PIL import Image, ImageSequence
 
 from alignpref.cli import main

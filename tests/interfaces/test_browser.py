@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 import tiny_problems
-from conftest import running_server
+from labeling_helpers import running_server
 from playwright.sync_api import Page, expect, sync_playwright
 from robot_problems import ROBOT
 

@@ -19,7 +19,7 @@ import tiny_problems
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from conftest import fresh_postgres, postgres_url, running_server
+from labeling_helpers import fresh_postgres, postgres_url, running_server
 from legacy_history import DATA, FEATURES, SESSION_NAMES, TEXT, TOKENS, describe
 from sqlalchemy import create_engine, delete, inspect, text, update
 from sqlalchemy.engine import Connection, make_url

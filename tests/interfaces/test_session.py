@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import tiny_problems
-from conftest import preferred
+from labeling_helpers import preferred
 from sqlalchemy import delete, update
 
 from alignpref.errors import InvalidInputError, StateError

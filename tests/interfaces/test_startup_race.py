@@ -7,7 +7,7 @@ import re
 import subprocess
 from pathlib import Path
 
-from conftest import alignpref_executable, fresh_postgres, postgres_url, subprocess_env
+from labeling_helpers import alignpref_executable, fresh_postgres, postgres_url, subprocess_env
 
 from alignpref.interfaces.store import SCHEMA_VERSION, Store, metadata
 from alignpref.interfaces.web import is_operator_token

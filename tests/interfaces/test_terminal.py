@@ -10,7 +10,7 @@ from pathlib import Path
 import pexpect
 import pytest
 import tiny_problems
-from conftest import alignpref_executable, subprocess_env
+from labeling_helpers import alignpref_executable, subprocess_env
 
 from alignpref.interfaces.store import Store
 from alignpref.problems import learner_for

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pexpect
 import pytest
-from conftest import alignpref_executable, in_ci, subprocess_env
+from labeling_helpers import alignpref_executable, in_ci, subprocess_env
 from PIL import Image, ImageSequence
 from robot_problems import ROBOT
 

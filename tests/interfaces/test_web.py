@@ -12,8 +12,8 @@ import threading
 from pathlib import Path
 
 import pytest
-from conftest import alignpref_executable, subprocess_env
 from flask.testing import FlaskClient
+from labeling_helpers import alignpref_executable, subprocess_env
 from sites import FEATURES, OPERATOR_TOKEN, TEXT, TRAJECTORIES, Site, answer
 from werkzeug.test import TestResponse
 

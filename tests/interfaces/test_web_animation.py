@@ -7,8 +7,8 @@ import re
 import time
 
 import pytest
-from conftest import in_ci
 from flask.testing import FlaskClient
+from labeling_helpers import in_ci
 from PIL import Image, ImageSequence
 from robot_problems import ROBOT
 from sites import TRAJECTORIES

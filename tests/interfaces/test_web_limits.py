@@ -8,7 +8,7 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
-from conftest import running_server
+from labeling_helpers import running_server
 from sites import FEATURES, Site
 
 from alignpref.interfaces.limits import MAX_REQUEST_BYTES

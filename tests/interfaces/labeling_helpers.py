@@ -1,0 +1,102 @@
+"""What the labeling tests share besides fixtures: the CI switch, subprocess environments, servers, databases.
+
+The PostgreSQL tests need ``$ALIGNPREF_TEST_POSTGRES_URL`` (``.ci/run`` starts a server and sets
+it) and the browser tests need Debian's ``chromium``. Without them the tests are skipped on a
+developer's machine and FAIL under CI (``$CI`` set), so a CI run can never pass without them.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve().parent
+POSTGRES_ENV_VAR = "ALIGNPREF_TEST_POSTGRES_URL"
+CHROMIUM = "/usr/bin/chromium"
+
+
+def in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def require(condition: object, reason: str) -> None:
+    """Skip the test when ``condition`` is false, or fail it under CI."""
+    if not condition:
+        if in_ci():
+            pytest.fail(f"{reason} (CI must run this test)")
+        pytest.skip(reason)
+
+
+def subprocess_env(**extra: str) -> dict[str, str]:
+    """The environment for an ``alignpref`` subprocess that can import ``tiny_problems``."""
+    env = {
+        key: value for key, value in os.environ.items() if key not in ("ALIGNPREF_DATABASE", "ALIGNPREF_OPERATOR_TOKEN")
+    }
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")]))
+    env.update(extra)
+    return env
+
+
+def alignpref_executable() -> str:
+    """The ``alignpref`` script of the Python running the tests."""
+    return str(Path(sys.executable).with_name("alignpref"))
+
+
+@contextmanager
+def running_server(
+    database: Path, *options: str, operator_token: str = "server-test-operator-token"
+) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    """``alignpref serve`` on a free port: the process and its base URL (its errors go to a log beside the database)."""
+    with (database.parent / "server.log").open("a") as log:
+        process = subprocess.Popen(
+            [alignpref_executable(), "serve", "--port", "0", "--db", str(database), *options],
+            env=subprocess_env(ALIGNPREF_OPERATOR_TOKEN=operator_token),
+            stdout=subprocess.PIPE,
+            stderr=log,
+            text=True,
+        )
+    try:
+        assert process.stdout is not None
+        line = process.stdout.readline()
+        found = re.search(r"on (http://127\.0\.0\.1:\d+) from", line)
+        assert found, f"server did not start: {line!r}; see {database.parent / 'server.log'}"
+        yield process, found.group(1)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.wait(30)
+
+
+def postgres_url() -> str:
+    url = os.environ.get(POSTGRES_ENV_VAR)
+    require(url, f"${POSTGRES_ENV_VAR} is not set: no PostgreSQL server to test against")
+    assert url is not None
+    return url
+
+
+def fresh_postgres(url: str) -> str:
+    """Drop the labeling tables and Alembic's version table so the test starts from an empty database."""
+    from sqlalchemy import create_engine, text
+
+    from alignpref.interfaces.store import metadata
+
+    engine = create_engine(url)
+    metadata.drop_all(engine)
+    with engine.begin() as conn:
+        conn.execute(text("DROP TABLE IF EXISTS alembic_version"))
+    engine.dispose()
+    return url
+
+
+def preferred(problem: object, query: np.ndarray, weights: np.ndarray) -> int:
+    """The item of ``query`` a person with linear weights ``weights`` prefers."""
+    features = np.asarray(problem.source_items)[np.asarray(query)]  # type: ignore[attr-defined]
+    return int(np.asarray(query)[np.argmax(features @ weights)])
