@@ -93,3 +93,14 @@ def rows(draw: st.DrawFn, n_rows: int, length: int) -> np.ndarray:
     pool = draw(st.lists(rewards, min_size=1, max_size=length + 1))
     picks = draw(st.lists(st.integers(0, len(pool) - 1), min_size=n_rows * length, max_size=n_rows * length))
     return np.array([pool[i] for i in picks], dtype=np.float64).reshape(n_rows, length)
+
+
+@st.composite
+def reward_batches(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Two batches of rewards of every magnitude on the same items, target queries over them, and beta."""
+    k = draw(st.integers(2, 3))
+    n_items = draw(st.integers(k, 4))
+    values = rows(draw, draw(st.integers(2, 4)), n_items)
+    split = draw(st.integers(1, values.shape[0] - 1))
+    queries = draw(st.lists(st.permutations(range(n_items)).map(lambda p: list(p[:k])), min_size=1, max_size=3))
+    return values[:split], values[split:], np.array(queries), draw(betas)

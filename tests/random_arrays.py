@@ -1,8 +1,12 @@
-"""Random test arrays shared by several test modules."""
+"""Random test arrays and query contexts shared by several test modules."""
 
 from __future__ import annotations
 
 import numpy as np
+
+import alignpref as ap
+from alignpref.acquisition import QueryContext
+from alignpref.posterior import Belief
 
 
 def random_probabilities(rng: np.random.Generator, n_queries: int, k: int, n_samples: int) -> np.ndarray:
@@ -15,3 +19,20 @@ def random_probabilities(rng: np.random.Generator, n_queries: int, k: int, n_sam
 def random_weights(rng: np.random.Generator, n_samples: int) -> np.ndarray:
     w = rng.gamma(0.5, size=n_samples)
     return w / w.sum()
+
+
+def random_context(
+    rng: np.random.Generator,
+    n_items: int = 12,
+    n_samples: int = 40,
+    k: int = 2,
+    weighted: bool = True,
+    beta: float = 1.5,
+) -> tuple[QueryContext, np.ndarray]:
+    """A context of all ``k``-item queries over ``(n_items, 3)`` random items, and those items."""
+    samples = ap.UnitSpherePrior(3).sample(n_samples, rng)
+    items = rng.standard_normal((n_items, 3)) * 2
+    weights = random_weights(rng, n_samples) if weighted else np.full(n_samples, 1 / n_samples)
+    belief = Belief(samples, weights, rng.standard_normal(n_samples))
+    context = QueryContext(ap.all_queries(n_items, k), samples @ items.T, belief, beta, np.random.default_rng(0))
+    return context, items

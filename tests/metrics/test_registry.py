@@ -90,3 +90,14 @@ def test_mean_distance_is_the_distance_of_the_weighted_posterior_mean(rng):
     assert summary is not None
     expected = np.sqrt(sum((sum(weights[i] * samples[i, d] for i in range(6)) - truth[d]) ** 2 for d in range(3)))
     assert summary(Belief(samples, weights, np.zeros(6)), truth) == pytest.approx(expected, rel=1e-13)
+
+
+def test_build_metric_explains_what_is_missing():
+    with pytest.raises(InvalidInputError, match="target"):
+        build_metric("rho", ap.LinearReward(), None, 1.0)
+    with pytest.raises(InvalidInputError, match="queries"):
+        build_metric("ll", ap.LinearReward(), TargetDomain(items=np.zeros((3, 2))), 1.0)
+    with pytest.raises(InvalidInputError, match="epic"):
+        build_metric("epic", ap.LinearReward(), TargetDomain(items=np.zeros((3, 2))), 1.0)
+    with pytest.raises(InvalidInputError, match="unknown metric"):
+        build_metric("kl", ap.LinearReward(), None, 1.0)

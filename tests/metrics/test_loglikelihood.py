@@ -1,0 +1,107 @@
+"""f^LL against its definition, its factors, exact arithmetic and large rewards."""
+
+from __future__ import annotations
+
+import exact_reference as exact
+import mpmath
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import alignpref as ap
+from alignpref.metrics import LogLikelihoodAlignment, loglikelihood_matrix, rho_matrix
+
+
+def loglikelihood_slow(a: np.ndarray, b: np.ndarray, queries: np.ndarray, beta: float) -> np.ndarray:
+    def g(scorer, chooser):
+        total = 0.0
+        for query in queries:
+            preferred = query[int(np.argmax(chooser[query]))]
+            logits = beta * scorer[query]
+            total += beta * scorer[preferred] - np.log(np.sum(np.exp(logits - logits.max()))) - logits.max()
+        return total
+
+    return np.array([[g(x, y) + g(y, x) for y in b] for x in a])
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_loglikelihood_matrix_matches_its_definition(rng, k):
+    a, b = rng.standard_normal((6, 10)), rng.standard_normal((4, 10))
+    queries = ap.all_queries(10, k)[:25]
+    np.testing.assert_allclose(
+        loglikelihood_matrix(a, b, queries, 2.0), loglikelihood_slow(a, b, queries, 2.0), rtol=1e-12
+    )
+
+
+def test_loglikelihood_matrix_is_symmetric_and_chunk_free(rng, monkeypatch):
+    a = rng.standard_normal((7, 12))
+    queries = ap.all_queries(12)
+    full = loglikelihood_matrix(a, a, queries, 1.0)
+    np.testing.assert_allclose(full, full.T)
+    assert (full <= 0).all()
+    monkeypatch.setattr("alignpref.metrics.loglikelihood._BLOCK_ENTRIES", 20)
+    np.testing.assert_allclose(loglikelihood_matrix(a, a, queries, 1.0), full, rtol=1e-12)
+
+
+def test_loglikelihood_factors_reproduce_the_matrix(rng):
+    items = rng.standard_normal((15, 4))
+    params = rng.standard_normal((50, 4))
+    metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(15)[::9], 2.5)  # 12 queries, rank 24
+    A, B = metric.factors(params)
+    assert A.shape == B.shape == (50, 24) and (A <= 0).all() and (B >= 0).all()
+    np.testing.assert_allclose(A @ B.T + B @ A.T, metric.matrix(params, params), rtol=1e-12)
+    assert metric.factors(params[:40]) is None  # 2 r >= M: the dense matrix is as cheap
+
+
+@settings(max_examples=40, deadline=None)
+@given(magnitude=st.floats(1.0, 1e4), seed=st.integers(0, 2**32 - 1))
+def test_rho_and_loglikelihood_stay_finite_for_large_rewards(magnitude, seed):
+    generator = np.random.default_rng(seed)
+    a, b = magnitude * generator.standard_normal((4, 9)), magnitude * generator.standard_normal((5, 9))
+    assert np.isfinite(rho_matrix(a, b)).all()
+    assert np.isfinite(loglikelihood_matrix(a, b, ap.all_queries(9), beta=10.0)).all()
+
+
+def test_reward_of_magnitude_1e4_gives_finite_metrics():
+    a = np.array([[1e4, -1e4, 0.0], [-1e4, 1e4, 5e3]])
+    assert np.isfinite(rho_matrix(a, a)).all()
+    ll = loglikelihood_matrix(a, a, ap.all_queries(3), 1.0)
+    assert np.isfinite(ll).all() and ll.min() < -1e3  # opposite rankings are maximally unlikely, yet finite
+
+
+@settings(max_examples=150, deadline=None)
+@given(batches=exact.reward_batches())
+def test_loglikelihood_matrix_matches_exact_arithmetic_for_any_finite_rewards(batches):
+    a, b, queries, beta = batches
+    with np.errstate(all="raise", under="ignore"):
+        F = loglikelihood_matrix(a, b, queries, beta)
+    assert not np.isnan(F).any() and (F <= 0).all()
+
+    def g(scorer, chooser):
+        terms, bound = [], 0.0
+        for query in queries:
+            preferred = int(np.argmax(chooser[query]))  # ties: the first item of the query
+            reference, gaps = exact.log_softmax(scorer[query], beta), exact.gaps(scorer[query], beta)
+            terms.append(reference[preferred])
+            bound += exact.log_tolerance(reference[preferred], gaps, preferred)
+        return terms, bound
+
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            forward, backward = g(x, y), g(y, x)
+            total = mpmath.fsum(forward[0] + backward[0])
+            if exact.to_float(total) == -np.inf or F[i, j] == -np.inf:
+                assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12) and F[i, j] / exact.FLOAT_MAX < -(1 - 1e-12)
+            else:
+                bound = forward[1] + backward[1] + 4 * exact.EPS * 2 * len(queries) * abs(float(total))
+                assert abs(F[i, j] - exact.to_float(total)) <= bound
+
+
+def test_the_issues_examples_are_finite_and_exact():
+    # Were NaN: beta * 1e308 overflows, and inf - inf is NaN.
+    second = 1 / (1 + np.exp(-10.0))  # rho of [0, 1] at beta 10 is (1 - second, second); of [1e308, 0], (1, 0)
+    assert rho_matrix([[1e308, 0]], [[0, 1]], 10)[0, 0] == pytest.approx(-np.sqrt(2) * second, rel=1e-14)
+    assert loglikelihood_matrix([[1e308, 0]], [[1e308, 0]], [[0, 1]], 10)[0, 0] == 0.0
+    # The exact value, -10 * 1e308, is beyond the range: -inf, the float64 rounding, not NaN.
+    assert loglikelihood_matrix([[1e308, 0]], [[0, 1]], [[0, 1]], 10)[0, 0] == -np.inf
