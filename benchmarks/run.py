@@ -243,9 +243,7 @@ def problem_metric(problem: Any, name: str) -> AlignmentMetric:
 
 
 def acquisitions(problem: Any) -> dict[str, AcquisitionFunction]:
-    metric = {
-        name: problem_metric(problem, name) for name in ("loglikelihood", "rho")
-    }
+    metric = {name: problem_metric(problem, name) for name in ("loglikelihood", "rho")}
     return {
         "mutual information": MutualInformation(),
         "expected alignment (LL)": ExpectedAlignment(metric["loglikelihood"]),
@@ -775,9 +773,7 @@ def section_max_regret(layouts: dict[str, NDArray[np.intp]], sample_counts: Sequ
                 component, favourite = _favourites(rewards, queries)
                 n_groups = favourite.shape[1]
                 contestants = {
-                    "staircase": partial(
-                        _max_regret_by_staircase, rewards, queries, log_density, component, favourite
-                    )
+                    "staircase": partial(_max_regret_by_staircase, rewards, queries, log_density, component, favourite)
                 }
                 if n_groups * n_samples**2 <= 50_000_000:
                     contestants["pairs"] = partial(

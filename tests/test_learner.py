@@ -67,6 +67,7 @@ def test_epic_policy_on_a_goal_reward(rng):
     next_states = target_paths[:, 1:].reshape(-1, 3)
     actions = next_states - states
     coverage = Transitions(states, actions, next_states)
+
     def state_reward(params, s):
         return ap.GoalDistanceReward()(params, s[:, None, :])
 

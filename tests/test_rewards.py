@@ -10,9 +10,8 @@ from hypothesis import strategies as st
 
 import alignpref as ap
 
-coordinates = st.one_of(
-    st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False), st.integers(-3, 3).map(float)
-)
+coordinates = st.one_of(st.floats(-1e300, 1e300, allow_nan=False, allow_infinity=False), st.integers(-3, 3).map(float))
+
 
 @settings(max_examples=200, deadline=None)
 @given(

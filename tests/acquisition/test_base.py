@@ -144,7 +144,11 @@ def test_certain_answers_with_weights_summing_above_one_give_finite_scores(rng):
     assert np.ones(40) @ weights > 1.0
     belief = Belief(samples, weights, np.zeros(40))
     heavy = QueryContext(ap.all_queries(12), samples @ items.T, belief, 1e4, np.random.default_rng(0))
-    for acquisition in (MutualInformation(), VolumeRemoval(), ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))):
+    for acquisition in (
+        MutualInformation(),
+        VolumeRemoval(),
+        ExpectedAlignment(RhoAlignment(ap.LinearReward(), items)),
+    ):
         scores = acquisition(heavy)
         assert np.isfinite(scores).all(), acquisition.name
 
@@ -276,9 +280,7 @@ def test_acquisitions_match_exact_arithmetic_for_any_finite_rewards(problem):
     references = {name: [] for name in scores}
     for answers in _exact_probabilities(rewards, queries, beta):
         mean_answer = [mpmath.fsum(w * p for w, p in zip(exact_w, answer, strict=True)) for answer in answers]
-        conditional = mpmath.fsum(
-            exact_w[i] * _entropy([answer[i] for answer in answers]) for i in range(len(rewards))
-        )
+        conditional = mpmath.fsum(exact_w[i] * _entropy([answer[i] for answer in answers]) for i in range(len(rewards)))
         references["mi"].append(float(_entropy(mean_answer) - conditional))
         references["worst_case"].append(float(min(1 - p for p in mean_answer)))
         references["expected"].append(float(1 - mpmath.fsum(p**2 for p in mean_answer)))

@@ -165,7 +165,8 @@ def max_regret_exact(rewards, queries, log_density):
                 if best_a == best_b or regret <= 0:
                     continue
                 log_score = float(
-                    mpmath.mpf(log_density[a]) + mpmath.mpf(log_density[b])
+                    mpmath.mpf(log_density[a])
+                    + mpmath.mpf(log_density[b])
                     + mpmath.log(mpmath.mpf(regret.numerator) / regret.denominator)
                 )
                 for n, query in enumerate(queries.tolist()):

@@ -58,12 +58,8 @@ def test_a_run_is_reproducible_and_records_every_query():
     pd.testing.assert_frame_equal(queries, again_queries)
     assert sorted(metrics["n_queries"].unique()) == [0, 1, 2, 3]
     assert set(metrics["metric"]) == {"loglikelihood", "rho", "cosine"}
-    assert (
-        len(queries) == 3
-    )
-    assert (
-        (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
-    )
+    assert len(queries) == 3
+    assert (queries["answer"].isin(queries["item_0"]) | queries["answer"].isin(queries["item_1"])).all()
 
 
 def test_sweep_writes_tidy_tables_and_settings(tmp_path):

@@ -91,15 +91,9 @@ def test_feeding_problem_for_people_is_deterministic_and_drawable() -> None:
     problem = labeling_problem(3, small)
     again = labeling_problem(3, small)
     np.testing.assert_array_equal(problem.source_items, again.source_items)
-    assert (
-        problem.source_items.shape == (6, 20, 3)
-    )
-    assert (
-        problem.candidates.shape == (15, 2)
-    )
-    assert (
-        problem.true_params is None
-    )
+    assert problem.source_items.shape == (6, 20, 3)
+    assert problem.candidates.shape == (15, 2)
+    assert problem.true_params is None
     assert problem.display.paths.shape == (6, 21, 3)
     assert "mouth" in problem.display.landmarks
     assert trajectory_png(problem.display, [0, 1])[:8] == b"\x89PNG\r\n\x1a\n"

@@ -277,6 +277,7 @@ def test_weighted_samples_give_the_exact_tabular_epic(rng):
 
     linear = EPICAlignment(LinearTransitionReward(one_hot_features), coverage, states, actions, DISCOUNT, **settings)
     reward_tables = np.einsum("mk,ksat->msat", params, tables)
+
     def slow(x, y):
         return tabular_epic_slow(x, y, state_p, action_p, triples, coverage_p)
 

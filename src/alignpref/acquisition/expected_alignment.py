@@ -243,9 +243,7 @@ class ExpectedAlignment(AnswerAcquisition):
             lambda rows: self._pairwise_pass(replace(context, queries=context.queries[rows]), exact)[0],
         )
 
-    def _pairwise_pass(
-        self, context: QueryContext, terms: _PairwiseTerms
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _pairwise_pass(self, context: QueryContext, terms: _PairwiseTerms) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Scores, less likely answers' probabilities and their ``x^T F x`` for every candidate of ``context``."""
         n_queries, n_samples = context.queries.shape[0], terms.weights.shape[0]
         scores, mass, crossed, numerator = (np.empty(n_queries) for _ in range(4))

@@ -89,9 +89,9 @@ class QuadraticForm:
         """``x^T F x`` ``(n,)`` of the rows of ``x (n, M)`` (in :attr:`dtype`); ``mass (n,)`` is their float64 sums."""
         product = x @ self.matrix
         if self.rank:
-            values: FloatArray = 2.0 * np.einsum(
-                "ij,ij->i", product[:, : self.rank], product[:, self.rank :]
-            ).astype(np.float64)
+            values: FloatArray = 2.0 * np.einsum("ij,ij->i", product[:, : self.rank], product[:, self.rank :]).astype(
+                np.float64
+            )
         else:
             values = np.einsum("ij,ij->i", product, x).astype(np.float64)
         values += self.shift * mass**2

@@ -66,9 +66,7 @@ def plot_results(
                 continue
             colour = _COLOURS.get(policy)
             width = 2.2 if policy in ("loglikelihood", "rho", "epic", "mutual_information") else 1.2
-            axis.plot(
-                line["n_queries"], line["mean"], color=colour, linewidth=width, label=policy_label(policy)
-            )
+            axis.plot(line["n_queries"], line["mean"], color=colour, linewidth=width, label=policy_label(policy))
             axis.fill_between(
                 line["n_queries"],
                 line["mean"] - line["se"],

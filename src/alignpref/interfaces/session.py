@@ -207,8 +207,7 @@ class Labeling:
     def fresh_learner(self, session: SessionRecord) -> Learner:
         """A learner with the session's settings and no answers, checked against the stored fingerprint."""
         learner = learner_for(
-            self.problem(session),
-            session.policy, n_samples=session.n_samples, random_state=session.learner_seed
+            self.problem(session), session.policy, n_samples=session.n_samples, random_state=session.learner_seed
         )
         if learner.state_dict()["fingerprint"] != session.learner_fingerprint:
             raise StateError(

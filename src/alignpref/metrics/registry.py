@@ -103,9 +103,7 @@ def _loglikelihood(
     return LogLikelihoodAlignment(reward, checked.items, checked.queries, beta)
 
 
-def _rho(
-    reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]
-) -> AlignmentMetric:
+def _rho(reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]) -> AlignmentMetric:
     checked = _needed(target, "rho", ("items",), "the target trajectories")
     return RhoAlignment(reward, checked.items, beta=options["beta"])
 

@@ -330,13 +330,17 @@ class TfidfTweetEvalModel:
         rows = 1 if n_labels == 2 else n_labels
         if self.coef.shape != (rows, n_features) or self.intercept.shape != (rows,):
             raise InvalidInputError(
-                "coef", f"{self.task}: coef {self.coef.shape} and intercept {self.intercept.shape} "
-                f"do not fit {n_labels} labels and {n_features} terms"
+                "coef",
+                f"{self.task}: coef {self.coef.shape} and intercept {self.intercept.shape} "
+                f"do not fit {n_labels} labels and {n_features} terms",
             )
         for name in self.blocks:
             if self.idf[name].shape != (len(self.vocabularies[name]),):
-                raise InvalidInputError("idf", f"{self.task}/{name}: {self.idf[name].shape[0]} idf weights "
-                                        f"for {len(self.vocabularies[name])} terms")
+                raise InvalidInputError(
+                    "idf",
+                    f"{self.task}/{name}: {self.idf[name].shape[0]} idf weights "
+                    f"for {len(self.vocabularies[name])} terms",
+                )
 
     @classmethod
     def from_pipeline(cls, task: str, pipeline: Any) -> TfidfTweetEvalModel:
@@ -350,8 +354,11 @@ class TfidfTweetEvalModel:
             vocabularies[name] = tuple(sorted(vocabulary, key=vocabulary.__getitem__))
             idf[name] = vectorizer.idf_
         if list(classifier.classes_) != list(range(len(TWEETEVAL_LABELS[task]))):
-            raise InvalidInputError("pipeline", f"{task}: trained on classes {list(classifier.classes_)}, "
-                                    f"expected every one of {TWEETEVAL_LABELS[task]}")
+            raise InvalidInputError(
+                "pipeline",
+                f"{task}: trained on classes {list(classifier.classes_)}, "
+                f"expected every one of {TWEETEVAL_LABELS[task]}",
+            )
         return cls(task, blocks, vocabularies, idf, classifier.coef_, classifier.intercept_)
 
     def _description(self) -> dict[str, Any]:
@@ -589,7 +596,6 @@ class PretrainedTweetEvalScorer(_TweetEvalClassifier):
         return self._models[task].predict_proba(texts)
 
 
-
 class VaderSentimentScorer:
     """Sentiment as VADER's ``compound`` score in [-1, 1] (lexicon and rules; no training data)."""
 
@@ -691,7 +697,6 @@ class RobertaTweetEvalScorer(_TweetEvalClassifier):
                 batches.append(torch.softmax(logits, dim=-1).cpu().numpy())
         n_labels = len(TWEETEVAL_LABELS[task])
         return np.concatenate(batches).astype(np.float64) if batches else np.empty((0, n_labels))
-
 
 
 @dataclass(frozen=True)
