@@ -56,7 +56,9 @@ def main() -> None:
     IMAGES.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as folder:
         env = dict(
-            os.environ, ALIGNPREF_OPERATOR_TOKEN=TOKEN, ALIGNPREF_SHP_CONFIG=str(ROOT / "configs" / "shp-stackexchange.toml")
+            os.environ,
+            ALIGNPREF_OPERATOR_TOKEN=TOKEN,
+            ALIGNPREF_SHP_CONFIG=str(ROOT / "configs" / "shp-stackexchange.toml"),
         )
         command = [
             str(Path(sys.executable).with_name("alignpref")),
