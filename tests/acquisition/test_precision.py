@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from alignpref.acquisition.precision import QuadraticForm, float32_gamma, rescore_contenders
+from alignpref.acquisition.precision import PairwiseForm32, QuadraticForm, float32_gamma, rescore_contenders
 
 
 def exact_pairwise_scores(F: np.ndarray, weights: np.ndarray, p: np.ndarray) -> list[Fraction]:
@@ -27,13 +27,13 @@ def exact_pairwise_scores(F: np.ndarray, weights: np.ndarray, p: np.ndarray) -> 
     return scores
 
 
-def float32_pairwise_scores(form: QuadraticForm, F: np.ndarray, weights: np.ndarray, p: np.ndarray):
-    """The scores as pi^f computes them with a float32 form: ``q / s + (v^T F v - p . cross + q) / (1 - s)``."""
-    mass = p @ weights
-    q = form((p * weights).astype(form.dtype), mass)
-    cross = weights * (F @ weights + F.T @ weights)
-    scores = q / mass + (float(weights @ F @ weights) - p @ cross + q) / (1.0 - mass)
-    return scores, form.pairwise_score_bound(mass, q)
+def float32_pairwise_scores(form: PairwiseForm32, weights: np.ndarray, p: np.ndarray):
+    """The scores and bounds of pi^f's float32 pairwise pass for rows ``x = fl32(v32 p)`` of one answer."""
+    x = np.multiply(p, form.weights32, dtype=np.float32)
+    q, s, c = form.products(x, np.empty((x.shape[0], form.n_columns), dtype=np.float32))
+    # ||x - v p||_1 <= 3.001 u: the rounding of the product and the weights rounded toward zero.
+    probability_error = 3.001 * 2.0**-24 + weights.shape[0] * 2.0**-149
+    return form.scores(q, s, c), form.bound(q, s, c, probability_error, 0.0)
 
 
 def less_likely(rng: np.random.Generator, weights: np.ndarray, n_rows: int, sharpness: float) -> np.ndarray:
@@ -48,15 +48,18 @@ def less_likely(rng: np.random.Generator, weights: np.ndarray, n_rows: int, shar
     scale=st.sampled_from([1e-3, 1.0, 1e4]),
     offset=st.sampled_from([0.0, 1.0, -50.0]),
     sharpness=st.sampled_from([0.5, 4.0, 30.0]),
+    likely=st.booleans(),
 )
-def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, offset, sharpness):
+def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, offset, sharpness, likely):
     rng = np.random.default_rng(seed)
     n_samples = 7
     F = scale * (offset + rng.standard_normal((n_samples, n_samples)))
     weights = rng.gamma(0.5, size=n_samples) + 1e-3
     weights /= weights.sum()
     p = less_likely(rng, weights, 12, sharpness)
-    scores, bound = float32_pairwise_scores(QuadraticForm.dense(F).to_float32(), F, weights, p)
+    if likely:  # the pass may take the more likely answer (the one of higher mean reward): the bound still holds
+        p = 1.0 - p
+    scores, bound = float32_pairwise_scores(PairwiseForm32.dense(F, weights), weights, p)
     exact = exact_pairwise_scores(F, weights, p)
     errors = [abs(Fraction(score) - reference) for score, reference in zip(scores, exact, strict=True)]
     assert all(error <= Fraction(limit) for error, limit in zip(errors, bound, strict=True))
@@ -72,7 +75,7 @@ def test_the_factored_float32_bound_holds_against_exact_arithmetic(seed, scale, 
     F = A @ B.T + B @ A.T
     weights = rng.dirichlet(np.ones(n_samples))
     p = less_likely(rng, weights, 12, 4.0)
-    scores, bound = float32_pairwise_scores(QuadraticForm.factored(A, B).to_float32(), F, weights, p)
+    scores, bound = float32_pairwise_scores(PairwiseForm32.factored(A, B, weights), weights, p)
     exact = exact_pairwise_scores(F, weights, p)
     assert all(abs(Fraction(s) - e) <= Fraction(b) for s, e, b in zip(scores, exact, bound, strict=True))
 
@@ -83,7 +86,7 @@ def test_the_float32_forms_lose_digits_that_the_bound_covers(rng):
     F = 100.0 + rng.standard_normal((n_samples, n_samples))
     weights = np.full(n_samples, 1 / n_samples)
     p = less_likely(rng, weights, 12, 4.0)
-    rounded, bound = float32_pairwise_scores(QuadraticForm.dense(F).to_float32(), F, weights, p)
+    rounded, bound = float32_pairwise_scores(PairwiseForm32.dense(F, weights), weights, p)
     exact = np.array([float(score) for score in exact_pairwise_scores(F, weights, p)])
     error = np.abs(rounded - exact)
     assert error.max() > 1e3 * np.finfo(np.float64).eps * np.abs(exact).max()  # far beyond float64 rounding

@@ -8,25 +8,37 @@ with weights ``v_i``:
 where ``F[i, j] = f(R_{w_i}, R_{w_j})`` is computed once per step (it does not
 depend on the query). ``score(Q)`` is the expected alignment of the posterior
 after the answer (the greedy objective, Eq. greedy_objective). For all
-candidates this is one matrix product ``(N k, M) @ (M, M)`` and a row-wise dot.
+candidates this is one matrix product ``(N A, M) @ (M, M)`` and a row-wise dot,
+for ``A`` answers per query.
 
 A metric with an exact low-rank form ``F = A B^T + B A^T`` (f^LL) needs only
-``(N k, M) @ (M, 2r)``. Pairwise queries need only half of the product: with
+``(N A, M) @ (M, 2r)``. Queries of two answers need only half of the product: with
 ``x_1 = v - x_0``, ``x_1^T F x_1 = v^T F v - x_0.(F v + F^T v) + x_0^T F x_0``. To keep that
-identity free of cancellation, the product is taken for the *less likely*
-answer of each query and the likely answer's term follows from the identity
-(its denominator is then at least 1/2).
+identity free of cancellation, the product is taken for the *unlikely* answer of each query
+and the other answer's term follows from the identity.
+
+**Precision.** ``precision="mixed"`` (the default, from :data:`MIXED_MIN_SAMPLES` samples on)
+computes every score in float32 with a rigorous bound on its error and scores again in
+float64 every candidate whose bound reaches the best (:mod:`alignpref.acquisition.precision`):
+the best candidates' scores, hence the argmax and its ties, are the float64 ones, and the others
+are within their bounds (about ``4 M 2^-24 max |F - shift|``). ``precision="float64"`` computes
+every score in float64.
+
+**Screening.** For large pools (:mod:`alignpref.acquisition.screening`) pairwise candidates are
+first scored with a low-rank approximation of ``F`` whose error is certified, and only those
+whose upper bound reaches the best are scored in full.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from alignpref._validation import as_float_array
+from alignpref.acquisition._threads import default_threads, run_workers
 from alignpref.acquisition.base import (
     AnswerAcquisition,
     QueryContext,
@@ -34,25 +46,54 @@ from alignpref.acquisition.base import (
     check_weights,
     row_slices,
 )
-from alignpref.acquisition.precision import QuadraticForm, rescore_contenders
+from alignpref.acquisition.precision import (
+    FLOAT32_ROUNDOFF,
+    Float32Rewards,
+    PairwiseForm32,
+    QuadraticForm,
+    RunningContenders,
+    rescore_contenders,
+    rescore_distinct,
+)
+from alignpref.acquisition.screening import LowRankForm, ScreeningPlan, screen_pairs
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.response import sigmoid
 
 FloatArray = NDArray[np.float64]
+Float32Array = NDArray[np.float32]
+IndexArray = NDArray[np.intp]
 Precision = Literal["mixed", "float64"]
 
+#: From this many samples on, ``precision="mixed"`` takes the float32 passes (below, the product is small).
+MIXED_MIN_SAMPLES = 256
+#: Entries of ``x`` per float32 matrix product: few large products, which BLAS runs near its peak.
+PRODUCT_BLOCK_ENTRIES = 1_048_576
+#: Entries of one chunk of a float32 elementwise pass (256 KB of float32: a core's L2 cache holds its buffers).
+FLOAT32_CHUNK_ENTRIES = 65_536
 
-def expected_alignment(P: Any, F: Any, weights: Any = None) -> FloatArray:
+
+def _check_precision(precision: Any) -> Precision:
+    if precision not in ("mixed", "float64"):
+        raise InvalidInputError("precision", f"expected 'mixed' or 'float64', got {precision!r}")
+    return precision  # type: ignore[no-any-return]
+
+
+def expected_alignment(P: Any, F: Any, weights: Any = None, precision: Precision = "mixed") -> FloatArray:
     """The generalized acquisition score of every query.
 
     Args:
-        P: ``(N, k, M)`` answer probabilities, ``P[n, a, i] = P(a | Q_n, w_i)``.
+        P: ``(N, A, M)`` answer probabilities, ``P[n, a, i] = P(a | Q_n, w_i)`` (``A`` answers per query).
         F: ``(M, M)`` alignment matrix, ``F[i, j] = f(R_{w_i}, R_{w_j})``.
         weights: optional ``(M,)`` sample weights summing to 1 (default equal).
+        precision: ``"mixed"``: from :data:`MIXED_MIN_SAMPLES` samples on, float32 products with
+            rigorous error bounds, and the float64 definition for every candidate that might be the
+            best (for two answers, the product for the unlikely answer only); ``"float64"``: every
+            score from the float64 definition.
 
     Returns:
-        ``(N,)`` expected posterior alignment after the answer to each query.
+        ``(N,)`` expected posterior alignment after the answer to each query: the float64
+        definition's for the best candidates and their ties, within the documented bounds for the others.
     """
     probabilities = check_probabilities(P)
     n_samples = probabilities.shape[2]
@@ -62,24 +103,102 @@ def expected_alignment(P: Any, F: Any, weights: Any = None) -> FloatArray:
             "F", f"expected shape ({n_samples}, {n_samples}) for M = {n_samples} samples, got {matrix.shape}"
         )
     w = check_weights(weights, n_samples)
-    return _general_scores(probabilities, matrix, w)
+    mixed = _check_precision(precision) == "mixed" and n_samples >= MIXED_MIN_SAMPLES
+    forms = _AnswerForms.of(QuadraticForm.dense(matrix), w, mixed)
+    if forms.rounded is None:
+        return _general_scores(probabilities, w, forms.exact)
+    scores, bound = _float32_answer_scores(probabilities, w, forms, PRODUCT_BLOCK_ENTRIES)
+    return rescore_contenders(
+        scores, bound, lambda rows: rescore_distinct(probabilities[rows], lambda P: _general_scores(P, w, forms.exact))
+    )
 
 
-def _general_scores(P: FloatArray, F: FloatArray, weights: FloatArray) -> FloatArray:
-    """Any k: ``sum_a x_a F x_a / sum x_a`` with one ``(N k, M) @ (M, M)`` product."""
-    n_queries, k, n_samples = P.shape
-    x = (P * weights).reshape(n_queries * k, n_samples)
-    numerator = np.einsum("ij,ij->i", x @ F, x)
-    scores: FloatArray = _ratio(numerator, x.sum(axis=1)).reshape(n_queries, k).sum(axis=1)
+# ----------------------------------------------------------------------------- any number of answers
+def _general_scores(P: FloatArray, weights: FloatArray, form: QuadraticForm) -> FloatArray:
+    """``sum_a x_a^T F x_a / sum x_a`` in float64: one ``(N A, M) @ (M, M)`` (or ``(M, 2r)``) product."""
+    n_queries, n_answers, n_samples = P.shape
+    x = (P * weights).reshape(n_queries * n_answers, n_samples)
+    mass = x.sum(axis=1)
+    scores: FloatArray = _ratio(form(x, mass), mass).reshape(n_queries, n_answers).sum(axis=1)
     return scores
 
 
 @dataclass(frozen=True)
-class _PairwiseTerms:
-    """The query-independent parts of the pairwise scores, and ``F``'s quadratic form in the product's precision.
+class _AnswerForms:
+    """``F``'s quadratic forms for scoring from answer probabilities.
 
     Attributes:
-        form: ``x -> x^T F x`` (dense or factored, float64 or float32).
+        exact: the float64 form (dense or factored).
+        rounded: the float32 form, or ``None`` (float64 only: precision, few samples, or ``F`` beyond float32).
+        pairwise: the float32 form of the pairwise identity for queries of two answers (or ``None``).
+    """
+
+    exact: QuadraticForm
+    rounded: QuadraticForm | None
+    pairwise: PairwiseForm32 | None
+
+    @classmethod
+    def of(cls, exact: QuadraticForm, weights: FloatArray, mixed: bool) -> _AnswerForms:
+        """The forms of ``exact``: float32 ones too when ``mixed`` (and ``F`` fits float32)."""
+        if not mixed:
+            return cls(exact, None, None)
+        rounded = exact.to_float32()
+        matrix = cast(FloatArray, exact.matrix)
+        if exact.rank:
+            pairwise = PairwiseForm32.factored(matrix[:, : exact.rank], matrix[:, exact.rank :], weights)
+        else:
+            pairwise = PairwiseForm32.dense(matrix, weights)
+        return cls(exact, rounded, pairwise) if rounded is not None else cls(exact, None, None)
+
+
+def _float32_answer_scores(
+    P: FloatArray, weights: FloatArray, forms: _AnswerForms, block_entries: int
+) -> tuple[FloatArray, FloatArray]:
+    """Float32 scores and their bounds ``(N,)`` from probabilities ``(N, A, M)`` (``forms.rounded`` set).
+
+    Two answers: the pairwise identity on the unlikely answer (the one of smaller mass), with the
+    bound widened by ``sum_i v_i |P_0 + P_1 - 1|`` (probabilities need not sum to 1 exactly).
+    More answers: every answer's ``x_a = fl32(v P_a)``.
+    """
+    n_queries, n_answers, n_samples = P.shape
+    mass = np.einsum("nai,i->na", P, weights)
+    scores, bound = np.empty(n_queries), np.empty(n_queries)
+    block_rows = max(1, block_entries // (n_answers * n_samples))
+    pairwise = forms.pairwise if n_answers == 2 else None
+    if pairwise is None:
+        rounded = forms.rounded
+        assert rounded is not None
+        for rows in row_slices(slice(0, n_queries), block_rows):
+            x = np.multiply(P[rows], weights, dtype=np.float32).reshape(-1, n_samples)
+            block_mass = mass[rows]
+            values = rounded(x, block_mass.reshape(-1)).reshape(block_mass.shape)
+            scores[rows] = _ratio(values, block_mass).sum(axis=1)
+            bound[rows] = rounded.score_bound(block_mass, values)
+        return scores, bound
+    unlikely = np.argmin(mass, axis=1)
+    flat = P.reshape(n_queries * 2, n_samples)
+    x = np.empty((min(block_rows, n_queries), n_samples), dtype=np.float32)
+    out = np.empty((x.shape[0], pairwise.n_columns), dtype=np.float32)
+    # x <= v32 <= v: the probabilities are at most 1 and the product rounds toward v32 at most.
+    probability_error = 3.001 * FLOAT32_ROUNDOFF + n_samples * 2.0**-149
+    for rows in row_slices(slice(0, n_queries), block_rows):
+        size = rows.stop - rows.start
+        chosen = flat[2 * np.arange(rows.start, rows.stop) + unlikely[rows]]
+        np.multiply(chosen, pairwise.weights32, out=x[:size], casting="same_kind")
+        q, s, c = pairwise.products(x[:size], out[:size])
+        deviation = np.abs(P[rows, 0] + P[rows, 1] - 1.0) @ weights
+        scores[rows] = pairwise.scores(q, s, c)
+        bound[rows] = pairwise.bound(q, s, c, probability_error, 0.0) + pairwise.identity_error(deviation)
+    return scores, bound
+
+
+# ----------------------------------------------------------------------------- pairwise, float64
+@dataclass(frozen=True)
+class _PairwiseTerms:
+    """The query-independent parts of the float64 pairwise scores.
+
+    Attributes:
+        form: ``x -> x^T F x`` (dense or factored, float64).
         weights: ``v``, ``(M,)``.
         cross: ``v * (F v + F^T v)``, so that ``x . (F v + F^T v) = p . cross`` for ``x = v * p``.
         total: ``v^T F v``.
@@ -105,7 +224,7 @@ class _PairwiseTerms:
 
 
 def _unlikely_answers(
-    margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms, x: NDArray[np.floating[Any]]
+    margins: FloatArray, probabilities: FloatArray, terms: _PairwiseTerms, x: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """The less likely answer of each query of a chunk: ``x = v * p`` and its sums.
 
@@ -113,7 +232,7 @@ def _unlikely_answers(
         margins: ``(n, M)`` ``beta (r_0 - r_1)``, so ``P(first | w_i) = sigmoid(margins[:, i])``; overwritten.
         probabilities: ``(n, M)`` scratch array.
         terms: the query-independent parts.
-        x: ``(n, M)`` output, ``v * p`` rounded once to the product's dtype.
+        x: ``(n, M)`` output, ``v * p``.
 
     Returns:
         ``(mass, p . cross)``, each ``(n,)``, with ``mass = sum x`` the less likely answer's probability.
@@ -123,22 +242,20 @@ def _unlikely_answers(
     # answer's probability, computed directly (1 - p would lose its digits).
     margins *= np.where(sigmoid(margins, out=probabilities) @ weights > 0.5, -1.0, 1.0)[:, None]
     unlikely = sigmoid(margins, out=probabilities)
-    np.multiply(unlikely, weights, out=x, casting="same_kind")
+    np.multiply(unlikely, weights, out=x)
     return unlikely @ weights, unlikely @ terms.cross
 
 
-def _block_scores(
-    x: NDArray[np.floating[Any]], mass: FloatArray, crossed: FloatArray, terms: _PairwiseTerms
-) -> tuple[FloatArray, FloatArray]:
-    """Scores and ``x^T F x`` of a block of queries from their less likely answers' ``x`` (one matrix product).
+def _block_scores(x: FloatArray, mass: FloatArray, crossed: FloatArray, terms: _PairwiseTerms) -> FloatArray:
+    """Scores of a block of queries from their less likely answers' ``x`` (one matrix product).
 
     ``x`` is the block buffer; its first ``len(crossed)`` rows are the block's. With ``s = mass`` and
     ``q = x^T F x``, the score is ``q / s + (v^T F v - p . cross + q) / (1 - s)``.
     """
     numerator_unlikely = terms.form(x[: crossed.shape[0]], mass)
     numerator_likely = terms.total - crossed + numerator_unlikely
-    scores = _ratio(numerator_unlikely, mass) + _ratio(numerator_likely, 1.0 - mass)
-    return scores, numerator_unlikely
+    scores: FloatArray = _ratio(numerator_unlikely, mass) + _ratio(numerator_likely, 1.0 - mass)
+    return scores
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -146,44 +263,72 @@ def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
     return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
 
 
+def _blocks(n_queries: int, n_samples: int, block_entries: int, n_workers: int) -> list[slice]:
+    """Blocks of about ``block_entries`` entries of ``x``, as many as a multiple of ``n_workers``."""
+    count = max(1, -(-n_queries * n_samples // block_entries))
+    count = -(-count // n_workers) * n_workers if n_queries >= n_workers else 1
+    rows = -(-n_queries // count)
+    return list(row_slices(slice(0, n_queries), rows))
+
+
+@dataclass(frozen=True)
+class _GeneralState:
+    """What :meth:`ExpectedAlignment._prepare` gives the answer kernel: the forms and the running best."""
+
+    forms: _AnswerForms
+    contenders: RunningContenders
+
+
 class ExpectedAlignment(AnswerAcquisition):
     """pi^f: the query that maximizes the expected alignment ``f`` of the next posterior.
 
-    For pairwise queries with at least ``mixed_min_samples`` samples, ``precision="mixed"``
-    takes the ``(N, M) @ (M, M)`` product in float32 (twice the throughput of
-    float64) on ``F`` minus its mid-range, with a rigorous bound on each score's
-    error, and scores again in float64 every candidate whose float32 score is
-    within its bound of the best (:mod:`alignpref.acquisition.precision`): the best
-    candidates' scores, hence the argmax and its ties, are the float64 ones; the
-    others are within their bound (at most about ``4 M 2^-24 max|F - shift|``).
-    Below ``mixed_min_samples`` the product is small and is taken in float64.
+    With ``precision="mixed"`` (the default) and at least ``mixed_min_samples`` samples, every
+    score is computed in float32 with a rigorous bound on its error and every candidate whose
+    bound reaches the best is scored again in float64 (:mod:`alignpref.acquisition.precision`):
+    the best candidates' scores, hence the argmax and its ties, are the float64 ones; the others
+    are within their bounds. Below ``mixed_min_samples`` everything is float64.
 
-    Pairwise candidates are scored in cache-sized chunks (the elementwise work) collected
-    into blocks of about ``product_block_entries`` entries of ``x``, each multiplied by ``F``
-    at once: few large matrix products, which BLAS threads share far better than many small ones.
+    Pairwise candidates of the Boltzmann choice (:attr:`QueryContext.has_margins`) take one fused
+    float32 pass: the unlikely answer's ``x = v / (1 + exp(S[other] - S[unlikely]))`` from float32
+    rewards (one ``exp`` per entry), in cache-sized chunks, collected into blocks of about
+    ``product_block_entries`` entries, each multiplied at once by ``[F - shift | 1 | w]`` (the
+    scores' masses and cross terms come out of the same product). ``n_threads`` worker threads
+    share the blocks (default: the BLAS thread limit in effect). Pools of many candidates are
+    screened first with a certified low-rank approximation of ``F``
+    (:mod:`alignpref.acquisition.screening`, when ``screening`` allows it).
 
-    When the metric has an exact low-rank form ``F = A B^T + B A^T`` with
-    ``A <= 0 <= B`` (:meth:`~alignpref.metrics.base.AlignmentMetric.factors`;
-    f^LL has rank ``|Qset| k``), ``F`` is never built: the product is
-    ``(N, M) @ (M, 2r)``, and in float32 its error is bounded relative to each
-    score's own ``x^T F x`` (every sum has terms of one sign).
+    Other candidate sets (``A`` answers per query, any response model) go through the template's
+    answer kernel, in float32 with the same rescoring, chunk by chunk; two answers use the pairwise
+    identity.
+
+    When the metric has an exact low-rank form ``F = A B^T + B A^T`` with ``A <= 0 <= B``
+    (:meth:`~alignpref.metrics.base.AlignmentMetric.factors`; f^LL has rank ``|Qset| k``), ``F`` is
+    never built: the products are ``(n, M) @ (M, 2r)``, and in float32 their errors are bounded
+    relative to each score's own terms (every sum has terms of one sign).
 
     Args:
         metric: the alignment metric ``f``, usually measured on the target domain.
         precision: ``"mixed"`` or ``"float64"`` (every score in float64).
+        screening: ``"auto"`` (screen pools of pairwise candidates where it pays, see
+            :class:`~alignpref.acquisition.screening.ScreeningPlan`) or ``"off"``.
     """
 
-    mixed_min_samples: int = 256
-    product_block_entries: int = 1_048_576
+    mixed_min_samples: int = MIXED_MIN_SAMPLES
+    product_block_entries: int = PRODUCT_BLOCK_ENTRIES
+    float32_chunk_entries: int = FLOAT32_CHUNK_ENTRIES
+    n_threads: int | None = None
     margin_buffers = 1
 
-    def __init__(self, metric: AlignmentMetric, precision: Precision = "mixed") -> None:
+    def __init__(
+        self, metric: AlignmentMetric, precision: Precision = "mixed", screening: Literal["auto", "off"] = "auto"
+    ) -> None:
         if not isinstance(metric, AlignmentMetric):
             raise InvalidInputError("metric", f"expected an AlignmentMetric, got {type(metric).__name__}")
-        if precision not in ("mixed", "float64"):
-            raise InvalidInputError("precision", f"expected 'mixed' or 'float64', got {precision!r}")
+        if screening not in ("auto", "off"):
+            raise InvalidInputError("screening", f"expected 'auto' or 'off', got {screening!r}")
         self.metric = metric
-        self.precision = precision
+        self.precision = _check_precision(precision)
+        self.screening = screening
         self.name = metric.name
 
     def alignment_matrix(self, context: QueryContext) -> FloatArray:
@@ -216,43 +361,115 @@ class ExpectedAlignment(AnswerAcquisition):
             raise InvalidInputError("metric", f"{self.metric.name} returned factors without the signs A <= 0 <= B")
         return A, B
 
-    def _prepare(self, context: QueryContext) -> FloatArray:
-        return self.alignment_matrix(context)
+    def _mixed(self, n_samples: int) -> bool:
+        return self.precision == "mixed" and n_samples >= self.mixed_min_samples
+
+    # ----------------------------------------------------------------- any number of answers
+    def _prepare(self, context: QueryContext) -> _GeneralState:
+        factors = self.alignment_factors(context)
+        exact = (
+            QuadraticForm.factored(*factors)
+            if factors is not None
+            else QuadraticForm.dense(self.alignment_matrix(context))
+        )
+        weights = context.belief.weights
+        return _GeneralState(_AnswerForms.of(exact, weights, self._mixed(weights.shape[0])), RunningContenders())
 
     def _answer_kernel(
         self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
     ) -> FloatArray:
-        return _general_scores(probabilities, state, weights)
+        forms = state.forms
+        if forms.rounded is None:
+            return _general_scores(probabilities, weights, forms.exact)
+        scores, bound = _float32_answer_scores(probabilities, weights, forms, self.product_block_entries)
+        contenders: RunningContenders = state.contenders
+        return contenders.rescore(
+            scores,
+            bound,
+            lambda rows: rescore_distinct(probabilities[rows], lambda P: _general_scores(P, weights, forms.exact)),
+        )
 
+    # ----------------------------------------------------------------- pairwise
     def _score_margins(self, context: QueryContext) -> FloatArray:
-        """Pairwise candidates: the product for the less likely answer only, in float32 when it pays."""
+        """Pairwise candidates: the product for the unlikely answer only, in float32 when it pays."""
         weights = context.belief.weights
         n_samples = weights.shape[0]
         factors = self.alignment_factors(context)
+        F = None if factors is not None else self.alignment_matrix(context)
+        rewards = (
+            Float32Rewards.of(context.item_major_rewards, context.beta, weights) if self._mixed(n_samples) else None
+        )
+        form = None
         if factors is not None:
             exact = _PairwiseTerms.factored(*factors, weights)
+            if rewards is not None:
+                form = PairwiseForm32.factored(*factors, weights)
         else:
-            exact = _PairwiseTerms.dense(self.alignment_matrix(context), weights)
-        if self.precision == "float64" or n_samples < self.mixed_min_samples:
-            return self._pairwise_pass(context, exact)[0]
-        rounded = replace(exact, form=exact.form.to_float32())
-        scores, mass, numerator = self._pairwise_pass(context, rounded)
-        return rescore_contenders(
-            scores,
-            rounded.form.pairwise_score_bound(mass, numerator),
-            lambda rows: self._pairwise_pass(replace(context, queries=context.queries[rows]), exact)[0],
-        )
+            assert F is not None
+            exact = _PairwiseTerms.dense(F, weights)
+            if rewards is not None:
+                form = PairwiseForm32.dense(F, weights)
+        if rewards is None or form is None:
+            return self._pairwise_pass(context, exact)
 
-    def _pairwise_pass(self, context: QueryContext, terms: _PairwiseTerms) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Scores, less likely answers' probabilities and their ``x^T F x`` for every candidate of ``context``."""
+        def rescore(rows: IndexArray) -> FloatArray:
+            return rescore_distinct(
+                np.sort(context.queries[rows], axis=1),
+                lambda queries: self._pairwise_pass(replace(context, queries=queries), exact),
+            )
+
+        n_threads = default_threads(self.n_threads)
+
+        def float32_pass(queries: IndexArray, pass_form: PairwiseForm32 | LowRankForm) -> FloatArray:
+            return self._float32_pass(queries, rewards, pass_form, n_threads)
+
+        plan = ScreeningPlan.choose(context.queries.shape[0], n_samples) if self.screening == "auto" else None
+        if F is not None and plan is not None:
+            return screen_pairs(F, weights, context.queries, rewards, form, plan, rescore, float32_pass)
+        q, s, c = float32_pass(context.queries, form)
+        bound = form.bound(q, s, c, rewards.probability_error(weights), float(weights @ rewards.half_ranges))
+        return rescore_contenders(form.scores(q, s, c), bound, rescore)
+
+    def _float32_pass(
+        self, queries: IndexArray, rewards: Float32Rewards, form: PairwiseForm32 | LowRankForm, n_threads: int
+    ) -> FloatArray:
+        """``form``'s per-row results ``(k, N)`` for the unlikely answers of pairwise ``queries`` (``n_threads``)."""
+        n_queries, n_samples = queries.shape[0], rewards.values.shape[1]
+        swap = rewards.item_means[queries[:, 0]] > rewards.item_means[queries[:, 1]]
+        unlikely = np.where(swap, queries[:, 1], queries[:, 0])
+        likely = np.where(swap, queries[:, 0], queries[:, 1])
+        results = np.empty((form.n_results, n_queries))
+        blocks = _blocks(n_queries, n_samples, self.product_block_entries, n_threads)
+        chunk_rows = max(1, self.float32_chunk_entries // n_samples)
+
+        def work(worker: int, n_workers: int) -> None:
+            mine = blocks[worker::n_workers]
+            most = max(block.stop - block.start for block in mine)
+            x = np.empty((most, n_samples), dtype=np.float32)
+            out = np.empty((most, form.n_columns), dtype=np.float32)
+            scratch = np.empty((min(chunk_rows, most), n_samples), dtype=np.float32)
+            for block in mine:
+                size = block.stop - block.start
+                for chunk in row_slices(block, chunk_rows):
+                    start, stop = chunk.start - block.start, chunk.stop - block.start
+                    rewards.unlikely_answers(
+                        unlikely[chunk], likely[chunk], form.weights32, x[start:stop], scratch[: stop - start]
+                    )
+                results[:, block] = form.products(x[:size], out[:size])
+
+        run_workers(work, min(n_threads, len(blocks)))
+        return results
+
+    def _pairwise_pass(self, context: QueryContext, terms: _PairwiseTerms) -> FloatArray:
+        """Float64 scores of every pairwise candidate of ``context`` (the contenders' rescoring)."""
         n_queries, n_samples = context.queries.shape[0], terms.weights.shape[0]
-        scores, mass, crossed, numerator = (np.empty(n_queries) for _ in range(4))
+        scores, mass, crossed = (np.empty(n_queries) for _ in range(3))
         chunk_rows = self._chunk_rows(2, n_samples)
         block_rows = chunk_rows * max(1, self.product_block_entries // (chunk_rows * n_samples))
-        x = np.empty((min(block_rows, n_queries), n_samples), terms.form.dtype)
+        x = np.empty((min(block_rows, n_queries), n_samples))
         for block in row_slices(slice(0, n_queries), block_rows):
             for rows, (margins, probabilities) in self._margin_chunks(context, block, n_scratch=1):
                 in_block = slice(rows.start - block.start, rows.stop - block.start)
                 mass[rows], crossed[rows] = _unlikely_answers(margins, probabilities, terms, x[in_block])
-            scores[block], numerator[block] = _block_scores(x, mass[block], crossed[block], terms)
-        return scores, mass, numerator
+            scores[block] = _block_scores(x, mass[block], crossed[block], terms)
+        return scores

@@ -1,43 +1,142 @@
-"""Mixed precision: a float32 matrix product with a rigorous error bound, and float64 rescoring of the contenders.
+"""Mixed precision: float32 passes with rigorous error bounds, and float64 rescoring of the contenders.
 
-An acquisition whose cost is one large matrix product per step can take it in float32 (twice
-the throughput of float64 on the same cores), bound each score's rounding error rigorously,
-and score again in float64 every candidate whose float32 score is within its bound of the best:
-the best candidates' scores, hence the argmax and its ties, are the float64 ones, and every
-other score is within its bound of its float64 value (:func:`rescore_contenders`).
+A selection scores every candidate; only the best ones need their float64 score. The fast
+passes here compute every score in float32 (twice the SIMD width and half the memory traffic of
+float64, and twice the throughput of a float64 matrix product) together with a rigorous bound on
+its distance to the float64 score; :func:`rescore_contenders` then scores again in float64 every
+candidate whose float32 score is within its bound of the best. The best candidates' scores,
+hence the argmax and its ties, are the float64 ones, and every other score is within its bound.
 
-The product here is a quadratic form ``x^T F x`` of many rows ``x`` with one fixed ``F``
-(:class:`QuadraticForm`), dense or in the factored form ``F = A B^T + B A^T``. The generalized
-acquisition pi^f is the one acquisition that benefits: its score is ``(N, M) @ (M, M)`` (or
-``(M, 2r)``) work. Mutual information and volume removal are elementwise passes over ``(N, M)``
-margins, limited by memory traffic and ``exp``, not by a product; max regret compares rewards;
-none of them would gain from float32.
+Notation: ``u = 2^-24`` is float32's unit roundoff, ``eps = 2^-52`` float64's machine epsilon,
+and ``gamma_n = n u / (1 - n u)`` bounds the relative error of ``n`` float32 roundings in a
+product or in a sum of terms of one sign, in any order, with or without fused multiply-adds
+(Higham, *Accuracy and Stability of Numerical Algorithms*, ch. 3). numpy's float32 ``exp``,
+``log1p`` and ``tanh`` are taken to be accurate to :data:`FLOAT32_FUNCTION_ULPS` = 8 units in
+the last place, a relative error of ``e_f = 16 u`` (their documented maxima are 2.52 to 4 ulps;
+``tests/acquisition/test_precision.py`` checks the ones in use). Every bound below is the sum of
+first-order terms, each a rigorous upper bound when the ``gamma``'s are below ``2^-10``
+(:func:`float32_gamma` refuses larger ones), then doubled, which covers the neglected products of
+two small errors many times over.
 
-Rounding analysis (Higham, *Accuracy and Stability of Numerical Algorithms*, ch. 3): with
-``u = 2^-24``, ``gamma_n = n u / (1 - n u)`` bounds the relative error of ``n`` float32
-roundings in a product or a sum of terms of one sign.
+**Float32 margins** (:class:`Float32Rewards`). The answer probabilities of a pairwise query
+under sample ``i`` follow from the margin ``m_i = beta (R_i(q_0) - R_i(q_1))``. Each sample's
+rewards are centered (``c_i`` the mid-range over the pool), scaled by ``s beta`` and rounded to
+float32 once per selection: ``S = fl32(s beta (R - c))`` with ``|beta (R - c)| <= L_i`` (``L_i``
+half the range of ``beta R_i`` over the pool, computed from the float64 values). A margin is a
+difference of two rows, ``fl32(S[a] - S[b])``, off from ``s m_i`` by at most
+``Delta_i = 4.0001 u s L_i`` (two roundings of at most ``u s L_i`` each, the difference's
+rounding of at most ``2 u s L_i``, and ``4 eps s L_i`` from the float64 centering). Pools whose
+``L_i`` exceed :data:`MAX_FLOAT32_REWARD` keep float64.
+
+**pi^f's pairwise pass** (:class:`PairwiseForm32`). For a pair, ``x = v * P(a)`` for one answer
+``a`` (the *unlikely* one: the answer of the lower posterior-mean reward) and its score is
+``h(x) + h(v - x)`` with ``h(y) = y^T F y / sum(y)``: the other answer's term follows from ``x``
+(``(v - x)^T F (v - x) = v^T F v - x . (F + F^T) v + x^T F x``), so one ``(n, M) @ (M, M + 2)``
+float32 product per block gives ``x^T G x``, ``sum x`` and ``x . (G + G^T) v`` at once
+(``G = F - shift``, ``shift`` the mid-range of ``F``, ``spread = max |G|``; the score is that of
+``G`` plus ``shift``). The float32 score differs from the exact one by at most the sum of:
+
+1. *Probabilities.* ``x~ = fl32(v32 / fl32(1 + fl32(exp(fl32(S[b] - S[a])))))`` with ``v32`` the
+   weights rounded toward zero, so ``0 <= x~ <= v``. Against ``x = v sigmoid(m)``: the sigmoid is
+   1/4-Lipschitz (``Delta_i / 4``), ``exp`` and the two roundings give a relative
+   ``1.001 (e_f + 2u)`` (an overflow of ``exp`` gives 0 for a probability below ``3e-39``, an
+   underflow gives ``v32`` for one above ``1 - 2^-126``), ``v32`` a relative ``2u``, and
+   subnormal weights ``2^-149`` each: ``||x~ - x||_1 <= D = sum_i v_i Delta_i / 4 + 1.001 (e_f
+   + 2u) + 2u + 3e-39 + M 2^-149`` (:meth:`Float32Rewards.probability_error`).
+   *Lemma.* For ``y >= 0``, ``d h(y) / d y_j = ((F + F^T) y)_j / sum(y) - h(y) / sum(y)``, and
+   both ``((F + F^T) y)_j / (2 sum y)`` and ``h(y) / sum(y)`` are weighted means of entries of
+   ``F``, in ``[F_min, F_max]``: the derivative lies in an interval of width ``3 (F_max -
+   F_min) = 6 spread``, so along the segment from ``x`` to ``x~`` (inside the box ``[0, v]``)
+   ``|score(x~) - score(x)| <= 6 spread ||x~ - x||_1 <= 6 spread D``. For ``F <= 0`` (the
+   factored form below) the interval is ``[-2 F_max, F_max]`` with ``F_max = max |F|``: ``3 F_max
+   D``.
+2. *Product and sums*, for ``x~`` exactly. With ``q = x~^T G x~``, ``s = sum x~``,
+   ``c = x~ . w`` (``w = (G + G^T) v``, ``|w| <= 2 spread``) and ``T = v^T G v`` (float64, off by
+   ``dT = 1.01 (M + 1) eps spread``): rounding ``G`` and ``w`` and the sums of ``M`` terms give
+   ``|q~ - q| <= gamma_{2M+2} spread s^2``, ``|s~ - s| <= gamma_M s`` and ``|c~ - c| <=
+   gamma_{M+2} 2 spread s``. Then ``|q~/s~ - q/s| <= 1.01 (gamma_{2M+2} + gamma_M) spread s~``
+   and, with ``|(v - x~)^T G (v - x~)| <= spread (1 - s)^2``, the other answer's term moves by at
+   most ``(dT + 3 gamma_{2M+2} spread s) / (1 - s~)``; the float64 arithmetic of the score adds
+   ``16 eps (spread / (1 - s~) + |shift|)``. A mass ``s~ >= 1 - 2^-10`` gets an infinite bound
+   (it is rescored).
+3. *The float64 reference* (the pass every contender is rescored with) is itself within
+   ``eps ((16 M + 64) (spread + |shift|) + 6 spread (sum_i v_i L_i + 16))`` of the exact score:
+   float64 products, sums and margins, each ``2^29`` times more precise than the float32 ones.
+
+Factored ``F = A B^T + B A^T`` with ``A <= 0 <= B`` (f^LL): the product is ``(n, M) @ (M, 2r +
+2)`` and every sum adds terms of one sign (``F <= 0``, ``w <= 0``), so the errors are relative to
+the computed terms themselves: ``|q~ - q| <= gamma_{2M+r+5} |q|``, ``|c~ - c| <= gamma_{M+2}
+|c|``, and ``|h(v - x~)| = |T - c + q|`` moves by ``dT + gamma (|c| + |q|)`` plus ``gamma_M s
+|T - c + q| / (1 - s)`` through its denominator; ``F_max <= 2 min(max ||A_i||_1 max ||B_j||_inf,
+max ||A_i||_inf max ||B_j||_1)``.
+
+**pi^MI's pass** (:class:`MutualInformationBound`): ``I = H(pbar) - sum_i v_i h(m_i)`` with
+``pbar = 1/2 + sum_i v_i tanh(m_i / 2) / 2`` and the answer entropy of a sample ``h(m) =
+log1p(t) + |m| t / (1 + t)``, ``t = exp(-|m|)``, both terms nonnegative; the float32 pass takes
+the margins halved (``s = 1/2``). ``|h'(m)| = |m| sigmoid(m) sigmoid(-m) <= 0.2241`` and
+``tanh`` is 1-Lipschitz, so the margins move ``sum v h`` by ``0.2241 sum_i v_i 2 Delta_i`` and
+``pbar`` by ``sum_i v_i Delta_i / 2``; evaluating ``h`` costs ``1.64 e_f + 0.87 u`` (``log1p``
+of a ``t`` off by ``e_f``: ``1.2 e_f``; ``|m| t / (1 + t) <= 0.2785`` with four roundings) and
+``tanh`` ``e_f / 2``; the float32 sums ``gamma_{M+2}`` relative (their terms have one sign, or
+``|tanh| <= 1``). The binary entropy moves by at most ``dp max |logit|`` over ``[pbar~ - dp,
+pbar~ + dp]``, and never by more than ``H(dp)`` (concave, ``H(0) = 0``: subadditive). The float64
+reference is within ``eps ((16 M + 64) + sum_i v_i L_i)``.
+
+**The general pass** (:meth:`QuadraticForm.score_bound`, any number ``A`` of answers per
+query, probabilities given): ``x_a = fl32(v * P_a)`` (two roundings), ``s_a = sum x_a`` in
+float64, and ``q_a = x_a^T G x_a`` moves by ``gamma_{2M+6} spread s_a^2`` (dense) or
+``gamma_{2M+r+7} |q_a|`` (factored; all terms of one sign), so the score ``sum_a q_a / s_a`` by
+``gamma spread sum_a s_a`` or ``gamma sum_a |q_a| / s_a``; the float64 reference is within
+``(16 M + 64) eps`` times the same scale. Scoring chunk by chunk, :class:`RunningContenders`
+rescores each chunk's contenders against the best lower bound seen so far.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+Float32Array = NDArray[np.float32]
 IndexArray = NDArray[np.intp]
 
-_FLOAT32_ROUNDOFF = 2.0**-24
-_FLOAT64_EPS = float(np.finfo(np.float64).eps)
+FLOAT32_ROUNDOFF = 2.0**-24
+FLOAT64_EPS = float(np.finfo(np.float64).eps)
+#: Assumed accuracy of numpy's float32 ``exp``, ``log1p`` and ``tanh``, in units in the last place.
+FLOAT32_FUNCTION_ULPS = 8
+#: Relative error of those functions: ``FLOAT32_FUNCTION_ULPS`` ulps of at most ``2^-23`` each.
+FUNCTION_ERROR = FLOAT32_FUNCTION_ULPS * 2.0 * FLOAT32_ROUNDOFF
+#: Largest ``beta |R - c|`` (half a sample's reward range, scaled) that the float32 margins take.
+MAX_FLOAT32_REWARD = 2.0**20
+#: Largest magnitude of ``F`` (or of its factors' entries) that the float32 products take.
+MAX_FLOAT32_ALIGNMENT = 1e30
+#: The largest ``gamma`` the first-order bounds accept (see the module doc).
+MAX_GAMMA = 2.0**-10
+#: ``max_m |m| sigmoid(m) sigmoid(-m)``, the largest slope of a sample's answer entropy in its margin.
+ENTROPY_SLOPE = 0.2241
+_SUBNORMAL = 2.0**-149
 
 
 def float32_gamma(n_roundings: int) -> float:
-    """Higham's ``gamma_n = n u / (1 - n u)`` for float32, ``u = 2^-24``."""
-    terms = n_roundings * _FLOAT32_ROUNDOFF
-    return terms / (1.0 - terms)
+    """Higham's ``gamma_n = n u / (1 - n u)`` for float32, ``u = 2^-24``.
+
+    Raises:
+        ValueError: ``gamma_n > 2^-10``, beyond the first-order bounds of this module (``n > 2^14``).
+    """
+    terms = n_roundings * FLOAT32_ROUNDOFF
+    gamma = terms / (1.0 - terms)
+    if gamma > MAX_GAMMA:
+        raise ValueError(f"gamma_{n_roundings} = {gamma:.3g} exceeds the first-order limit {MAX_GAMMA:.3g}")
+    return gamma
+
+
+def float32_fits(n_samples: int, rank: int = 0) -> bool:
+    """Whether the float32 bounds of this module hold for ``M`` samples (and a factored rank ``r``)."""
+    return (2 * n_samples + rank + 8) * FLOAT32_ROUNDOFF <= MAX_GAMMA / (1.0 + MAX_GAMMA)
 
 
 def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
@@ -45,6 +144,264 @@ def _ratio(numerator: FloatArray, denominator: FloatArray) -> FloatArray:
     return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
 
 
+def weights_toward_zero(weights: FloatArray) -> Float32Array:
+    """``weights`` rounded to float32 toward zero, so that ``fl32(v32 p) <= v`` for every ``p`` in ``[0, 1]``."""
+    rounded = weights.astype(np.float32)
+    above = rounded.astype(np.float64) > weights
+    rounded[above] = np.nextafter(rounded[above], np.float32(0.0))
+    return rounded
+
+
+# ----------------------------------------------------------------------------- margins
+@dataclass(frozen=True)
+class Float32Rewards:
+    """Centered rewards scaled by ``scale * beta`` in float32: pairwise margins are differences of rows.
+
+    Attributes:
+        values: ``(n_items, M)`` ``fl32(scale beta (R - c))``, ``c (M,)`` each sample's mid-range over the pool.
+        half_ranges: ``(M,)`` ``L_i >= max_items beta |R_i - c_i|``.
+        item_means: ``(n_items,)`` posterior means of ``beta (R - c)``: the unlikely answer of a pair has the lower.
+        scale: the factor ``s`` of the margins (1, or 1/2 for ``tanh(m / 2)``).
+    """
+
+    values: Float32Array
+    half_ranges: FloatArray
+    item_means: FloatArray
+    scale: float
+
+    @classmethod
+    def of(
+        cls, item_major_rewards: FloatArray, beta: float, weights: FloatArray, scale: float = 1.0
+    ) -> Float32Rewards | None:
+        """The float32 rewards of ``(n_items, M)`` rewards, or ``None`` when their range is beyond float32 margins."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            high, low = item_major_rewards.max(axis=0), item_major_rewards.min(axis=0)
+            centered = item_major_rewards - 0.5 * (high + low)
+            centered *= beta
+            half_ranges = np.abs(centered).max(axis=0)
+        if not np.isfinite(half_ranges).all() or half_ranges.max() > MAX_FLOAT32_REWARD:
+            return None
+        item_means = centered @ weights
+        centered *= scale
+        return cls(centered.astype(np.float32), half_ranges * (1.0 + 4.0 * FLOAT64_EPS), item_means, scale)
+
+    def margin_errors(self, weights: FloatArray) -> float:
+        """``sum_i v_i Delta_i / s``: the weighted bound on ``|margin32 / s - beta (R(a) - R(b))|``."""
+        return 4.0001 * FLOAT32_ROUNDOFF * float(weights @ self.half_ranges)
+
+    def margins(self, first: IndexArray, second: IndexArray, out: Float32Array, scratch: Float32Array) -> Float32Array:
+        """``fl32(values[first] - values[second])`` into ``out (n, M)``; ``scratch`` is a buffer of that shape."""
+        np.take(self.values, first, axis=0, out=out, mode="clip")
+        np.take(self.values, second, axis=0, out=scratch, mode="clip")
+        return np.subtract(out, scratch, out=out)
+
+    def probability_error(self, weights: FloatArray) -> float:
+        """``D``: bound on ``||x~ - v sigmoid(m)||_1`` of the unlikely answers that :meth:`unlikely_answers` writes."""
+        n_samples = weights.shape[0]
+        evaluation = 1.001 * (FUNCTION_ERROR + 2.0 * FLOAT32_ROUNDOFF) + 2.0 * FLOAT32_ROUNDOFF
+        return float(self.margin_errors(weights) / 4.0 + evaluation + 3e-39 + n_samples * _SUBNORMAL)
+
+    def unlikely_answers(
+        self,
+        unlikely: IndexArray,
+        likely: IndexArray,
+        weights32: Float32Array,
+        out: Float32Array,
+        scratch: Float32Array,
+    ) -> Float32Array:
+        """``x = v * P(unlikely)`` into ``out (n, M)``: ``v32 / (1 + exp(S[likely] - S[unlikely]))``, one ``exp``."""
+        self.margins(likely, unlikely, out, scratch)
+        with np.errstate(over="ignore"):  # exp beyond the float32 range is inf: probability 0, as intended
+            np.exp(out, out=out)
+        out += np.float32(1.0)
+        return np.divide(weights32, out, out=out)
+
+
+# ----------------------------------------------------------------------------- pi^f, pairwise
+@dataclass(frozen=True)
+class PairwiseForm32:
+    """pi^f's pairwise float32 product: rows ``x`` of the unlikely answers to ``(x^T G x, sum x, x . w)``.
+
+    Attributes:
+        matrix: ``[G | 1 | w]`` ``(M, M + 2)`` (dense), or ``[A | B | 1 | w]`` ``(M, 2r + 2)`` (factored), float32.
+        rank: ``r`` of the factored form; 0 for a dense ``F``.
+        shift: the constant ``G = F - shift`` takes out of a dense ``F`` (0 for a factored one).
+        spread: ``max |G|`` (dense), or the bound on ``max |F|`` (factored).
+        total: ``v^T G v`` in float64.
+        total_error: bound on the float64 error of ``total``.
+        weights32: the weights rounded toward zero.
+    """
+
+    matrix: Float32Array
+    rank: int
+    shift: float
+    spread: float
+    total: float
+    total_error: float
+    weights32: Float32Array
+
+    @classmethod
+    def dense(cls, F: FloatArray, weights: FloatArray) -> PairwiseForm32 | None:
+        """The form of a dense ``F (M, M)``; ``None`` when ``F`` is beyond float32 or ``M`` too large."""
+        n_samples = weights.shape[0]
+        high, low = float(F.max()), float(F.min())
+        if not float32_fits(n_samples) or max(abs(high), abs(low)) > MAX_FLOAT32_ALIGNMENT:
+            return None
+        shift, spread = 0.5 * (high + low), 0.5 * (high - low)
+        G = F - shift
+        matrix = np.empty((n_samples, n_samples + 2), dtype=np.float32)
+        matrix[:, :n_samples] = G
+        matrix[:, n_samples] = 1.0
+        matrix[:, n_samples + 1] = G @ weights + G.T @ weights
+        total = float(weights @ G @ weights)
+        return cls(
+            matrix, 0, shift, spread, total, 1.01 * (n_samples + 1) * FLOAT64_EPS * spread, weights_toward_zero(weights)
+        )
+
+    @classmethod
+    def factored(cls, A: FloatArray, B: FloatArray, weights: FloatArray) -> PairwiseForm32 | None:
+        """The form of ``F = A B^T + B A^T`` (``A <= 0 <= B``, ``(M, r)`` each); ``None`` beyond float32."""
+        n_samples, rank = A.shape
+        largest = max(float(np.abs(A).max(initial=0.0)), float(B.max(initial=0.0)))
+        if not float32_fits(n_samples, rank) or largest**2 * rank > MAX_FLOAT32_ALIGNMENT:
+            return None
+        along_a, along_b = weights @ A, weights @ B
+        matrix = np.empty((n_samples, 2 * rank + 2), dtype=np.float32)
+        matrix[:, :rank], matrix[:, rank : 2 * rank] = A, B
+        matrix[:, 2 * rank] = 1.0
+        matrix[:, 2 * rank + 1] = 2.0 * (A @ along_b + B @ along_a)
+        total = 2.0 * float(along_a @ along_b)
+        magnitude_a, magnitude_b = np.abs(A), B
+        largest_entry = 2.0 * min(
+            float(magnitude_a.sum(axis=1).max() * magnitude_b.max()),
+            float(magnitude_a.max() * magnitude_b.sum(axis=1).max()),
+        )
+        total_error = 1.01 * (2 * n_samples + rank) * FLOAT64_EPS * abs(total)
+        return cls(matrix, rank, 0.0, largest_entry, total, total_error, weights_toward_zero(weights))
+
+    #: Rows of :meth:`products`' results.
+    n_results = 3
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.matrix.shape[0])
+
+    @property
+    def n_columns(self) -> int:
+        """Columns of the product ``x @ matrix``."""
+        return int(self.matrix.shape[1])
+
+    def products(self, x: Float32Array, out: Float32Array) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(q, s, c)`` ``(n,)`` each, in float64, of the rows ``x (n, M)``; ``out (n, n_columns)`` is a buffer."""
+        np.matmul(x, self.matrix, out=out)
+        if self.rank:
+            rank = self.rank
+            q = 2.0 * np.einsum("ij,ij->i", out[:, :rank], out[:, rank : 2 * rank]).astype(np.float64)
+        else:
+            q = np.einsum("ij,ij->i", out[:, : self.n_samples], x).astype(np.float64)
+        return q, out[:, -2].astype(np.float64), out[:, -1].astype(np.float64)
+
+    def scores(self, q: FloatArray, s: FloatArray, c: FloatArray) -> FloatArray:
+        """``q / s + (v^T G v - c + q) / (1 - s) + shift``, the pairwise scores (0 for a term of mass 0)."""
+        scores = _ratio(q, s) + _ratio(self.total - c + q, 1.0 - s)
+        scores += self.shift
+        return scores
+
+    def bound(
+        self, q: FloatArray, s: FloatArray, c: FloatArray, probability_error: float, reference: float
+    ) -> FloatArray:
+        """Bounds ``(n,)`` on ``|scores - float64 scores|`` (see the module doc).
+
+        Args:
+            q, s, c: what :meth:`products` returned.
+            probability_error: ``D``, the bound on ``||x~ - x||_1`` of the rows.
+            reference: the half-range scale of the rewards ``sum_i v_i L_i``, for the float64 reference's margins.
+        """
+        n_samples, spread = self.n_samples, self.spread
+        likely = 1.0 - s
+        gamma_mass = float32_gamma(n_samples)
+        if self.rank:
+            gamma = float32_gamma(2 * n_samples + self.rank + 5)
+            other = np.abs(self.total - c + q)
+            error = 1.01 * (gamma + gamma_mass) * _ratio(np.abs(q), s)
+            error += 1.01 * _ratio(self.total_error + gamma * (np.abs(c) + np.abs(q)), likely)
+            error += (
+                1.02 * gamma_mass * s * _ratio(other + gamma * (abs(self.total) + np.abs(c) + np.abs(q)), likely**2)
+            )
+            perturbation = 3.0 * spread * probability_error
+            arithmetic = 16.0 * FLOAT64_EPS * (_ratio(other, likely) + _ratio(np.abs(q), s))
+        else:
+            gamma = float32_gamma(2 * n_samples + 2)
+            error = 1.01 * (gamma + gamma_mass) * spread * s
+            error += _ratio(self.total_error + 3.03 * gamma * spread * s, likely)
+            perturbation = 6.0 * spread * probability_error
+            arithmetic = 16.0 * FLOAT64_EPS * (_ratio(np.full_like(s, spread), likely) + abs(self.shift))
+        float64_reference = FLOAT64_EPS * (
+            (16 * n_samples + 64) * (spread + abs(self.shift)) + 6.0 * spread * (reference + 16.0)
+        )
+        bound: FloatArray = 2.0 * (error + perturbation + arithmetic) + float64_reference + 1e-30 * (1.0 + spread)
+        bound[s >= 1.0 - MAX_GAMMA] = np.inf
+        return bound
+
+    def identity_error(self, deviation: FloatArray) -> FloatArray:
+        """Bound on moving the other answer from ``v * P(other)`` to ``v - x``; ``deviation = sum v |P_0 + P_1 - 1|``.
+
+        One answer's term moves by at most 3 spread (dense) or 2 ``F_max`` (factored) times
+        ``deviation`` (the lemma of the module doc), and the dense ``shift`` by ``|shift| deviation``.
+        """
+        slope = 2.0 * self.spread if self.rank else 3.0 * self.spread + abs(self.shift)
+        return 2.0 * slope * deviation
+
+
+# ----------------------------------------------------------------------------- pi^MI
+@dataclass(frozen=True)
+class MutualInformationBound:
+    """The bound of pi^MI's float32 pass (see the module doc), from its per-call constants.
+
+    Attributes:
+        n_samples: ``M``.
+        margin_error: ``sum_i v_i Delta_i / s`` of the halved float32 margins (:meth:`Float32Rewards.margin_errors`).
+        reference: ``sum_i v_i L_i``.
+    """
+
+    n_samples: int
+    margin_error: float
+    reference: float
+
+    @property
+    def mean_error(self) -> float:
+        """``dp``: bound on ``|pbar~ - pbar|`` (``tanh`` of the halved margins, its accuracy, the float32 sum)."""
+        gamma = float32_gamma(self.n_samples + 2)
+        return (
+            0.5 * (gamma + 2.0 * FLOAT32_ROUNDOFF + FUNCTION_ERROR + 0.5 * self.margin_error)
+            + self.n_samples * _SUBNORMAL
+        )
+
+    def __call__(self, mean_answer: FloatArray, conditional_entropy: FloatArray) -> FloatArray:
+        """Bounds ``(n,)`` on ``|I~ - I|`` from the float32 pass's ``pbar~`` and ``sum v h~``."""
+        gamma = float32_gamma(self.n_samples + 2)
+        spread = self.mean_error
+        evaluation = ENTROPY_SLOPE * self.margin_error + 1.64 * FUNCTION_ERROR + 0.87 * FLOAT32_ROUNDOFF + 1e-31
+        conditional = evaluation + 1.01 * gamma * conditional_entropy
+        marginal = np.full_like(mean_answer, _binary_entropy(min(spread, 0.5)))
+        low, high = mean_answer - spread, mean_answer + spread
+        inside = (low > 0.0) & (high < 1.0)
+        with np.errstate(divide="ignore"):
+            slope = np.maximum(
+                np.abs(np.log(low[inside] / (1.0 - low[inside]))), np.abs(np.log(high[inside] / (1.0 - high[inside])))
+            )
+        marginal[inside] = np.minimum(marginal[inside], spread * slope)
+        float64_reference = FLOAT64_EPS * ((16 * self.n_samples + 64) + self.reference)
+        bound: FloatArray = 2.0 * (conditional + marginal) + float64_reference
+        return bound
+
+
+def _binary_entropy(p: float) -> float:
+    """``H(p)`` in nats, for ``p`` in ``[0, 1/2]``."""
+    return 0.0 if p <= 0.0 else float(-p * np.log(p) - (1.0 - p) * np.log1p(-p))
+
+
+# ----------------------------------------------------------------------------- any number of answers
 @dataclass(frozen=True)
 class QuadraticForm:
     """``x -> x^T F x`` for the rows of ``x``, with one matrix product, in float64 or float32.
@@ -72,10 +429,18 @@ class QuadraticForm:
         """The float64 form of ``F = A B^T + B A^T`` with ``A, B (M, r)``: the product is ``(M, 2r)`` wide."""
         return cls(np.concatenate([A, B], axis=1), A.shape[1])
 
-    def to_float32(self) -> QuadraticForm:
-        """The same form rounded to float32; a dense ``F`` minus its mid-range, so that its entries are small."""
+    def to_float32(self) -> QuadraticForm | None:
+        """The same form rounded to float32 (a dense ``F`` minus its mid-range); ``None`` beyond float32's range."""
+        n_samples = self.matrix.shape[0]
+        largest = float(np.abs(self.matrix).max(initial=0.0))
+        if not float32_fits(n_samples + 2, self.rank):
+            return None
         if self.rank:
-            return replace(self, matrix=self.matrix.astype(np.float32))
+            if largest**2 * self.rank > MAX_FLOAT32_ALIGNMENT:
+                return None
+            return QuadraticForm(self.matrix.astype(np.float32), self.rank)
+        if largest > MAX_FLOAT32_ALIGNMENT:
+            return None
         high, low = float(self.matrix.max()), float(self.matrix.min())
         shift = 0.5 * (high + low)
         return QuadraticForm((self.matrix - shift).astype(np.float32), 0, shift, 0.5 * (high - low))
@@ -97,43 +462,23 @@ class QuadraticForm:
         values += self.shift * mass**2
         return values
 
-    def pairwise_score_bound(self, mass: FloatArray, values: FloatArray) -> FloatArray:
-        """Bound on the error of ``q / s + (t + q) / (1 - s)`` computed with this (float32) form.
+    def score_bound(self, mass: FloatArray, values: FloatArray) -> FloatArray:
+        """Bounds ``(n,)`` on the float32 error of ``sum_a q_a / s_a`` from ``mass, values (n, A)`` (module doc).
 
-        That is pi^f's pairwise score (:mod:`alignpref.acquisition.expected_alignment`) with
-        ``q = x^T F x`` of the less likely answer's ``x = v * p``, ``s = sum x = mass`` and ``t``
-        computed in float64; an error in ``q`` reaches both terms.
-
-        - Dense ``F``: rounding ``x`` and ``F - shift`` to float32 and the two sums of ``M`` terms
-          give at most ``gamma_{2M+3}`` relative error on ``sum_ij x_i |F_ij - shift| x_j <=
-          spread s^2``, so the score's error is at most ``gamma spread s / (1 - s)``.
-        - Factored ``F`` with ``A <= 0 <= B``: every sum in ``2 (x A) . (x B)`` adds terms of one
-          sign, so rounding ``x``, ``A``, ``B`` and the sums of ``M`` and of ``r`` terms give at most
-          ``gamma_{2M+r+5}`` relative error on ``q`` itself, divided by ``s`` and by ``1 - s``.
-
-        Both are doubled, with an absolute term for the float64 rounding of the reference and for
-        float32 underflow.
-
-        Args:
-            mass: ``(n,)`` ``s`` of each row.
-            values: ``(n,)`` ``q`` of each row as this form computed it.
-
-        Returns:
-            ``(n,)`` bounds on ``|score_float32 - score|``.
+        ``mass`` are the float64 ``s_a`` and ``values`` the ``q_a`` this (float32) form computed, for
+        rows ``x_a = fl32(v * P_a)``.
         """
         n_samples = self.matrix.shape[0]
-        likely = 1.0 - mass
         if self.rank:
-            gamma = float32_gamma(2 * n_samples + self.rank + 5)
-            error = (2.0 * gamma / (1.0 - gamma) + 8.0 * n_samples * _FLOAT64_EPS) * np.abs(values)
-            bound: FloatArray = (
-                _ratio(error, mass) + np.divide(error, likely, out=np.zeros_like(error), where=likely > 0) + 1e-30
-            )
-            return bound
-        gamma = float32_gamma(2 * n_samples + 3)
-        relative = np.divide(mass, likely, out=np.zeros_like(mass), where=likely > 0)
-        spread, shift = self.spread, self.shift
-        bound = 2.0 * gamma * spread * relative + 8.0 * n_samples * _FLOAT64_EPS * (spread + abs(shift)) + 1e-30
+            gamma = float32_gamma(2 * n_samples + self.rank + 7)
+            error = gamma * _ratio(np.abs(values), mass).sum(axis=1)
+            reference = (16 * n_samples + 64) * FLOAT64_EPS * _ratio(np.abs(values), mass).sum(axis=1)
+        else:
+            gamma = float32_gamma(2 * n_samples + 6)
+            total_mass = mass.sum(axis=1)
+            error = gamma * self.spread * total_mass
+            reference = (16 * n_samples + 64) * FLOAT64_EPS * (self.spread + abs(self.shift)) * total_mass
+        bound: FloatArray = 2.0 * error + reference + 1e-30 * (1.0 + self.spread)
         return bound
 
 
@@ -143,7 +488,7 @@ def rescore_contenders(
     """Replace the scores of every candidate that might be the best by their float64 values.
 
     Args:
-        scores: ``(N,)`` float32-product scores; overwritten.
+        scores: ``(N,)`` float32-pass scores; overwritten.
         bound: ``(N,)`` rigorous bounds on ``|scores - float64 scores|``.
         rescore: ``rows (n,) -> (n,)`` float64 scores of the candidates ``rows``.
 
@@ -153,3 +498,41 @@ def rescore_contenders(
     contenders = np.flatnonzero(scores + bound >= np.max(scores - bound))
     scores[contenders] = rescore(contenders)
     return scores
+
+
+def rescore_distinct(keys: NDArray[Any], rescore: Callable[[NDArray[Any]], FloatArray]) -> FloatArray:
+    """``rescore`` of every distinct row of ``keys (n, ...)`` once, copied to its duplicates ``(n,)``.
+
+    The float64 rescoring of the contenders runs on a few rows, where BLAS may round a row
+    differently by its position in the block: copies of one candidate (also a pair and its
+    reverse, given as sorted items) would then lose their exact tie, and the learner's random
+    choice among the best would no longer be the float64 one.
+    """
+    flat = keys.reshape(keys.shape[0], -1)
+    distinct, inverse = np.unique(flat, axis=0, return_inverse=True)
+    values: FloatArray = rescore(distinct.reshape((-1, *keys.shape[1:])))[inverse.reshape(-1)]
+    return values
+
+
+class RunningContenders:
+    """:func:`rescore_contenders` chunk by chunk, for passes that cannot keep every chunk's data to the end.
+
+    Each chunk's candidates whose interval reaches the best lower bound seen so far (``best``:
+    the largest ``score - bound`` and rescored score of all chunks until now, this one included)
+    are rescored in float64 at once. The exact best candidate and its ties always are (their
+    upper bounds reach every lower bound), and a candidate that is not has an upper bound below a
+    lower bound of another, hence a score below the best: the argmax and its ties are the float64
+    ones, whatever the order of the chunks.
+    """
+
+    def __init__(self) -> None:
+        self.best = -np.inf
+
+    def rescore(self, scores: FloatArray, bound: FloatArray, rescore: Callable[[IndexArray], FloatArray]) -> FloatArray:
+        """``scores`` of one chunk, with ``rescore(rows)`` for its contenders; updates :attr:`best`."""
+        self.best = max(self.best, float(np.max(scores - bound)))
+        contenders = np.flatnonzero(scores + bound >= self.best)
+        if contenders.shape[0]:
+            scores[contenders] = rescore(contenders)
+            self.best = max(self.best, float(scores[contenders].max()))
+        return scores

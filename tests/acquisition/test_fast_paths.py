@@ -1,0 +1,227 @@
+"""The float32, threaded and screened selections against the plain float64 definitions, with ties and duplicates.
+
+Every fast path must give the float64 scores to its best candidates and their ties (hence the
+learner's chosen query), and scores within the documented bounds to the others.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from random_arrays import random_probabilities, random_weights
+from scipy.special import xlogy
+
+import alignpref as ap
+from alignpref.acquisition import ExpectedAlignment, MutualInformation, QueryContext, expected_alignment
+from alignpref.acquisition.precision import Float32Rewards, MutualInformationBound, weights_toward_zero
+from alignpref.acquisition.screening import ScreeningPlan
+from alignpref.errors import InvalidInputError
+from alignpref.metrics import LogLikelihoodAlignment, RhoAlignment
+from alignpref.posterior import Belief
+
+
+def plain_probabilities(context: QueryContext) -> np.ndarray:
+    """``(N, 2, M)`` Boltzmann answer probabilities of pairwise queries, straight from the definition."""
+    rewards = context.item_rewards.T  # (items, M)
+    margins = context.beta * (rewards[context.queries[:, 0]] - rewards[context.queries[:, 1]])
+    with np.errstate(over="ignore"):  # exp(+-inf margin) = inf: probability 0, as intended
+        first = 1.0 / (1.0 + np.exp(-margins))
+        second = 1.0 / (1.0 + np.exp(margins))
+    return np.stack([first, second], axis=1)
+
+
+def plain_expected_alignment(P: np.ndarray, F: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``sum_a x_a^T F x_a / sum x_a`` with ``x_a = v P_a``, term by term in float64."""
+    x = P * weights
+    return (np.einsum("nai,ij,naj->na", x, F, x) / x.sum(axis=2)).sum(axis=1)
+
+
+def plain_mutual_information(P: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``H(sum_i v_i P_i) - sum_i v_i H(P_i)`` of pairwise probabilities ``(N, 2, M)``."""
+    mean = P[:, 0] @ weights
+
+    def entropy(p: np.ndarray) -> np.ndarray:
+        return -(xlogy(p, p) + xlogy(1.0 - p, 1.0 - p))
+
+    return entropy(mean) - entropy(P[:, 0]) @ weights
+
+
+def context_with_duplicates(rng: np.random.Generator, n_items: int, n_samples: int, beta: float) -> QueryContext:
+    """All pairs of random items, then all of them again shuffled and a third reversed: exact ties by construction."""
+    samples = ap.UnitSpherePrior(3).sample(n_samples, rng)
+    items = rng.standard_normal((n_items, 3)) * 2
+    weights = random_weights(rng, n_samples)
+    pairs = ap.all_queries(n_items, 2)
+    copies = pairs[rng.choice(pairs.shape[0], size=pairs.shape[0] // 3, replace=False)]
+    queries = np.concatenate([pairs, pairs[rng.permutation(pairs.shape[0])], copies[:, ::-1]])
+    belief = Belief(samples, weights, rng.standard_normal(n_samples))
+    return QueryContext(queries, samples @ items.T, belief, beta, np.random.default_rng(0)), items
+
+
+def best_set(scores: np.ndarray) -> set[int]:
+    """The candidates the learner chooses among (exact ties of the maximum)."""
+    return set(np.flatnonzero(scores == scores.max()).tolist())
+
+
+def reference_best_set(reference: np.ndarray) -> set[int]:
+    """The maximizers of the plain float64 scores, up to their own rounding (``1e-12`` relative)."""
+    return set(np.flatnonzero(np.isclose(reference, reference.max(), rtol=1e-12, atol=1e-15)).tolist())
+
+
+def mixed(acquisition, n_threads: int = 1):
+    acquisition.mixed_min_samples = 1  # the float32 passes also on these small problems
+    acquisition.n_threads = n_threads
+    return acquisition
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    beta=st.sampled_from([0.5, 3.0, 40.0]),
+    metric_name=st.sampled_from(["rho", "ll"]),
+    n_threads=st.sampled_from([1, 2]),
+)
+def test_the_float32_pairwise_selection_keeps_the_float64_best_and_its_ties(seed, beta, metric_name, n_threads):
+    rng = np.random.default_rng(seed)
+    context, items = context_with_duplicates(rng, 14, 70, beta)
+    if metric_name == "rho":
+        metric = RhoAlignment(ap.LinearReward(), items)
+    else:
+        metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(14)[:25], beta)
+    acquisition = mixed(ExpectedAlignment(metric), n_threads)
+    acquisition.product_block_entries = 40 * 70  # several blocks, shared by the threads
+    acquisition.float32_chunk_entries = 7 * 70  # several chunks per block
+    scores = acquisition(context)
+    F = metric.matrix(context.belief.samples, context.belief.samples)
+    reference = plain_expected_alignment(plain_probabilities(context), F, context.belief.weights)
+    best = best_set(scores)
+    assert best == reference_best_set(reference)
+    assert len(best) >= 2  # the best query was duplicated: its copies tie exactly
+    np.testing.assert_allclose(scores[list(best)], reference[list(best)], rtol=1e-12)
+    # The others carry at most the float32 error: about 4 M 2^-24 times the scale of F (documented).
+    assert np.abs(scores - reference).max() <= 1e-3 * (np.abs(F).max() + 1e-300)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), beta=st.sampled_from([0.5, 3.0, 40.0]), n_threads=st.sampled_from([1, 2]))
+def test_the_float32_mutual_information_keeps_the_float64_best_and_its_ties(seed, beta, n_threads):
+    rng = np.random.default_rng(seed)
+    context, _ = context_with_duplicates(rng, 14, 70, beta)
+    acquisition = mixed(MutualInformation(), n_threads)
+    acquisition.float32_chunk_entries = 9 * 70
+    scores = acquisition(context)
+    reference = plain_mutual_information(plain_probabilities(context), context.belief.weights)
+    best = best_set(scores)
+    assert best == reference_best_set(reference)
+    assert len(best) >= 2
+    np.testing.assert_allclose(scores[list(best)], reference[list(best)], rtol=1e-12)
+    assert np.abs(scores - reference).max() <= 1e-4
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), beta=st.sampled_from([0.3, 2.0, 25.0, 400.0]))
+def test_the_mutual_information_bound_holds_for_every_candidate(seed, beta):
+    rng = np.random.default_rng(seed)
+    context, _ = context_with_duplicates(rng, 12, 50, beta)
+    weights = context.belief.weights
+    rewards = Float32Rewards.of(context.item_major_rewards, beta, weights, scale=0.5)
+    acquisition = MutualInformation()
+    mean_answer, conditional = acquisition._float32_pass(context.queries, rewards, weights_toward_zero(weights), 1)
+    rounded = np.maximum(-(xlogy(mean_answer, mean_answer) + xlogy(1 - mean_answer, 1 - mean_answer)) - conditional, 0)
+    bound = MutualInformationBound(50, rewards.margin_errors(weights), float(weights @ rewards.half_ranges))
+    reference = plain_mutual_information(plain_probabilities(context), weights)
+    assert (np.abs(rounded - reference) <= bound(mean_answer, conditional)).all()
+    assert not np.array_equal(rounded, reference)  # the float32 pass lost digits: the check above is not vacuous
+
+
+def test_threads_change_no_chosen_query(rng):
+    context, items = context_with_duplicates(rng, 16, 80, 2.0)
+    metric = RhoAlignment(ap.LinearReward(), items)
+    one, two = mixed(ExpectedAlignment(metric), 1), mixed(ExpectedAlignment(metric), 2)
+    for acquisition in (one, two):
+        acquisition.product_block_entries = 30 * 80
+    single, threaded = one(context), two(context)
+    assert best_set(single) == best_set(threaded)
+    np.testing.assert_array_equal(single[list(best_set(single))], threaded[list(best_set(single))])
+    np.testing.assert_allclose(single, threaded, rtol=1e-5)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_the_public_mixed_scores_keep_the_float64_best(rng, k, weighted, monkeypatch):
+    module = importlib.import_module("alignpref.acquisition.expected_alignment")  # the package exports a function
+    monkeypatch.setattr(module, "MIXED_MIN_SAMPLES", 1)
+    n_samples = 60
+    P = random_probabilities(rng, 80, k, n_samples)
+    P = np.concatenate([P, P[:20]])  # duplicated candidates
+    weights = random_weights(rng, n_samples) if weighted else np.full(n_samples, 1 / n_samples)
+    F = 5.0 + rng.standard_normal((n_samples, n_samples))
+    scores = expected_alignment(P, F, weights)
+    exact = expected_alignment(P, F, weights, precision="float64")
+    reference = plain_expected_alignment(P, F, weights)
+    best = best_set(scores)
+    assert best == reference_best_set(reference) == best_set(exact)
+    np.testing.assert_allclose(scores[list(best)], reference[list(best)], rtol=1e-12)
+    assert not np.array_equal(scores, exact)  # float32 was used for the others
+    assert np.abs(scores - reference).max() <= 4 * n_samples * 2.0**-24 * 3.0 * np.abs(F - F.mean()).max() * k
+
+
+def test_the_public_function_refuses_an_unknown_precision(rng):
+    P = random_probabilities(rng, 5, 2, 8)
+    with pytest.raises(InvalidInputError) as error:
+        expected_alignment(P, np.eye(8), precision="half")
+    assert error.value.argument == "precision"
+
+
+def test_mutual_information_refuses_an_unknown_precision():
+    with pytest.raises(InvalidInputError) as error:
+        MutualInformation(precision="float16")
+    assert error.value.argument == "precision"
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), beta=st.sampled_from([0.5, 3.0, 30.0]))
+def test_screening_keeps_the_float64_best_and_its_ties(seed, beta, monkeypatch_screening):
+    rng = np.random.default_rng(seed)
+    context, items = context_with_duplicates(rng, 22, 90, beta)
+    metric = RhoAlignment(ap.LinearReward(), items)
+    screened = mixed(ExpectedAlignment(metric))
+    scores = screened(context)
+    F = metric.matrix(context.belief.samples, context.belief.samples)
+    reference = plain_expected_alignment(plain_probabilities(context), F, context.belief.weights)
+    best = best_set(scores)
+    assert best == reference_best_set(reference)
+    assert len(best) >= 2
+    np.testing.assert_allclose(scores[list(best)], reference[list(best)], rtol=1e-12)
+    # Screened-out candidates carry upper bounds of their scores, below the best (survivors: float32 scores).
+    assert (scores >= reference - 1e-5 * np.abs(F).max()).all()
+    assert (scores[list(set(range(scores.shape[0])) - best)] < scores.max()).all()
+
+
+def test_screening_screens_candidates_out(rng, monkeypatch_screening):
+    """Negative control: screening ran and left some candidates with their upper bounds only."""
+    context, items = context_with_duplicates(rng, 22, 90, 1.0)
+    metric = RhoAlignment(ap.LinearReward(), items)
+    scores = mixed(ExpectedAlignment(metric))(context)
+    unscreened = mixed(ExpectedAlignment(metric, screening="off"))(context)
+    assert (scores > unscreened + 1e-6).any()
+    assert best_set(scores) == best_set(unscreened)
+
+
+def test_screening_is_refused_with_an_unknown_setting(rng):
+    _, items = context_with_duplicates(rng, 5, 10, 1.0)
+    with pytest.raises(InvalidInputError) as error:
+        ExpectedAlignment(RhoAlignment(ap.LinearReward(), items), screening="always")
+    assert error.value.argument == "screening"
+
+
+@pytest.fixture
+def monkeypatch_screening(monkeypatch):
+    """Screen small problems (the default plan screens only from M = 1000 samples on)."""
+    monkeypatch.setattr(ScreeningPlan, "min_samples", 1)
+    monkeypatch.setattr(ScreeningPlan, "min_queries_per_sample", 1)
+    monkeypatch.setattr(ScreeningPlan, "choose", classmethod(lambda cls, n, m: cls(rank=16, n_top=4)))
