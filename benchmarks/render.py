@@ -88,7 +88,7 @@ def main() -> None:
             if (width, height) == sizes[0] and encoded is None:
                 encoded = frames[0]
     print(
-        f"\nLoad average at the end: {os.getloadavg()[0]:.2f} (other jobs on the machine inflate and scatter the times)."
+        f"\nLoad average at the end: {os.getloadavg()[0]:.2f} (other jobs on the machine inflate and scatter the times)"
     )
     if encoded is None:
         return

@@ -45,8 +45,8 @@ from typing import Any
 
 import pandas as pd
 
-from alignpref.errors import InvalidInputError
 from alignpref.domains.registry import domain_spec
+from alignpref.errors import InvalidInputError
 from alignpref.experiments.results import METRICS_FILE, SETTINGS_FILE, ResultStore
 from alignpref.experiments.sweep import (
     GRID_KEY,

@@ -24,15 +24,15 @@ the mean contrast is positive and the corrected test rejects.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from alignpref.errors import InvalidInputError
 from alignpref.domains.registry import Claim, domain_spec
+from alignpref.errors import InvalidInputError
 from alignpref.experiments.grid import GridCell, GridResults, format_value
 from alignpref.experiments.plotting import PANEL_ORDER, POLICY_ORDER
 from alignpref.experiments.statistics import (
@@ -246,7 +246,7 @@ def _claims_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def _mean(row: Mapping[str, Any], who: str) -> str:
+def _mean(row: Mapping[Hashable, Any], who: str) -> str:
     return f"{row[f'{who}_mean']:.4g} ± {row[f'{who}_se']:.2g}"
 
 
@@ -254,7 +254,7 @@ def _percent(gain: float | None) -> str:
     return "—" if gain is None or pd.isna(gain) else f"{100 * gain:+.1f}%"
 
 
-def _saved(row: Mapping[str, Any]) -> str:
+def _saved(row: Mapping[Hashable, Any]) -> str:
     saved = QueriesSaved(row["k"], row["reached_at"], row["saved"], row["saved_low"], row["saved_high"], 0.95)
     return format_saved(saved)
 

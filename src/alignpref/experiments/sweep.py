@@ -539,7 +539,7 @@ def _prepare(spec: SweepSpec) -> Any:
 def _outcome(function: Callable[..., Any], *args: Any) -> Any:
     try:
         return function(*args)
-    except Exception as error:  # a failing run is reported with its seed and policy, the sweep goes on
+    except Exception as error:  # noqa: BLE001 - a failing run is reported with its seed and policy, the sweep goes on
         return error
 
 

@@ -36,7 +36,7 @@ _TRAIL_WIDTH = 0.004
 
 
 class SceneRenderer:
-    """Draws ``scene`` in this process with ``renderer`` (made on a working ``MUJOCO_GL``, see :func:`open_renderer`)."""
+    """Draws ``scene`` in this process with ``renderer`` (made on a working ``MUJOCO_GL``: :func:`open_renderer`)."""
 
     def __init__(self, scene: SceneModel, renderer: mujoco.Renderer, settings: RenderSettings) -> None:
         self.settings = settings
@@ -125,7 +125,8 @@ class SceneRenderer:
         for arm, angles in zip(self.scene.arms, joint_angles, strict=True):
             self.scene.pose(self._data, arm, angles)
         self._renderer.update_scene(self._data, camera=self.settings.camera)
-        return self._renderer.render()
+        frame: NDArray[np.uint8] = self._renderer.render()
+        return frame
 
 
 def open_renderer(arms: Sequence[str], settings: RenderSettings) -> SceneRenderer:

@@ -145,7 +145,8 @@ def interpolated_path(joint_path: NDArray[np.float64], frames_per_step: int) -> 
     times = np.arange(steps * frames_per_step + 1) / frames_per_step
     lower = np.minimum(np.floor(times).astype(int), steps - 1)
     fraction = (times - lower)[:, None]
-    return joint_path[lower] * (1 - fraction) + joint_path[lower + 1] * fraction
+    path: NDArray[np.float64] = joint_path[lower] * (1 - fraction) + joint_path[lower + 1] * fraction
+    return path
 
 
 def frames_cache_key(arm: str, joint_path: NDArray[np.float64], settings: RenderSettings) -> str:
@@ -256,14 +257,15 @@ def _render_jobs(
     kind: str, arms_and_paths: Sequence[tuple[Sequence[str], NDArray[np.float64]]], settings: RenderSettings
 ) -> list[NDArray[np.uint8]]:
     with tempfile.TemporaryDirectory(prefix="alignpref-render-") as scratch:
-        jobs = []
+        jobs: list[dict[str, object]] = []
+        outputs: list[Path] = []
         for index, (arms, joints) in enumerate(arms_and_paths):
             joints_file = Path(scratch) / f"joints-{index}.npy"
             np.save(joints_file, joints)
-            output = Path(scratch) / f"output-{index}.npy"
-            jobs.append({"kind": kind, "arms": list(arms), "joints": str(joints_file), "output": str(output)})
+            outputs.append(Path(scratch) / f"output-{index}.npy")
+            jobs.append({"kind": kind, "arms": list(arms), "joints": str(joints_file), "output": str(outputs[-1])})
         run_worker(jobs, settings)
-        return [np.load(job["output"]) for job in jobs]
+        return [np.load(output) for output in outputs]
 
 
 def _checked_settings(settings: RenderSettings | None) -> RenderSettings:

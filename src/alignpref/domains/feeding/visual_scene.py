@@ -142,7 +142,7 @@ def _add_person(world: mujoco.MjsBody) -> None:
     """A person seated in a wheelchair, facing -y, the mouth at :data:`MOUTH`."""
     mouth = np.asarray(MOUTH)
     x, y = mouth[0], mouth[1]
-    head = mouth + (0.0, 0.085, 0.06)
+    head = mouth + np.array([0.0, 0.085, 0.06])
     world.add_geom(
         name="person_head", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=[0.075, 0.09, 0.115], pos=head, rgba=_SKIN_RGBA
     )
