@@ -30,6 +30,7 @@ from alignpref.errors import StateError
 from alignpref.interfaces import migrations
 from alignpref.interfaces.session import Labeling
 from alignpref.interfaces.store import SCHEMA_VERSION, Store, metadata, snapshots, store_info
+from alignpref.problems import learner_for
 
 LEGACY = [(dialect, version) for dialect in ("sqlite", "postgresql") for version in ("1", "2")]
 
@@ -173,8 +174,11 @@ def test_replay_continues_an_upgraded_session(tmp_path: Path, dialect: str, vers
     store = Store(url)
     features = expected[SESSION_NAMES[0]]
     settings = features["session"]
-    reference = tiny_problems.feature_problem(settings["problem_seed"]).learner(
-        settings["policy"], n_samples=settings["n_samples"], random_state=settings["learner_seed"]
+    reference = learner_for(
+        tiny_problems.feature_problem(settings["problem_seed"]),
+        settings["policy"],
+        n_samples=settings["n_samples"],
+        random_state=settings["learner_seed"],
     )
     for answer in features["answers"]:
         assert reference.ask().tolist() == answer["query"]["items"]
