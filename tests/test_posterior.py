@@ -89,7 +89,8 @@ def test_particles_stay_on_the_prior_support(rng):
         sphere.update(PreferenceLikelihood(ap.LinearReward(), features, queries[:k], positions[:k], 5.0))
     assert (np.abs(posterior.samples_) <= 0.3).all()
     np.testing.assert_allclose(np.linalg.norm(sphere.samples_, axis=1), 1.0, atol=1e-12)
-    assert posterior.n_resamples_ > 0 and sphere.n_resamples_ > 0
+    assert posterior.n_resamples_ > 0
+    assert sphere.n_resamples_ > 0
 
 
 def test_a_seed_reproduces_the_samples(rng):
@@ -222,7 +223,8 @@ def test_the_likelihood_matches_exact_arithmetic_for_any_finite_rewards(data):
             bound += exact.log_tolerance(reference[answer], gaps, answer)
         total = mpmath.fsum(terms)
         if exact.to_float(total) == -np.inf or values[sample] == -np.inf:
-            assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12) and values[sample] / exact.FLOAT_MAX < -(1 - 1e-12)
+            assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12)
+            assert values[sample] / exact.FLOAT_MAX < -(1 - 1e-12)
         else:
             assert abs(values[sample] - exact.to_float(total)) <= bound + 4 * exact.EPS * len(terms) * abs(float(total))
 

@@ -42,9 +42,8 @@ def test_subsample_is_seeded_and_bounded():
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
     assert len({tuple(q) for q in first.tolist()}) == 100
-    assert ap.subsample_queries(queries, 10_000) is not None and len(ap.subsample_queries(queries, 10_000)) == len(
-        queries
-    )
+    assert ap.subsample_queries(queries, 10_000) is not None
+    assert len(ap.subsample_queries(queries, 10_000)) == len(queries)
 
 
 def test_candidate_queries_on_a_huge_pool_draws_distinct_subsets():

@@ -162,7 +162,7 @@ def test_calibrate_beta_meets_its_tolerance_or_says_it_cannot(target, tolerance,
     try:
         beta = ap.calibrate_beta(rewards, queries, target, tolerance=tolerance, max_iterations=max_iterations)
     except InvalidInputError as error:
-        assert error.argument in ("max_iterations", "tolerance")
+        assert error.argument in ("max_iterations", "tolerance")  # noqa: PT017 - refusing is one allowed outcome
         return
     assert abs(ap.agreement(rewards, queries, beta) - target) <= tolerance
 
@@ -267,8 +267,11 @@ def test_log_probabilities_match_exact_arithmetic_for_any_finite_rewards(case, r
     with np.errstate(all="raise", under="ignore"):  # no overflow, invalid operation or division by 0 escapes
         log_p = ap.choice_log_probabilities(rewards, [query], beta)[0]  # (k, M)
         P = ap.choice_probabilities(rewards, [query], beta)[0]
-    assert not np.isnan(log_p).any() and (log_p <= 0).all()
-    assert np.isfinite(P).all() and (P >= 0).all() and (P <= 1).all()
+    assert not np.isnan(log_p).any()
+    assert (log_p <= 0).all()
+    assert np.isfinite(P).all()
+    assert (P >= 0).all()
+    assert (P <= 1).all()
     np.testing.assert_allclose(P.sum(axis=0), 1.0, rtol=0, atol=1e-13)
     for sample, row in enumerate(rewards):
         values = row[query]

@@ -24,7 +24,7 @@ def test_goal_distance_rewards_are_finite_and_accurate_for_any_magnitude(goals, 
         rewards = ap.GoalDistanceReward()(params, items)
     for goal, reward in zip(params, rewards[:, 0], strict=True):
         distances = [
-            mpmath.sqrt(mpmath.fsum((mpmath.mpf(p) - mpmath.mpf(w)) ** 2 for p, w in zip(point, goal)))
+            mpmath.sqrt(mpmath.fsum((mpmath.mpf(p) - mpmath.mpf(w)) ** 2 for p, w in zip(point, goal, strict=True)))
             for point in items[0]
         ]
         reference = -mpmath.fsum(distances)

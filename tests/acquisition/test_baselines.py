@@ -198,7 +198,8 @@ def test_max_regret_matches_exact_arithmetic_for_any_finite_rewards(data, layout
     with np.errstate(all="raise", under="ignore"):
         scores = max_regret(rewards, queries, log_density)
     reference = max_regret_exact(rewards, queries, log_density)
-    assert not np.isnan(scores).any() and not np.isposinf(scores).any()
+    assert not np.isnan(scores).any()
+    assert not np.isposinf(scores).any()
     np.testing.assert_array_equal(np.isneginf(scores), np.isneginf(reference))
     finite = np.isfinite(reference)
     # Three roundings of the log-densities' sum, and of log(regret) with a regret rounded to a relative 3 eps.

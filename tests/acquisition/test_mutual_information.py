@@ -51,7 +51,8 @@ def test_mutual_information_equals_brute_force_entropies(rng):
 def test_mutual_information_lies_between_zero_and_log_k(seed, k, n_samples):
     P = random_probabilities(np.random.default_rng(seed), 10, k, n_samples)
     mi = mutual_information(P)
-    assert (mi >= 0).all() and (mi <= np.log(k) + 1e-12).all()
+    assert (mi >= 0).all()
+    assert (mi <= np.log(k) + 1e-12).all()
 
 
 def test_an_uninformative_query_has_zero_information(rng):

@@ -43,8 +43,10 @@ def test_a_problem_is_determined_by_its_seed():
 
 def test_problem_sizes_and_calibration():
     problem = synthetic_problem(0)
-    assert problem.source_items.shape == (100, 15) and problem.candidates.shape == (4950, 2)
-    assert problem.target.items.shape == (100, 15) and problem.target.queries.shape == (100, 2)
+    assert problem.source_items.shape == (100, 15)
+    assert problem.candidates.shape == (4950, 2)
+    assert problem.target.items.shape == (100, 15)
+    assert problem.target.queries.shape == (100, 2)
     assert len({tuple(q) for q in problem.target.queries.tolist()}) == 100
     assert np.linalg.norm(problem.true_params) == pytest.approx(1.0)
     assert ap.agreement(problem.true_item_rewards(), problem.candidates, problem.beta) == pytest.approx(0.95, abs=1e-3)
@@ -123,7 +125,8 @@ def test_scale_zero_makes_the_shifted_features_constant_in_the_target_only():
     assert np.all(features[:, :10] == 0.0)
     assert np.all(features[:, 10:].std(axis=0) > 0.5)
     problem = synthetic_problem(3, SyntheticSettings(shift="scale", target_scale=0.0))
-    assert np.all(problem.target.items[:, :10] == 0.0) and problem.source_items[:, :10].std() > 0.5
+    assert np.all(problem.target.items[:, :10] == 0.0)
+    assert problem.source_items[:, :10].std() > 0.5
 
 
 def test_the_knobs_share_their_random_streams():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -77,10 +78,8 @@ class Sweep:
 
     def signal_group(self, number: signal.Signals) -> None:
         """Send ``number`` to every process of the sweep (driver and workers), as Ctrl-C in a terminal does."""
-        try:
+        with contextlib.suppress(ProcessLookupError):  # every process of the group has already exited
             os.killpg(self.process.pid, number)
-        except ProcessLookupError:
-            pass  # every process of the group has already exited
 
     def finish(self) -> tuple[int, str, str]:
         """Wait for the driver to exit: its exit code, stdout and stderr."""

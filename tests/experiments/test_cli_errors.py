@@ -52,7 +52,8 @@ def test_a_malformed_config_file_names_the_file_line_and_column(tmp_path, conten
     config = tmp_path / "broken.toml"
     config.write_bytes(content)
     line = _error_line(_invoke("run", "synthetic", "--config", str(config), "--out", str(tmp_path / "out")), 2)
-    assert "--config" in line and str(config) in line
+    assert "--config" in line
+    assert str(config) in line
     for text in expected:
         assert text in line
     assert not (tmp_path / "out").exists()
@@ -93,7 +94,8 @@ def test_bad_run_options_name_the_value(tmp_path, option, exit_code, expected):
     line = _error_line(result, exit_code)
     for text in expected:
         assert text in line
-    assert " a int" not in result.output and " a float" not in result.output
+    assert " a int" not in result.output
+    assert " a float" not in result.output
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +123,8 @@ def test_plot_and_summarize_refuse_what_is_not_a_results_folder(tmp_path, finish
     line = _error_line(_invoke(command, str(unfinished)), 1)
     resume = f"alignpref run synthetic --config {unfinished / 'settings.toml'} --out {unfinished}"
     assert line.endswith(f"the sweep in {unfinished} has not finished (no metrics.parquet); complete it with: {resume}")
-    assert _invoke(*shlex.split(resume)[1:]).exit_code == 0 and (unfinished / "metrics.parquet").exists()
+    assert _invoke(*shlex.split(resume)[1:]).exit_code == 0
+    assert (unfinished / "metrics.parquet").exists()
     (unfinished / "metrics.parquet").unlink()
     (unfinished / "metrics.parquet").write_bytes(b"PAR1 torn")
     assert "is not a results folder nor a Parquet metrics table" in _error_line(_invoke(command, str(unfinished)), 1)
@@ -200,8 +203,10 @@ def test_a_full_disk_stops_the_sweep_with_one_line_keeps_the_stored_runs_and_no_
     result = _invoke("run", "synthetic", *TINY, *TINY_SETTINGS, "--seeds", "3", "--workers", "2", "--out", str(out))
     monkeypatch.undo()
     line = _error_line(result, 1)
-    assert "cannot write " in line and line.endswith(": No space left on device")
-    assert ".parquet" in line and str(out / "runs") in line
+    assert "cannot write " in line
+    assert line.endswith(": No space left on device")
+    assert ".parquet" in line
+    assert str(out / "runs") in line
     assert not temporary_files(out)
     stored = sorted((out / "runs").glob("*/*.metrics.parquet"))
     assert len(stored) == 2
@@ -228,7 +233,8 @@ def test_a_file_size_limit_hit_by_the_combined_table_is_one_line_and_the_runs_ar
     limited = subprocess.run(
         cli(*sweep, "--out", str(out)), preexec_fn=limit_file_size, capture_output=True, text=True, timeout=300
     )
-    assert limited.returncode == 1 and "Traceback" not in limited.stderr, limited.stderr
+    assert limited.returncode == 1, limited.stderr
+    assert "Traceback" not in limited.stderr, limited.stderr
     assert limited.stderr.strip() == f"Error: cannot write {out / 'metrics.parquet'}: File too large"
     assert not temporary_files(out)
     assert len(list(out.glob("runs/*/*.metrics.parquet"))) == 12

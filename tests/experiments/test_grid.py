@@ -11,9 +11,9 @@ import pytest
 from click.testing import CliRunner, Result
 
 from alignpref.cli import main
+from alignpref.domains.registry import domain_spec
 from alignpref.errors import InvalidInputError
 from alignpref.experiments.grid import build_grid, is_grid_folder, load_grid, run_grid
-from alignpref.domains.registry import domain_spec
 from alignpref.experiments.results import ResultStore, load_metrics
 from alignpref.experiments.sweep import SweepFolder, build_spec, run_sweep, run_sweep_folders
 
@@ -41,7 +41,8 @@ def test_settings_that_do_not_apply_are_stored_at_their_defaults():
     same = build_spec("synthetic", settings={"shift": "none", "target_scale": "4"})
     assert same.fingerprint() == build_spec("synthetic", settings={"shift": "none"}).fingerprint()
     scaled = [build_spec("synthetic", settings={"shift": "scale", "target_scale": v}) for v in (4, 4.0, "4")]
-    assert len({spec.fingerprint() for spec in scaled}) == 1 and scaled[0].settings["target_scale"] == 4.0
+    assert len({spec.fingerprint() for spec in scaled}) == 1
+    assert scaled[0].settings["target_scale"] == 4.0
 
 
 def test_sweeps_of_the_papers_problem_keep_the_fingerprints_they_had_before_the_shift_knobs():
@@ -52,7 +53,8 @@ def test_sweeps_of_the_papers_problem_keep_the_fingerprints_they_had_before_the_
     assert build_spec("synthetic", settings={"agreement": "0.8", "n_shifted": "0"}).fingerprint() == "77a42f09ed883495"
     others = [{"shift": "none"}, {"shift": "scale"}, {"shift": "scale", "target_scale": 0}]
     fingerprints = {build_spec("synthetic", settings=settings).fingerprint() for settings in others}
-    assert len(fingerprints) == 3 and "15fe12e1554fc331" not in fingerprints
+    assert len(fingerprints) == 3
+    assert "15fe12e1554fc331" not in fingerprints
 
 
 def test_shift_and_scale_axes_give_five_shift_cells_named_by_the_settings_that_apply():
@@ -89,7 +91,8 @@ def test_the_study_config_is_the_protocols_grid():
     """docs/study-protocol.md, written out here: 30 cells, seeds 2000-2049, 4 policies, K = 50, M = 500."""
     config = tomllib.loads((REPOSITORY / "configs" / "study-synthetic.toml").read_text())
     grid = build_grid("synthetic", config=config)
-    assert len(grid.cells) == 30 and grid.n_combinations == 54
+    assert len(grid.cells) == 30
+    assert grid.n_combinations == 54
     first = grid.first
     assert first.seeds == tuple(range(2000, 2050))
     assert first.policies == ("mutual_information", "loglikelihood", "rho", "random")
@@ -164,7 +167,8 @@ def test_the_runs_go_seed_by_seed_across_the_cells(tmp_path):
 def test_a_grid_resumes_takes_more_seeds_and_refuses_other_axes(tmp_path):
     out = tmp_path / "grid"
     run_grid(_tiny_grid(), out, workers=1, progress=False)
-    assert is_grid_folder(out) and not is_grid_folder(out / "shift=none")
+    assert is_grid_folder(out)
+    assert not is_grid_folder(out / "shift=none")
     done = []
     folders = [SweepFolder(c.spec, ResultStore(out / c.name), c.name) for c in _tiny_grid(seeds=3).cells]
     run_sweep_folders(folders, workers=1, progress=False, on_run_finished=lambda *run: done.append(run))
@@ -212,21 +216,25 @@ def test_cli_grid_run_summarize_plot_and_the_config_it_writes(tmp_path):
     summary = _invoke("summarize", str(out), "--at", "1,2")
     assert summary.exit_code == 0, summary.output
     table = pd.read_csv(out / "summary.csv")
-    assert len(table) == 4 * 2 and set(table["claim"]) == {"C-LL"}  # cells x K; no pi^rho ran, so no C-rho
+    assert len(table) == 4 * 2  # cells x K
+    assert set(table["claim"]) == {"C-LL"}  # no pi^rho ran, so no C-rho
     assert set(table["control_cell"].dropna()) == {"shift=none"}
     assert table["control_cell"].isna().sum() == 2  # the control cell itself, at each K
     columns = ["claim", "cell", "k", "gain", "p_value", "p_holm", "saved", "saved_low", "contrast", "contrast_p"]
     pd.testing.assert_frame_equal(pd.read_parquet(out / "summary.parquet")[columns], table[columns], check_dtype=False)
-    assert "### C-LL" in summary.output and "| shift | target_scale | K |" in summary.output
+    assert "### C-LL" in summary.output
+    assert "| shift | target_scale | K |" in summary.output
     plotted = _invoke("plot", str(out))
     assert plotted.exit_code == 0, plotted.output
-    assert (out / "gain-map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "gain-map.pdf").exists()
+    assert (out / "gain-map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "gain-map.pdf").exists()
     # The grid's settings.toml is a --config that reruns the same grid (nothing left to do) ...
     again = _invoke("run", "synthetic", "--config", str(out / "settings.toml"), "--no-progress", "--out", str(out))
     assert again.exit_code == 0, again.output
     # ... and a cell's is an ordinary results folder.
     cell = out / "shift=none"
-    assert _invoke("summarize", str(cell)).exit_code == 0 and len(load_metrics(cell)) == 2 * 2 * 3 * 3
+    assert _invoke("summarize", str(cell)).exit_code == 0
+    assert len(load_metrics(cell)) == 2 * 2 * 3 * 3
 
 
 def test_a_config_file_with_a_grid_table_runs_the_grid(tmp_path):
@@ -250,7 +258,8 @@ def test_summarize_on_an_unfinished_grid_prints_the_command_that_completes_it(tm
     (out / "shift=none" / "metrics.parquet").unlink()
     for command in ("summarize", "plot"):
         result = _invoke(command, str(out))
-        assert result.exit_code == 1 and "Traceback" not in result.output
+        assert result.exit_code == 1
+        assert "Traceback" not in result.output
         resume = f"alignpref run synthetic --config {out / 'settings.toml'} --out {out}"
         assert f"the grid in {out} has not finished (1 of 2 cells lack runs); complete it with: {resume}" in (
             result.output
@@ -271,6 +280,9 @@ def test_summarize_on_an_unfinished_grid_prints_the_command_that_completes_it(tm
 )
 def test_bad_grid_options_are_one_line(tmp_path, arguments, message):
     result = _invoke("run", "synthetic", "--quick", "--no-progress", "--out", str(tmp_path / "out"), *arguments)
-    assert isinstance(result.exception, SystemExit) and result.exit_code in (1, 2), result.output
+    assert isinstance(result.exception, SystemExit), result.output
+    assert result.exit_code in (1, 2), result.output
     errors = [line for line in result.output.splitlines() if line.startswith("Error")]
-    assert len(errors) == 1 and message in errors[0] and "Traceback" not in result.output
+    assert len(errors) == 1
+    assert message in errors[0]
+    assert "Traceback" not in result.output

@@ -89,7 +89,8 @@ def test_a_second_ctrl_c_exits_at_once_without_a_traceback(tmp_path, start_sweep
     # 130, or killed by the SIGINT itself when it lands as the interpreter ends (after Python has put back the
     # default action): shells report both as 130.
     assert code in (130, -signal.SIGINT), (stdout, stderr)
-    assert "Traceback" not in stdout + stderr and "Warning" not in stderr, stderr
+    assert "Traceback" not in stdout + stderr, stderr
+    assert "Warning" not in stderr, stderr
     assert group_is_gone(sweep.process.pid), "worker processes outlived the driver"
     assert not temporary_files(out)
     # Whatever the second Ctrl-C cut short, the stored runs are whole: the same command completes the sweep.
@@ -122,7 +123,8 @@ def test_a_second_run_on_a_folder_in_use_says_so_and_does_nothing(tmp_path, star
     second = subprocess.run(cli(*long_sweep, "--out", str(out)), capture_output=True, text=True)
     assert second.returncode == 1, second.stdout
     assert f"{out} is in use by another `alignpref run`" in second.stderr
-    assert "Traceback" not in second.stderr and "done in" not in second.stdout
+    assert "Traceback" not in second.stderr
+    assert "done in" not in second.stdout
     assert first.process.poll() is None, "the first sweep ended before the second tried: nothing was tested"
     first.signal_group(signal.SIGINT)
     assert first.finish()[0] == 130
@@ -162,7 +164,8 @@ def test_a_second_run_on_a_grid_in_use_says_so_and_does_nothing(tmp_path, start_
     second = subprocess.run(cli(*long_grid, "--out", str(out)), capture_output=True, text=True, check=False)
     assert second.returncode == 1, second.stdout
     assert f"{out} is in use by another `alignpref run`" in second.stderr
-    assert "Traceback" not in second.stderr and "done in" not in second.stdout
+    assert "Traceback" not in second.stderr
+    assert "done in" not in second.stdout
     assert first.process.poll() is None, "the first grid ended before the second tried: nothing was tested"
     first.signal_group(signal.SIGINT)
     assert first.finish()[0] == 130

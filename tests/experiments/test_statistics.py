@@ -121,7 +121,8 @@ def test_holm_rejects_what_the_step_down_procedure_rejects(p_values, alpha):
             break
         expected[index] = True
     assert rejected.tolist() == expected
-    assert np.all(adjusted >= np.array(p_values)) and np.all(adjusted <= 1)
+    assert np.all(adjusted >= np.array(p_values))
+    assert np.all(adjusted <= 1)
 
 
 def test_holm_refuses_what_is_not_a_p_value():
@@ -154,12 +155,14 @@ def test_queries_saved_is_the_direct_bootstrap(rng):
     policy = baseline + 0.4 * counts + rng.normal(0, 0.5, size=(n_seeds, 11))
     result = queries_saved(policy, baseline, counts, 8, n_resamples=300, random_state=5)
     point = _slow_crossing(counts, policy.mean(axis=0), baseline[:, 8].mean())
-    assert result.reached_at == pytest.approx(point) and result.saved == pytest.approx(8 - point)
+    assert result.reached_at == pytest.approx(point)
+    assert result.saved == pytest.approx(8 - point)
     draws = np.random.default_rng(5).integers(0, n_seeds, size=(300, n_seeds))  # the same resamples
     saved = sorted(8 - _slow_crossing(counts, policy[rows].mean(axis=0), baseline[rows, 8].mean()) for rows in draws)
     assert result.low == pytest.approx(saved[math.ceil(300 * 0.025) - 1])  # the 8th smallest of 300
     assert result.high == pytest.approx(saved[math.ceil(300 * 0.975) - 1])  # the 293rd
-    assert result.reached and 0 < result.low <= result.saved <= result.high
+    assert result.reached
+    assert 0 < result.low <= result.saved <= result.high
 
 
 def test_queries_saved_by_a_policy_twice_as_fast_is_half_of_k():
@@ -175,9 +178,13 @@ def test_a_policy_that_never_gets_there_is_not_reached():
     baseline = np.tile(counts * 1.0, (4, 1))
     slower = np.tile(counts * 0.5, (4, 1))
     result = queries_saved(slower, baseline, counts, 2, n_resamples=50)
-    assert result.reached_at == pytest.approx(4.0) and result.saved == pytest.approx(-2.0) and not result.reached
+    assert result.reached_at == pytest.approx(4.0)
+    assert result.saved == pytest.approx(-2.0)
+    assert not result.reached
     never = queries_saved(slower, baseline, counts, 5, n_resamples=50)
-    assert never.reached_at == math.inf and never.low == -math.inf and never.high == -math.inf
+    assert never.reached_at == math.inf
+    assert never.low == -math.inf
+    assert never.high == -math.inf
 
 
 def test_queries_saved_where_smaller_is_better_negates_the_curves(rng):

@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 from scipy.stats import wilcoxon
 
+from alignpref.domains.registry import CORE_CLAIMS, Claim
 from alignpref.experiments.grid import GridResults, build_grid
 from alignpref.experiments.plotting import plot_gain_map
-from alignpref.domains.registry import CORE_CLAIMS, Claim
 from alignpref.experiments.statistics import queries_saved
 from alignpref.experiments.summary import claims_table, compare, grid_markdown, grid_table, summary_markdown
 
@@ -67,7 +67,8 @@ def test_a_sweeps_summary_gives_the_queries_saved_of_every_policy(sweep):
         COUNTS,
         10,
     )
-    assert result["loglikelihood"].saved == direct and direct.saved > 0
+    assert result["loglikelihood"].saved == direct
+    assert direct.saved > 0
     assert result["mutual_information"].saved is None
     text = summary_markdown(sweep, [5, 10], claims=CORE_CLAIMS)
     assert f"saved {direct.saved:.2g} [{direct.low:.2g}, {direct.high:.2g}]" in text
@@ -89,7 +90,8 @@ def test_a_sweeps_claims_are_tested_together_with_holm(sweep):
     np.testing.assert_allclose(table["p_value"], raw, rtol=1e-12)
     np.testing.assert_allclose(table["p_holm"], _holm_by_hand(raw), rtol=1e-12)
     assert table["holds"].tolist() == [g > 0 and p <= 0.05 for g, p in zip(table["gain"], table["p_holm"], strict=True)]
-    assert table["holds"].any() and not table["holds"].all()
+    assert table["holds"].any()
+    assert not table["holds"].all()
 
 
 #: Effect of pi^LL on f^LL per cell: no shift and the mixture the same, scale 0 three times as large.
@@ -161,4 +163,5 @@ def test_the_gain_map_has_a_panel_per_claim(grid_results, tmp_path):
     table = grid_table(grid_results, [5, 10])
     written = plot_gain_map(table, tmp_path / "map")
     assert [path.suffix for path in written] == [".png", ".pdf"]
-    assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and written[1].read_bytes()[:5] == b"%PDF-"
+    assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert written[1].read_bytes()[:5] == b"%PDF-"

@@ -80,9 +80,9 @@ def test_formats_come_from_the_suffix_and_bad_ones_are_named():
     assert animation_format("webp") == "webp"
     with pytest.raises(InvalidInputError, match=r"^out: .*'clip\.avi'"):
         animation_format("clip.avi")
-    with pytest.raises(InvalidInputError, match="^frames: "):
+    with pytest.raises(InvalidInputError, match=r"^frames: "):
         encode_animation(np.zeros((2, 4, 4, 3)), "gif", frame_seconds=0.1)
-    with pytest.raises(InvalidInputError, match="^frame_seconds: "):
+    with pytest.raises(InvalidInputError, match=r"^frame_seconds: "):
         encode_animation(flat_frames(), "gif", frame_seconds=0)
 
 
@@ -99,11 +99,13 @@ def test_the_animation_file_is_encoded_once_per_trajectory_and_format(tmp_path, 
     monkeypatch.setattr(rendering, "render_trajectory", fake_render)
     path = np.linspace(0, 1, 14).reshape(2, 7)
     first = feeding_animation_file("sawyer", path, "webp")
-    assert first.parent == tmp_path and first.suffix == ".webp"
+    assert first.parent == tmp_path
+    assert first.suffix == ".webp"
     assert feeding_animation_file("sawyer", path.copy(), "webp") == first
     assert renders == ["sawyer"]
     other = feeding_animation_file("sawyer", path, "gif")
-    assert other != first and renders == ["sawyer", "sawyer"]
+    assert other != first
+    assert renders == ["sawyer", "sawyer"]
     assert decoded(first.read_bytes())[0].shape == (5, 12, 16, 3)
 
 
@@ -119,7 +121,7 @@ def test_a_displays_item_animates_its_own_joint_path(tmp_path, monkeypatch):
     assert item_animation_file(display, 2).is_file()
     np.testing.assert_array_equal(drawn[0], joint_angles[2])
     assert item_animation_file(TrajectoryDisplay(np.zeros((3, 2, 3))), 0) is None
-    with pytest.raises(InvalidInputError, match="^item: "):
+    with pytest.raises(InvalidInputError, match=r"^item: "):
         item_animation_file(display, 3)
 
 
@@ -161,7 +163,8 @@ def test_bad_arguments_get_one_line_errors(arguments, message, tmp_path, monkeyp
     result = CliRunner().invoke(main, ["render", "feeding", *arguments])
     assert result.exit_code == 1
     lines = result.output.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(message), result.output
+    assert len(lines) == 1, result.output
+    assert lines[0].startswith(message), result.output
     assert list(tmp_path.iterdir()) == []
 
 
@@ -171,11 +174,8 @@ def test_the_command_animates_the_labeling_problems_item(tmp_path, monkeypatch):
 
     monkeypatch.setattr(rendering, "frames_cache_dir", lambda: tmp_path)
     out = tmp_path / "item.webp"
-    result = CliRunner().invoke(
-        main,
-        ["render", "feeding", "2", "--seed", "1", "--out", str(out), "--width", "64", "--height", "48"]
-        + ["--frames-per-step", "1"],
-    )
+    arguments = ["render", "feeding", "2", "--seed", "1", "--out", str(out), "--width", "64", "--height", "48"]
+    result = CliRunner().invoke(main, [*arguments, "--frames-per-step", "1"])
     if "cannot render offscreen" in result.output:
         if in_ci():
             pytest.fail(f"{result.output} (CI must run this test)")
@@ -199,9 +199,9 @@ def test_without_a_backend_the_command_writes_the_static_views_with_a_one_line_n
         environment.pop(name, None)
     seed = str(secrets.randbelow(2**62))  # a trajectory nobody rendered, so the cache cannot answer
     out = tmp_path / "item.gif"
+    command = [alignpref_executable(), "render", "feeding", "4", "--seed", seed, "--out", str(out)]
     result = subprocess.run(
-        [alignpref_executable(), "render", "feeding", "4", "--seed", seed, "--out", str(out), "--width", "32"]
-        + ["--height", "24"],
+        [*command, "--width", "32", "--height", "24"],
         env=environment,
         capture_output=True,
         text=True,

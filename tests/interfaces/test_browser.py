@@ -162,8 +162,10 @@ def test_robot_queries_play_both_animations_replay_with_r_and_still_answer_with_
             animations = page.locator(".animations")
             expect(animations).to_have_attribute("data-plays", "1", timeout=240_000)  # rendered on first view
             sources = animation_sources(page)
-            assert len(sources) == 2 and all(source.endswith(".webp?play=0") for source in sources), sources
-            assert "option-1" in sources[0] and "option-2" in sources[1]
+            assert len(sources) == 2, sources
+            assert all(source.endswith(".webp?play=0") for source in sources), sources
+            assert "option-1" in sources[0]
+            assert "option-2" in sources[1]
             expect(page.locator("button.replay")).to_be_enabled()
             first = shown_items(page)
 
@@ -182,7 +184,8 @@ def test_robot_queries_play_both_animations_replay_with_r_and_still_answer_with_
         store = Store(database)
         session = store.session_by_name("robot")
         answers = store.state(session.id).answers
-        assert answers[0].query.items == first and answers[0].choice == first[1]
+        assert answers[0].query.items == first
+        assert answers[0].choice == first[1]
         browser.close()
 
 

@@ -43,12 +43,15 @@ def stored_sessions(site: Site) -> list[tuple[str, datetime, datetime]]:
 def test_the_cookie_holds_a_random_session_id_stored_only_as_its_hash(site: Site) -> None:
     client, cookie = log_in(site)
     session_id = cookie[OPERATOR_COOKIE].value
-    assert OPERATOR_TOKEN not in session_id and len(session_id) >= 43
+    assert OPERATOR_TOKEN not in session_id
+    assert len(session_id) >= 43
     assert client.get("/operator").status_code == 200
     [(id_hash, _, _)] = stored_sessions(site)
-    assert id_hash == hashlib.sha256(session_id.encode()).hexdigest() and session_id not in id_hash
+    assert id_hash == hashlib.sha256(session_id.encode()).hexdigest()
+    assert session_id not in id_hash
     _, second = log_in(site)
-    assert second[OPERATOR_COOKIE].value != session_id and len(stored_sessions(site)) == 2
+    assert second[OPERATOR_COOKIE].value != session_id
+    assert len(stored_sessions(site)) == 2
     assert with_cookie(site, OPERATOR_TOKEN).get("/operator").status_code == 403  # the token itself is no session
     assert with_cookie(site, id_hash).get("/operator").status_code == 403  # nor is the stored hash
 
@@ -57,7 +60,9 @@ def test_the_session_expires_and_its_cookie_says_when(site: Site) -> None:
     client, cookie = log_in(site)
     morsel = cookie[OPERATOR_COOKIE]
     assert int(morsel["max-age"]) == OPERATOR_SESSION_LIFETIME.total_seconds()
-    assert morsel["httponly"] and morsel["samesite"] == "Strict" and morsel["path"] == "/operator"
+    assert morsel["httponly"]
+    assert morsel["samesite"] == "Strict"
+    assert morsel["path"] == "/operator"
     assert not morsel["secure"]  # served over http
     [(_, created_at, expires_at)] = stored_sessions(site)
     assert expires_at - created_at == OPERATOR_SESSION_LIFETIME
@@ -76,7 +81,8 @@ def test_logout_revokes_the_session_on_the_server(site: Site) -> None:
     client, cookie = log_in(site)
     _, other = log_in(site)  # another browser of the operator
     logout = client.post("/operator/logout")
-    assert logout.status_code == 303 and f"{OPERATOR_COOKIE}=;" in logout.headers["Set-Cookie"]
+    assert logout.status_code == 303
+    assert f"{OPERATOR_COOKIE}=;" in logout.headers["Set-Cookie"]
     assert with_cookie(site, cookie[OPERATOR_COOKIE].value).get("/operator").status_code == 403  # a kept copy
     assert with_cookie(site, other[OPERATOR_COOKIE].value).get("/operator").status_code == 200
     assert len(stored_sessions(site)) == 1
@@ -88,7 +94,8 @@ def test_a_new_operator_token_ends_every_session(site: Site) -> None:
     set_operator_token(site.store, OPERATOR_TOKEN)  # the same token again (a restart): sessions kept
     assert client.get("/operator").status_code == 200
     set_operator_token(site.store, "a-new-operator-token")
-    assert client.get("/operator").status_code == 403 and stored_sessions(site) == []
+    assert client.get("/operator").status_code == 403
+    assert stored_sessions(site) == []
     assert site.app.test_client().get(f"/operator/login?token={OPERATOR_TOKEN}").status_code == 403
 
 

@@ -12,10 +12,11 @@ from alignpref.interfaces.parsing import MAX_ID, parse_whole_number, shown_numbe
 
 @pytest.mark.parametrize(
     "text",
-    ["²", "①", "¹", "٣", "１", "1²", "-1", "+1", "1.0", "1e3", "0x1f", "1_000", "", " ", "\x00", "nan", "1 2", "\n1"],
+    # The look-alike digits (superscripts, circled, Arabic-Indic, fullwidth) are what the test refuses.
+    ["²", "①", "¹", "٣", "１", "1²", "-1", "+1", "1.0", "1e3", "0x1f", "1_000", "", " ", "\x00", "nan", "1 2", "\n1"],  # noqa: RUF001
 )
 def test_anything_but_ascii_digits_is_refused(text: str) -> None:
-    with pytest.raises(InvalidInputError, match="^count: expected a whole number from 0 to"):
+    with pytest.raises(InvalidInputError, match=r"^count: expected a whole number from 0 to"):
         parse_whole_number(text, "count")
 
 
@@ -50,7 +51,8 @@ def test_every_number_in_range_reads_back(number: int) -> None:
     assert parse_whole_number(str(number), "n") == number
 
 
-NUMBER_LIKE_TEXT = st.one_of(st.text(max_size=40), st.text(alphabet="0123456789²①¹٣１ \t+-_.e", max_size=30))
+# Look-alike digits (superscripts, circled, Arabic-Indic, fullwidth) are the point of these texts.
+NUMBER_LIKE_TEXT = st.one_of(st.text(max_size=40), st.text(alphabet="0123456789²①¹٣１ \t+-_.e", max_size=30))  # noqa: RUF001
 
 
 @given(NUMBER_LIKE_TEXT, st.integers(min_value=0, max_value=10**6), st.integers(min_value=0, max_value=MAX_ID))
@@ -59,8 +61,10 @@ def test_any_text_gives_a_number_in_range_or_our_error(text: str, minimum: int, 
     try:
         number = parse_whole_number(text, "n", minimum=minimum, maximum=maximum)
     except InvalidInputError as error:
-        assert error.argument == "n"
+        assert error.argument == "n"  # noqa: PT017 - any text may be refused, so the error is an outcome, not expected
         return
     assert minimum <= number <= maximum
     stripped = text.strip(" \t")
-    assert stripped.isascii() and stripped.isdigit() and int(stripped) == number
+    assert stripped.isascii()
+    assert stripped.isdigit()
+    assert int(stripped) == number

@@ -114,7 +114,8 @@ def test_answer_must_be_in_the_shown_query_and_only_once(store: Store) -> None:
         store.record_answer(session_id, alice.id, query.id, 3)
     state = store.state(session_id)
     assert [(a.query.items, a.choice) for a in state.answers] == [((3, 7), 7)]
-    assert state.pending is None and state.latest_answer is not None
+    assert state.pending is None
+    assert state.latest_answer is not None
 
 
 def test_database_itself_refuses_a_second_answer_or_undo(store: Store) -> None:
@@ -161,16 +162,20 @@ def test_undo_is_an_event_and_shows_the_query_again(store: Store) -> None:
     again = store.record_undo(session_id, alice.id, given.id)
     with pytest.raises(StaleUndoError, match="already withdrawn"):
         store.record_undo(session_id, alice.id, given.id)
-    assert again.items == first.items and again.step == 0 and again.position == second.position + 1
+    assert again.items == first.items
+    assert again.step == 0
+    assert again.position == second.position + 1
     state = store.state(session_id)
-    assert state.answers == () and state.pending == again
+    assert state.answers == ()
+    assert state.pending == again
     store.record_answer(session_id, bob.id, again.id, 0)
     log = store.answer_log(session_id)
     assert [(row.choice, row.annotator, row.undone_at is not None) for row in log] == [
         (1, "alice", True),
         (0, "bob", False),
     ]
-    assert log[0].as_json()["undone"] is True and log[0].as_json()["items"] == [0, 1]
+    assert log[0].as_json()["undone"] is True
+    assert log[0].as_json()["items"] == [0, 1]
     with store.engine.connect() as conn:  # nothing was deleted
         assert conn.scalar(select(func.count()).select_from(answers)) == 2
     summary = store.summaries()[0]
@@ -282,7 +287,9 @@ def test_undo_racing_an_answer_leaves_a_consistent_history(store: Store, databas
         assert [a.choice for a in state.answers] == [0, 2]
     else:  # alice first: bob's query was withdrawn
         assert outcomes == ["refused", "undone"]
-        assert state.answers == () and state.pending is not None and state.pending.items == (0, 1)
+        assert state.answers == ()
+        assert state.pending is not None
+        assert state.pending.items == (0, 1)
 
 
 def test_revision_counts_every_write(store: Store) -> None:

@@ -38,7 +38,8 @@ def test_both_animations_are_saved_beside_the_plot(tmp_path: Path) -> None:
     assert animations == [plot.with_name(f"{plot.stem}-option-{number}.webp") for number in (1, 2)]
     for animation in animations:
         frames = list(ImageSequence.Iterator(Image.open(animation)))
-        assert len(frames) >= 3 + 1 and frames[0].size == (320, 240)  # at least one frame per step
+        assert len(frames) >= 3 + 1  # at least one frame per step
+        assert frames[0].size == (320, 240)
     assert animations[0].read_bytes() != animations[1].read_bytes()
 
 
@@ -53,7 +54,8 @@ def test_without_a_renderer_one_notice_and_the_plots_go_on(tmp_path: Path) -> No
     child.send("1")
     child.expect(r"Plot: \S+\.png")
     child.expect("> ")
-    assert "Notice" not in child.before and "Animation of option" not in child.before
+    assert "Notice" not in child.before
+    assert "Animation of option" not in child.before
     child.send("q")
     child.expect(pexpect.EOF)
     child.close()

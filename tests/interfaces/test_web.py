@@ -34,15 +34,20 @@ def test_annotator_page_shows_the_query_the_way_the_terminal_does(site: Site) ->
     problem = site.labeling.problem(site.store.session(site.sessions[TEXT]))
     for item in query.items:
         assert problem.display.texts[item] in html.replace("&#39;", "'")
-    assert "Query <strong>1</strong> of 3" in html and 'data-key="1"' in html and 'data-key="u"' in html
-    assert page.headers["Referrer-Policy"] == "no-referrer" and page.headers["Cache-Control"] == "no-store"
+    assert "Query <strong>1</strong> of 3" in html
+    assert 'data-key="1"' in html
+    assert 'data-key="u"' in html
+    assert page.headers["Referrer-Policy"] == "no-referrer"
+    assert page.headers["Cache-Control"] == "no-store"
 
     table = site.client().get(f"/label/{site.tokens['cat']}").get_data(as_text=True)
     assert '<th scope="row">comfort</th>' in table
     trajectory = site.client().get(f"/label/{site.tokens['dan']}").get_data(as_text=True)
     image = re.search(r'src="(/label/[^"]+\.png)"', trajectory).group(1)
     png = site.client().get(image)
-    assert png.status_code == 200 and png.data[:4] == b"\x89PNG" and png.mimetype == "image/png"
+    assert png.status_code == 200
+    assert png.data[:4] == b"\x89PNG"
+    assert png.mimetype == "image/png"
 
 
 def test_no_token_a_wrong_token_or_another_sessions_token_gets_the_same_403(site: Site) -> None:
@@ -63,7 +68,8 @@ def test_no_token_a_wrong_token_or_another_sessions_token_gets_the_same_403(site
     assert statuses[0] == 404  # no token at all: there is no such page
     assert statuses[1:] == [403] * 7
     bodies = {response.get_data(as_text=True) for response in refusals[1:]}
-    assert len(bodies) == 1 and "text_problem" not in bodies.pop()
+    assert len(bodies) == 1
+    assert "text_problem" not in bodies.pop()
     assert site.store.state(site.sessions[TEXT]).answers == ()
     assert site.pending(FEATURES) == feature_query
 
@@ -78,7 +84,8 @@ def test_an_answer_not_in_the_shown_query_is_refused(site: Site) -> None:
         assert "choose again" in response.get_data(as_text=True)
     assert site.store.state(site.sessions[TEXT]).answers == ()
     ok = answer(client, site.tokens["ann"], query.id, query.items[1])
-    assert ok.status_code == 303 and ok.headers["Location"].endswith(f"/label/{site.tokens['ann']}")
+    assert ok.status_code == 303
+    assert ok.headers["Location"].endswith(f"/label/{site.tokens['ann']}")
 
 
 def test_two_annotators_answering_one_query_at_once_give_one_answer(site: Site) -> None:
@@ -99,7 +106,8 @@ def test_two_annotators_answering_one_query_at_once_give_one_answer(site: Site) 
     assert sorted(statuses.values()) == [303, 409]
     loser = next(person for person, status in statuses.items() if status == 409)
     page = answer(site.client(), site.tokens[loser], query.id, query.items[0])
-    assert page.status_code == 409 and "already answered" in page.get_data(as_text=True)
+    assert page.status_code == 409
+    assert "already answered" in page.get_data(as_text=True)
     assert len(site.store.state(site.sessions[TEXT]).answers) == 1
 
 
@@ -122,12 +130,14 @@ def test_undo_is_for_ones_own_last_answer(site: Site) -> None:
     assert undo_form_answer(client.get(f"/label/{site.tokens['ann']}")) == last.id
     assert "answer_id" not in client.get(f"/label/{site.tokens['ben']}").get_data(as_text=True)
     refused = undo(client, site.tokens["ben"], last.id)
-    assert refused.status_code == 409 and "another annotator" in refused.get_data(as_text=True)
+    assert refused.status_code == 409
+    assert "another annotator" in refused.get_data(as_text=True)
     for unnamed in ({}, {"answer_id": ""}, {"answer_id": "²"}):
         assert client.post(f"/label/{site.tokens['ann']}/undo", data=unnamed).status_code == 400
     assert undo(client, site.tokens["ann"], last.id).status_code == 303
     again = site.pending(TEXT)
-    assert again.items == first.items and again.id != first.id
+    assert again.items == first.items
+    assert again.id != first.id
     page = client.get(f"/label/{site.tokens['ann']}").get_data(as_text=True)
     assert "Query <strong>1</strong> of 3" in page
 
@@ -158,7 +168,8 @@ def test_identical_undos_sent_at_once_withdraw_one_answer(database: str) -> None
     assert sorted(statuses) == [303] + [409] * 9
     assert site.store.state(site.sessions[FEATURES]).answers == before[:-1]
     retried = undo(client, site.tokens["cat"], named)  # a retry, later
-    assert retried.status_code == 409 and "already withdrawn" in retried.get_data(as_text=True)
+    assert retried.status_code == 409
+    assert "already withdrawn" in retried.get_data(as_text=True)
     assert site.store.state(site.sessions[FEATURES]).answers == before[:-1]
 
 
@@ -178,8 +189,10 @@ def test_operator_pages_need_the_operator_token(site: Site) -> None:
     assert client.post("/operator/sessions", data={"name": "x"}).status_code == 403
     assert client.get(f"/operator/login?token={new_token()}").status_code == 403
     login = site.client().get(f"/operator/login?token={OPERATOR_TOKEN}")
-    assert login.status_code == 303 and OPERATOR_COOKIE in login.headers["Set-Cookie"]
-    assert "HttpOnly" in login.headers["Set-Cookie"] and "SameSite=Strict" in login.headers["Set-Cookie"]
+    assert login.status_code == 303
+    assert OPERATOR_COOKIE in login.headers["Set-Cookie"]
+    assert "HttpOnly" in login.headers["Set-Cookie"]
+    assert "SameSite=Strict" in login.headers["Set-Cookie"]
     assert "text_problem" in site.operator().get("/operator").get_data(as_text=True)
 
 
@@ -199,7 +212,8 @@ def test_operator_creates_a_session_with_one_link_per_annotator(site: Site) -> N
     links = re.findall(r'<code class="link-url">(http://[^<]+)</code>', created.get_data(as_text=True))
     assert len(links) == 2
     page = site.client().get(links[1].removeprefix("http://localhost"))
-    assert page.status_code == 200 and "fay" in page.get_data(as_text=True)
+    assert page.status_code == 200
+    assert "fay" in page.get_data(as_text=True)
     for change, message in [
         ({"budget": "0"}, "budget"),
         ({"policy": "best"}, "unknown policy &#39;best&#39;"),
@@ -219,7 +233,8 @@ def test_operator_creates_a_session_with_one_link_per_annotator(site: Site) -> N
     ]:
         response = operator.post("/operator/sessions", data=form | {"name": "other"} | change)
         page = response.get_data(as_text=True)
-        assert response.status_code == 400 and message in page, change
+        assert response.status_code == 400, change
+        assert message in page, change
         assert len(page) < 5_000 + len(change.get("annotators", "")), "the page repeats a huge value"
 
 
@@ -232,20 +247,26 @@ def test_operator_sees_answers_estimate_and_exports(site: Site) -> None:
     operator = site.operator()
     session_id = site.sessions[FEATURES]
     page = operator.get(f"/operator/sessions/{session_id}").get_data(as_text=True)
-    assert '<svg class="chart"' in page and ">speed</text>" in page and "after 1 answers" in page
-    assert page.count("<circle") == 4 and "undone" in page
+    assert '<svg class="chart"' in page
+    assert ">speed</text>" in page
+    assert "after 1 answers" in page
+    assert page.count("<circle") == 4
+    assert "undone" in page
 
     exported = operator.get(f"/operator/sessions/{session_id}/answers.csv")
     assert exported.headers["Content-Disposition"].endswith('-answers.csv"')
     rows = list(csv.DictReader(io.StringIO(exported.get_data(as_text=True))))
-    assert [row["undone"] for row in rows] == ["False", "True"] and rows[0]["annotator"] == "cat"
+    assert [row["undone"] for row in rows] == ["False", "True"]
+    assert rows[0]["annotator"] == "cat"
     assert json.loads(rows[0]["items"]) == list(site.store.answer_log(session_id)[0].items)
     lines = operator.get(f"/operator/sessions/{session_id}/answers.jsonl").get_data(as_text=True).splitlines()
     records = [json.loads(line) for line in lines]
-    assert [r["undone"] for r in records] == [False, True] and records[1]["undone_at"] is not None
+    assert [r["undone"] for r in records] == [False, True]
+    assert records[1]["undone_at"] is not None
 
     added = operator.post(f"/operator/sessions/{session_id}/annotators", data={"name": "gus"})
-    assert added.status_code == 201 and "/label/" in added.get_data(as_text=True)
+    assert added.status_code == 201
+    assert "/label/" in added.get_data(as_text=True)
     assert operator.post(f"/operator/sessions/{session_id}/annotators", data={"name": "gus"}).status_code == 400
     assert operator.get("/operator/sessions/999").status_code == 404
 
@@ -272,12 +293,15 @@ def test_serve_refuses_bad_settings_with_a_message(tmp_path: Path) -> None:
         return subprocess.run(command, check=False, env=subprocess_env(), capture_output=True, text=True, timeout=60)
 
     unknown = serve("--domain", "nope")
-    assert unknown.returncode == 1 and "domain: unknown domain 'nope'" in unknown.stderr
+    assert unknown.returncode == 1
+    assert "domain: unknown domain 'nope'" in unknown.stderr
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         busy = serve("--port", str(taken.getsockname()[1]))
-    assert busy.returncode == 1 and "cannot listen on 127.0.0.1" in busy.stderr and "Traceback" not in busy.stderr
+    assert busy.returncode == 1
+    assert "cannot listen on 127.0.0.1" in busy.stderr
+    assert "Traceback" not in busy.stderr
 
 
 def test_a_session_that_cannot_continue_says_so_and_keeps_its_answers(site: Site) -> None:
@@ -292,5 +316,7 @@ def test_a_session_that_cannot_continue_says_so_and_keeps_its_answers(site: Site
     restarted = create_app(Labeling(site.store), (FEATURES,)).test_client()  # a new process: nothing cached
     pending = site.pending(FEATURES)
     page = answer(restarted, site.tokens["cat"], pending.id, pending.items[0])
-    assert page.status_code == 500 and "every answer given is saved" in page.get_data(as_text=True)
-    assert "fingerprint" not in page.get_data(as_text=True) and len(site.store.answer_log(site.sessions[FEATURES])) == 2
+    assert page.status_code == 500
+    assert "every answer given is saved" in page.get_data(as_text=True)
+    assert "fingerprint" not in page.get_data(as_text=True)
+    assert len(site.store.answer_log(site.sessions[FEATURES])) == 2

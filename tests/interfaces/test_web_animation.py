@@ -77,11 +77,15 @@ def test_the_page_offers_each_options_animation_a_replay_key_and_the_static_view
     assert animation_urls(html) == [
         f"/label/{site.tokens['eve']}/queries/{query.id}/option-{number}.webp" for number in (1, 2)
     ]
-    assert 'class="replay" data-key="r"' in html and 'data-key="1"' in html and 'data-key="2"' in html
+    assert 'class="replay" data-key="r"' in html
+    assert 'data-key="1"' in html
+    assert 'data-key="2"' in html
     assert f"/label/{site.tokens['eve']}/queries/{query.id}.png" in html
     assert "animation.js" in html
     plain = site.app.test_client().get(f"/label/{site.tokens['dan']}").get_data(as_text=True)
-    assert animation_urls(plain) == [] and "animation.js" not in plain and 'data-key="r"' not in plain
+    assert animation_urls(plain) == []
+    assert "animation.js" not in plain
+    assert 'data-key="r"' not in plain
     for url in animation_urls(html):  # showing the page started drawing both (here: failing at once)
         assert drawn(site.app.test_client(), url).status_code == 503
 
@@ -91,13 +95,15 @@ def test_the_animation_is_rendered_once_and_served_behind_the_token_check(site, 
     client = site.app.test_client()
     url = f"/label/{site.tokens['eve']}/queries/{query.id}/option-2.webp"
     first = client.get(url)
-    assert first.status_code == 202 and first.headers["Cache-Control"] == "no-store"  # drawn in the background
+    assert first.status_code == 202  # drawn in the background
+    assert first.headers["Cache-Control"] == "no-store"
     response = drawn(client, url)
     if response.status_code == 503:
         if in_ci():
             pytest.fail("no OpenGL backend renders here (CI must run this test)")
         pytest.skip("no OpenGL backend renders here")
-    assert response.status_code == 200 and response.mimetype == "image/webp"
+    assert response.status_code == 200
+    assert response.mimetype == "image/webp"
     assert response.headers["Cache-Control"] == "private, max-age=3600"
     frames = list(ImageSequence.Iterator(Image.open(io.BytesIO(response.data))))
     assert len(frames) == 3 * rendering.RenderSettings().frames_per_step + 1
@@ -106,7 +112,8 @@ def test_the_animation_is_rendered_once_and_served_behind_the_token_check(site, 
     # Served again from the cache, also for the other annotator of the session, without rendering.
     monkeypatch.setattr(rendering, "run_worker", lambda jobs, settings: pytest.fail("rendered again"))
     again = client.get(f"/label/{site.tokens['fay']}/queries/{query.id}/option-2.webp?play=3")
-    assert again.status_code == 200 and again.data == response.data
+    assert again.status_code == 200
+    assert again.data == response.data
     # What was cached is option 2's trajectory: its frames come from the cache, keyed by its joint path.
     joint_path = site.labeling.problem(site.store.session(site.sessions[ROBOT])).display.motion.joint_angles
     assert len(rendering.render_trajectory("sawyer", joint_path[query.items[1]])) == len(frames)

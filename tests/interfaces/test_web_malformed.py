@@ -161,7 +161,8 @@ def test_a_malformed_answer_is_a_400_and_stores_nothing(big_site: Site, value: s
     query = big_site.pending(TRAJECTORIES)
     token = big_site.tokens["dan"]
     for response in (answer(client, token, query.id, value), answer(client, token, value, query.items[0])):  # type: ignore[arg-type]
-        assert response.status_code == 400 and "not understood" in response.get_data(as_text=True)
+        assert response.status_code == 400
+        assert "not understood" in response.get_data(as_text=True)
     assert big_site.store.answer_log(big_site.sessions[TRAJECTORIES]) == []
 
 
@@ -189,5 +190,7 @@ def test_huge_or_unicode_numbers_in_the_create_form_are_refused_by_name(big_site
     }
     response = big_site.operator().post("/operator/sessions", data=form | {field: value})
     page = response.get_data(as_text=True)
-    assert response.status_code == 400 and f"{field}: expected a whole number from" in page
-    assert len(page) < 20_000 and big_site.store.session_by_name("huge") is None
+    assert response.status_code == 400
+    assert f"{field}: expected a whole number from" in page
+    assert len(page) < 20_000
+    assert big_site.store.session_by_name("huge") is None

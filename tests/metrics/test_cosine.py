@@ -21,7 +21,7 @@ def test_cosine_matrix_is_accurate_for_any_magnitude(data):
         for j, y in enumerate(b):
             u, v = [mpmath.mpf(t) for t in x], [mpmath.mpf(t) for t in y]  # exact: mpf holds any float
             norms = mpmath.sqrt(mpmath.fsum(t * t for t in u)) * mpmath.sqrt(mpmath.fsum(t * t for t in v))
-            reference = 0.0 if norms == 0 else float(mpmath.fsum(p * q for p, q in zip(u, v)) / norms)
+            reference = 0.0 if norms == 0 else float(mpmath.fsum(p * q for p, q in zip(u, v, strict=True)) / norms)
             # Entries far below a row's largest become subnormal after scaling: a few 1e-16 absolute.
             assert abs(cosines[i, j] - reference) <= 1e-14, (x, y)
 

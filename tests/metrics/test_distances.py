@@ -41,7 +41,8 @@ def test_many_copies_of_few_rows_are_at_distance_exactly_zero(rng):
     shifted = distinct + np.array([0.0] * 19 + [1e-13])  # near copies, recomputed directly
     distances = row_distances(x, x)
     same = which_x[:, None] == which_x[None, :]
-    assert (distances[same] == 0.0).all() and (distances[~same] > 0.1).all()
+    assert (distances[same] == 0.0).all()
+    assert (distances[~same] > 0.1).all()
     cross = row_distances(x, shifted[which_y])
     reference = _exact_distances(distinct, shifted)[which_x][:, which_y]
     np.testing.assert_array_less(np.abs(cross - reference), RELATIVE_ERROR * reference)

@@ -56,7 +56,10 @@ def _shaped(reward, potential, discount, scale=1.0):
 def test_epic_is_invariant_to_potential_shaping_and_positive_scaling(rng):
     params = rng.standard_normal((6, 3))
     metric = _epic(rng, _nonlinear_reward)
-    potential = lambda states: np.cos(states @ np.array([0.7, 1.1, -2.0])) + states[:, 0] ** 3
+
+    def potential(states):
+        return np.cos(states @ np.array([0.7, 1.1, -2.0])) + states[:, 0] ** 3
+
     shaped = _shaped(_nonlinear_reward, potential, metric.discount, scale=3.5)
     canonical = canonically_shaped_rewards(
         _nonlinear_reward, params, metric.coverage, metric.state_samples, metric.action_samples, metric.discount
@@ -79,7 +82,8 @@ def test_epic_is_a_symmetric_pseudometric_in_the_unit_interval(rng):
     metric = _epic(rng, _nonlinear_reward)
     params = rng.standard_normal((30, 3))
     distances = metric.distance_matrix(params, params)
-    assert (distances >= 0).all() and (distances <= 1).all()
+    assert (distances >= 0).all()
+    assert (distances <= 1).all()
     np.testing.assert_allclose(distances, distances.T, atol=1e-12)
     np.testing.assert_allclose(np.diag(distances), 0.0, atol=1e-7)
     # Triangle inequality over every triple of these random rewards.
@@ -88,7 +92,9 @@ def test_epic_is_a_symmetric_pseudometric_in_the_unit_interval(rng):
 
 
 def test_epic_of_a_next_state_reward_is_the_pearson_distance_over_coverage_states(rng):
-    goal_like = lambda params, states: -np.linalg.norm(states[None, :, :] - params[:, None, :], axis=2)
+    def goal_like(params, states):
+        return -np.linalg.norm(states[None, :, :] - params[:, None, :], axis=2)
+
     coverage = _transitions(rng, 150)
     state_samples, action_samples = rng.standard_normal((40, STATE_DIM)), rng.standard_normal((40, ACTION_DIM))
     reduced = EPICAlignment(NextStateReward(goal_like), coverage, state_samples, action_samples, 0.95)
@@ -176,7 +182,8 @@ def test_epic_distance_matrix_takes_the_canonicalizations_noise_bound(rng):
         general.transition_reward, params, general.coverage, general.state_samples, general.action_samples, 0.9,
         return_noise=True,
     )  # fmt: skip
-    assert noise.shape == (2,) and (noise > np.abs(canonical[0]).std()).all()
+    assert noise.shape == (2,)
+    assert (noise > np.abs(canonical[0]).std()).all()
     distances = epic_distance_matrix(canonical, canonical, noise_a=noise, noise_b=noise)
     np.testing.assert_allclose(distances[0], np.sqrt(0.5), rtol=1e-15)
     assert distances[1, 1] == 0.0
@@ -287,7 +294,7 @@ def test_weighted_samples_give_the_exact_tabular_epic(rng):
 
 
 def test_weighted_next_state_rewards_are_exact_too(rng):
-    tables, state_p, action_p, coverage_p, coverage, triples = _tabular_world(rng)
+    _, state_p, action_p, coverage_p, coverage, triples = _tabular_world(rng)
     values = rng.standard_normal((4, N_STATES))  # g_w(s') for 4 rewards
     states, actions = np.arange(N_STATES, dtype=float)[:, None], np.arange(N_ACTIONS, dtype=float)[:, None]
     metric = EPICAlignment(

@@ -49,7 +49,9 @@ def test_loglikelihood_factors_reproduce_the_matrix(rng):
     params = rng.standard_normal((50, 4))
     metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(15)[::9], 2.5)  # 12 queries, rank 24
     A, B = metric.factors(params)
-    assert A.shape == B.shape == (50, 24) and (A <= 0).all() and (B >= 0).all()
+    assert A.shape == B.shape == (50, 24)
+    assert (A <= 0).all()
+    assert (B >= 0).all()
     np.testing.assert_allclose(A @ B.T + B @ A.T, metric.matrix(params, params), rtol=1e-12)
     assert metric.factors(params[:40]) is None  # 2 r >= M: the dense matrix is as cheap
 
@@ -67,7 +69,8 @@ def test_reward_of_magnitude_1e4_gives_finite_metrics():
     a = np.array([[1e4, -1e4, 0.0], [-1e4, 1e4, 5e3]])
     assert np.isfinite(rho_matrix(a, a)).all()
     ll = loglikelihood_matrix(a, a, ap.all_queries(3), 1.0)
-    assert np.isfinite(ll).all() and ll.min() < -1e3  # opposite rankings are maximally unlikely, yet finite
+    assert np.isfinite(ll).all()
+    assert ll.min() < -1e3  # opposite rankings are maximally unlikely, yet finite
 
 
 @settings(max_examples=150, deadline=None)
@@ -76,7 +79,8 @@ def test_loglikelihood_matrix_matches_exact_arithmetic_for_any_finite_rewards(ba
     a, b, queries, beta = batches
     with np.errstate(all="raise", under="ignore"):
         F = loglikelihood_matrix(a, b, queries, beta)
-    assert not np.isnan(F).any() and (F <= 0).all()
+    assert not np.isnan(F).any()
+    assert (F <= 0).all()
 
     def g(scorer, chooser):
         terms, bound = [], 0.0
@@ -92,7 +96,8 @@ def test_loglikelihood_matrix_matches_exact_arithmetic_for_any_finite_rewards(ba
             forward, backward = g(x, y), g(y, x)
             total = mpmath.fsum(forward[0] + backward[0])
             if exact.to_float(total) == -np.inf or F[i, j] == -np.inf:
-                assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12) and F[i, j] / exact.FLOAT_MAX < -(1 - 1e-12)
+                assert float(total / exact.FLOAT_MAX) < -(1 - 1e-12)
+                assert F[i, j] / exact.FLOAT_MAX < -(1 - 1e-12)
             else:
                 bound = forward[1] + backward[1] + 4 * exact.EPS * 2 * len(queries) * abs(float(total))
                 assert abs(F[i, j] - exact.to_float(total)) <= bound

@@ -34,7 +34,9 @@ def test_rho_matrix_matches_exact_arithmetic_for_any_finite_rewards(batches):
     with np.errstate(all="raise", under="ignore"):
         F = rho_matrix(a, b, beta)
         projection = rho_projection(a, beta)
-    assert np.isfinite(F).all() and (F <= 0).all() and (F >= -np.sqrt(2) - 1e-15).all()
+    assert np.isfinite(F).all()
+    assert (F <= 0).all()
+    assert (-np.sqrt(2) - 1e-15 <= F).all()
     rho_a = [exact.softmax(x, beta) for x in a]
     rho_b = [exact.softmax(y, beta) for y in b]
     for i, p in enumerate(rho_a):
@@ -50,5 +52,6 @@ def test_the_rho_distance_of_a_reward_with_itself_is_exactly_zero(rng):
     a[7] = a[3]  # a resampled particle: the same reward at two positions
     F = rho_matrix(a, a)
     np.testing.assert_array_equal(np.diag(F), 0.0)  # was -1e-8 from |x|^2 + |y|^2 - 2 x.y
-    assert F[3, 7] == 0.0 and F[7, 3] == 0.0
+    assert F[3, 7] == 0.0
+    assert F[7, 3] == 0.0
     assert rho_matrix(a, a[::-1].copy())[3, 32] == 0.0  # equal rows of two different arrays

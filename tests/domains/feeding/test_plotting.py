@@ -17,7 +17,8 @@ def test_writes_a_png(tmp_path, both_arms):
     written = plot_spoon_paths(both_arms, tmp_path / "figures" / "spoon_paths.png", max_paths=5, dpi=60)
     assert written == tmp_path / "figures" / "spoon_paths.png"
     data = written.read_bytes()
-    assert data.startswith(PNG_SIGNATURE) and len(data) > 5_000
+    assert data.startswith(PNG_SIGNATURE)
+    assert len(data) > 5_000
 
 
 def test_rejects_bad_arguments(tmp_path, both_arms):

@@ -80,7 +80,8 @@ def test_cache_key_changes_with_arm_path_and_settings_only(rng):
         frames_cache_key("sawyer", path, RenderSettings(width=96, height=72, frames_per_step=3)),
         frames_cache_key("sawyer", path, RenderSettings(width=96, height=72, frames_per_step=2, trail=False)),
     }
-    assert key not in others and len(others) == 5
+    assert key not in others
+    assert len(others) == 5
 
 
 # ------------------------------------------------------------ the scene model
@@ -106,7 +107,8 @@ def test_the_scene_draws_the_meshes_and_no_collision_geometry(scene):
     model = scene.model
     arm_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0]  # the world body holds the rest
     mesh_geoms = [g for g in arm_geoms if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
-    assert model.nmesh > 20 and len(mesh_geoms) > 20
+    assert model.nmesh > 20
+    assert len(mesh_geoms) > 20
     assert all(model.geom_group[g] == 1 for g in mesh_geoms)
     assert not any(model.geom(g).name.endswith("_collision") for g in range(model.ngeom))
 
@@ -151,7 +153,8 @@ def drawn(frames_cache):
 
 def test_one_frame_per_step_and_frames_per_step_in_between(drawn):
     _, frames, labels = drawn
-    assert frames.shape == (3 * 2 + 1, 72, 96, 3) and frames.dtype == np.uint8
+    assert frames.shape == (3 * 2 + 1, 72, 96, 3)
+    assert frames.dtype == np.uint8
     assert labels.shape == (7, 72, 96)
 
 

@@ -17,7 +17,8 @@ def test_goal_and_prior_boxes_surround_the_mouth():
 
 def test_box_sampling_is_uniform_inside_and_seeded():
     points = GOAL_BOX.sample(2000, 5)
-    assert points.shape == (2000, 3) and GOAL_BOX.contains(points).all()
+    assert points.shape == (2000, 3)
+    assert GOAL_BOX.contains(points).all()
     np.testing.assert_allclose(points.mean(axis=0), MOUTH, atol=0.01)
     np.testing.assert_array_equal(points, GOAL_BOX.sample(2000, np.random.default_rng(5)))
     assert not GOAL_BOX.contains(MOUTH + 0.2)
@@ -47,11 +48,12 @@ def test_scene_bases_match_the_measured_scene():
     np.testing.assert_allclose(JACO.base.position, [-0.35, -0.30, 0.36])
     np.testing.assert_allclose(JACO.base.rotation.as_euler("xyz"), [0.0, 0.0, -np.pi / 2], atol=1e-12)
     # The mean Sawyer pybullet base (-0.982, -0.11, 0.975) is 0.1 m behind and 0.07 m above the root link.
-    np.testing.assert_allclose(SAWYER.base.position + [-0.1, 0.0, 0.07], [-0.982, -0.11, 0.975], atol=0.005)
+    np.testing.assert_allclose(SAWYER.base.position + np.array([-0.1, 0.0, 0.07]), [-0.982, -0.11, 0.975], atol=0.005)
 
 
 def test_arm_lookup():
-    assert arm_spec("Sawyer") is SAWYER and arm_spec(JACO) is JACO
+    assert arm_spec("Sawyer") is SAWYER
+    assert arm_spec(JACO) is JACO
     with pytest.raises(InvalidInputError, match="unknown arm"):
         arm_spec("baxter")
     with pytest.raises(InvalidInputError, match="quaternion"):

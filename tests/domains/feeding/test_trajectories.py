@@ -26,7 +26,9 @@ def trajectories(urdf_arms) -> dict[str, FeedingTrajectories]:
 @pytest.mark.parametrize("arm", ["sawyer", "jaco"])
 def test_shapes(arm, trajectories):
     result = trajectories[arm]
-    assert result.arm == arm and result.n_trajectories == N and result.n_steps == STEPS
+    assert result.arm == arm
+    assert result.n_trajectories == N
+    assert result.n_steps == STEPS
     assert result.joint_angles.shape == (N, STEPS + 1, 7)
     assert result.spoon_path.shape == (N, STEPS + 1, 3)
     assert result.spoon_positions.shape == (N, STEPS, 3)
@@ -51,9 +53,11 @@ def test_deterministic_given_the_seed(arm, urdf_arms, trajectories):
 def test_joint_limits_respected(arm, urdf_arms, trajectories):
     kinematics = urdf_arms[arm]
     angles = trajectories[arm].joint_angles
-    assert np.all(angles >= kinematics.joint_lower) and np.all(angles <= kinematics.joint_upper)
+    assert np.all(angles >= kinematics.joint_lower)
+    assert np.all(angles <= kinematics.joint_upper)
     noisy = generate_trajectories(arm, 10, 1, kinematics=kinematics, noise_std=3.0)
-    assert np.all(noisy.joint_angles >= kinematics.joint_lower) and np.all(noisy.joint_angles <= kinematics.joint_upper)
+    assert np.all(noisy.joint_angles >= kinematics.joint_lower)
+    assert np.all(noisy.joint_angles <= kinematics.joint_upper)
     assert (
         np.isclose(noisy.joint_angles, kinematics.joint_lower).any()
         or np.isclose(noisy.joint_angles, kinematics.joint_upper).any()
@@ -104,7 +108,7 @@ def test_the_arms_visit_different_spoon_positions(trajectories):
 def test_arrays_are_read_only(trajectories):
     result = trajectories["jaco"]
     for array in (result.joint_angles, result.spoon_path, result.states, result.actions, result.spoon_positions):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match="read-only"):
             array[0, 0, 0] = 1.0
 
 
@@ -146,4 +150,5 @@ def test_white_noise_and_custom_target_box(urdf_arms):
     result = generate_trajectories(
         "jaco", 5, 0, kinematics=urdf_arms["jaco"], n_steps=4, noise_smoothing=0, target_box=box
     )
-    assert result.n_steps == 4 and box.contains(result.targets).all()
+    assert result.n_steps == 4
+    assert box.contains(result.targets).all()

@@ -75,15 +75,18 @@ def test_beer_keeps_the_full_shp_metadata(stackexchange: Path) -> None:
 def test_split_keeps_only_that_split(stackexchange: Path) -> None:
     train = load_shp(stackexchange / "pets.jsonl.gz", split="train")
     test = load_shp(stackexchange / "pets.jsonl.gz", split="test")
-    assert train.pairs.shape[0] == 281 and test.pairs.shape[0] == 22
-    assert set(train.post_splits) == {"train"} and set(test.post_splits) == {"test"}
+    assert train.pairs.shape[0] == 281
+    assert test.pairs.shape[0] == 22
+    assert set(train.post_splits) == {"train"}
+    assert set(test.post_splits) == {"test"}
     assert not set(train.post_ids) & set(test.post_ids)
 
 
 def test_folder_of_communities_and_shp_layout(stackexchange: Path, tmp_path: Path) -> None:
     from_folder = load_shp(stackexchange, subreddit="philosophy")
     from_file = load_shp(stackexchange / "philosophy.jsonl.gz")
-    assert from_folder.comments == from_file.comments and from_folder.name == "philosophy"
+    assert from_folder.comments == from_file.comments
+    assert from_folder.name == "philosophy"
     # SHP's own layout: <subreddit>/{train,validation,test}.json, the split only in file name and domain
     records = read_records(stackexchange / "philosophy.jsonl.gz")
     for split in ("train", "validation", "test"):
@@ -93,18 +96,21 @@ def test_folder_of_communities_and_shp_layout(stackexchange: Path, tmp_path: Pat
     assert layout.name == "askphilosophy"
     assert sorted(layout.comments) == sorted(from_file.comments)
     test = load_shp(tmp_path / "askphilosophy", split="test")
-    assert test.pairs.shape[0] == 18 and set(test.post_splits) == {"test"}
+    assert test.pairs.shape[0] == 18
+    assert set(test.post_splits) == {"test"}
 
 
 def test_builtin_name_reads_the_shipped_folder_from_anywhere(
     stackexchange: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     assert SHP_BUILTIN_DATASETS == ("stackexchange",)
-    assert stackexchange.parent.name == "datasets" and stackexchange.parent.parent.name == "alignpref"
+    assert stackexchange.parent.name == "datasets"
+    assert stackexchange.parent.parent.name == "alignpref"
     monkeypatch.chdir(tmp_path)
     write_jsonl(tmp_path / "stackexchange" / "pets.jsonl", [pair("local", "a", "b")])  # a local folder of that name
     shipped = load_shp("stackexchange", subreddit="pets")
-    assert shipped.name == "pets" and shipped.n_comments == 405
+    assert shipped.name == "pets"
+    assert shipped.n_comments == 405
     assert shipped.comments == load_shp(stackexchange / "pets.jsonl.gz").comments
     for local in (Path("stackexchange"), "./stackexchange"):  # a Path, or a path-like string, is the local folder
         assert load_shp(local, subreddit="pets").post_ids == ("local",)
@@ -117,7 +123,8 @@ def test_gzip_and_plain_files_read_the_same(stackexchange: Path, tmp_path: Path)
     plain = load_shp(write_jsonl(tmp_path / "plain" / "philosophy.jsonl", records))
     compressed = load_shp(stackexchange / "philosophy.jsonl.gz")
     assert compressed.name == plain.name == "philosophy"
-    assert compressed.comments == plain.comments and compressed.post_splits == plain.post_splits
+    assert compressed.comments == plain.comments
+    assert compressed.post_splits == plain.post_splits
     np.testing.assert_array_equal(compressed.pairs, plain.pairs)
     # SHP's layout with gzip split files
     for split in ("train", "test"):
@@ -125,7 +132,8 @@ def test_gzip_and_plain_files_read_the_same(stackexchange: Path, tmp_path: Path)
         (tmp_path / "layout").mkdir(exist_ok=True)
         (tmp_path / "layout" / f"{split}.json.gz").write_bytes(gzip.compress(rows.encode()))
     layout = load_shp(tmp_path / "layout", split="test")
-    assert layout.name == "layout" and layout.pairs.shape[0] == 18
+    assert layout.name == "layout"
+    assert layout.pairs.shape[0] == 18
 
 
 def test_damaged_gzip_names_the_file(stackexchange: Path, tmp_path: Path) -> None:
@@ -146,7 +154,8 @@ def test_comment_identity_falls_back_to_the_text() -> None:
         pair("p2", "first answer", "another answer"),  # same text under another post: another comment
     ]
     community = Community.from_records(records, name="toy")
-    assert community.n_posts == 2 and community.n_comments == 5
+    assert community.n_posts == 2
+    assert community.n_comments == 5
     assert community.comments[:3] == ("first answer", "second answer", "third answer")
     assert community.comment_ids[0] == "first answer"
     assert community.pairs.tolist() == [[0, 1], [0, 2], [3, 4]]
@@ -166,7 +175,7 @@ def test_within_post_pairs_enumerates_same_post_pairs_only() -> None:
 
 def test_arrays_are_read_only(stackexchange: Path) -> None:
     pets = load_shp(stackexchange / "pets.jsonl.gz")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         pets.groups[0] = 3
 
 
@@ -207,9 +216,11 @@ def test_hub_rows_become_a_community(monkeypatch: pytest.MonkeyPatch, stackexcha
     monkeypatch.setitem(sys.modules, "datasets", types.SimpleNamespace(load_dataset=load_dataset))
     community = load_shp(SHP_HUB_DATASET, subreddit="askvet")
     assert calls == [(SHP_HUB_DATASET, {"data_dir": "askvet"})]
-    assert community.name == "askvet" and community.pairs.shape[0] == len(records)
+    assert community.name == "askvet"
+    assert community.pairs.shape[0] == len(records)
     test = load_shp(SHP_HUB_DATASET, subreddit="askvet", split="test")
-    assert test.post_ids == (last,) and set(test.post_splits) == {"test"}
+    assert test.post_ids == (last,)
+    assert set(test.post_splits) == {"test"}
     assert test.pairs.shape[0] == sum(r["post_id"] == last for r in records)
 
 
@@ -297,7 +308,8 @@ def test_empty_comments_and_lonely_posts_are_skipped_and_counted() -> None:
 def test_a_post_with_one_comment_is_skipped() -> None:
     records = [pair("p1", "a", "b"), pair("p2", "only", "only", c_root_id_A="7", c_root_id_B="7")]
     community = Community.from_records(records, name="toy")
-    assert community.post_ids == ("p1",) and community.n_comments == 2
+    assert community.post_ids == ("p1",)
+    assert community.n_comments == 2
     assert community.skipped["post with fewer than 2 comments"] == 1
 
 

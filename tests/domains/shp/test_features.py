@@ -78,7 +78,8 @@ def small_pets(stackexchange: Path) -> Community:
 
 def test_offline_features_of_real_comments(offline: FeatureBackend, small_pets: Community) -> None:
     table = compute_features(small_pets, offline)
-    assert table.names == FEATURE_NAMES and len(FEATURE_NAMES) == 11
+    assert table.names == FEATURE_NAMES
+    assert len(FEATURE_NAMES) == 11
     assert table.values.shape == (small_pets.n_comments, 11)
     assert np.isfinite(table.values).all()
     assert table.backend == "offline-vader"
@@ -169,7 +170,8 @@ def test_bad_arguments(small_pets: Community, monkeypatch: pytest.MonkeyPatch) -
 
 def test_backend_columns_from_a_tweeteval_folder(tiny_tweeteval: Path) -> None:
     backend = offline_backend(tiny_tweeteval, sentiment="tfidf")
-    assert backend.names == FEATURE_NAMES and backend.name == "offline-tfidf"
+    assert backend.names == FEATURE_NAMES
+    assert backend.name == "offline-tfidf"
     assert backend.scorers[0].columns == ("emotion", "hate", "irony", "offensive", "sentiment")
     assert offline_backend(tiny_tweeteval).names == offline_backend().names == FEATURE_NAMES
 
@@ -189,7 +191,8 @@ def test_normalize_uses_the_source_statistics_for_both() -> None:
     np.testing.assert_allclose(z_source.values, [[-2 / std, 0], [0, 0], [2 / std, 0]])
     np.testing.assert_allclose(z_target.values, [[0, 2], [4 / std, -2]])  # constant column: centred, scale 1
     np.testing.assert_allclose(z_source.values.mean(axis=0), 0, atol=1e-12)
-    assert z_target.names == ("a", "b") and z_target.backend == "toy+z-score"
+    assert z_target.names == ("a", "b")
+    assert z_target.backend == "toy+z-score"
     scaling = FeatureScaling.fit(source)
     np.testing.assert_allclose(scaling.mean, [3, 10])
     np.testing.assert_allclose(scaling.scale, [std, 1])

@@ -27,7 +27,8 @@ def test_on_topic_comment_is_more_relevant(relevance: EmbeddingRelevanceScorer) 
     values = relevance.score([ON_TOPIC, OFF_TOPIC], [POST, POST])
     assert values.shape == (2, 1)
     assert values[0, 0] > values[1, 0] + 0.3
-    assert -1.0 <= values.min() and values.max() <= 1.0
+    assert values.min() >= -1.0
+    assert values.max() <= 1.0
 
 
 def test_relevance_is_the_cosine_of_the_embeddings(relevance: EmbeddingRelevanceScorer) -> None:
@@ -42,7 +43,8 @@ def test_each_comment_is_compared_with_its_own_post(relevance: EmbeddingRelevanc
     other_post = "Is morality grounded in reason or in sentiment?"
     values = relevance.score([ON_TOPIC, OFF_TOPIC], [POST, other_post])[:, 0]
     swapped = relevance.score([ON_TOPIC, OFF_TOPIC], [other_post, POST])[:, 0]
-    assert values[0] > swapped[0] and values[1] > swapped[1]
+    assert values[0] > swapped[0]
+    assert values[1] > swapped[1]
     assert relevance.score([], []).shape == (0, 1)
     with pytest.raises(InvalidInputError, match="one post per comment"):
         relevance.score([ON_TOPIC], [])

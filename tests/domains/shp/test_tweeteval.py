@@ -157,7 +157,8 @@ needs_tweeteval = pytest.mark.skipif(
 def test_held_out_scores(shipped: PretrainedTweetEvalScorer, task: str) -> None:
     recorded = json.loads((SHIPPED / "manifest.json").read_text())["tasks"][task]["test"]
     scores = evaluate_tweeteval(shipped, TweetEvalData(str(TWEETEVAL_TEST_DIR), [task]), task)
-    assert scores.split == "test" and scores.n_examples > 700
+    assert scores.split == "test"
+    assert scores.n_examples > 700
     assert scores.official >= FLOORS[task]
     assert abs(scores.official - recorded["official"]) < 0.005
 
@@ -224,7 +225,8 @@ def test_model_files_round_trip(fitted: dict[str, Any], tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["emotion.npz", "emotion.vocabulary.json.gz"]  # no .tmp left
     loaded = TfidfTweetEvalModel.load(tmp_path, "emotion")
     assert loaded.fingerprint() == model.fingerprint()
-    assert loaded.vocabularies == model.vocabularies and loaded.blocks == model.blocks
+    assert loaded.vocabularies == model.vocabularies
+    assert loaded.blocks == model.blocks
     np.testing.assert_array_equal(loaded.coef, model.coef)
     np.testing.assert_array_equal(loaded.predict_proba(TEXTS), model.predict_proba(TEXTS))
     vocabulary = (tmp_path / "emotion.vocabulary.json.gz").read_bytes()
@@ -257,7 +259,7 @@ def test_damaged_model_files_are_input_errors(fitted: dict[str, Any], tmp_path: 
         TfidfTweetEvalModel.load(tmp_path, "irony")
     model.save(tmp_path)
     np.savez(tmp_path / "irony.npz", word_idf=model.idf["word"], char_idf=model.idf["char"], coef=model.coef)
-    with pytest.raises(InvalidInputError, match="incomplete TF-IDF model.*intercept"):
+    with pytest.raises(InvalidInputError, match=r"incomplete TF-IDF model.*intercept"):
         TfidfTweetEvalModel.load(tmp_path, "irony")
     with pytest.raises(InvalidInputError, match="do not fit 2 labels"):
         TfidfTweetEvalModel("irony", model.blocks, model.vocabularies, model.idf, model.coef[:, :-1], model.intercept)
@@ -320,7 +322,7 @@ def test_bad_tweeteval_folders(tmp_path: Path, tiny_tweeteval: Path) -> None:
         TweetEvalData(tiny_tweeteval, [])
     shutil.copytree(tiny_tweeteval / "hate", tmp_path / "hate")
     (tmp_path / "hate" / "mapping.txt").write_text("0\thate\n1\tnot-hate\n")
-    with pytest.raises(InvalidInputError, match="mapping.txt lists"):
+    with pytest.raises(InvalidInputError, match=r"mapping\.txt lists"):
         TweetEvalData(tmp_path, ["hate"])
     (tmp_path / "hate" / "mapping.txt").write_text("0\tnot-hate\n1\thate\n")
     (tmp_path / "hate" / "test_labels.txt").write_text("0\n1\n")
@@ -333,7 +335,8 @@ def test_bad_tweeteval_folders(tmp_path: Path, tiny_tweeteval: Path) -> None:
 def test_repository_root_is_accepted(tiny_tweeteval: Path, tmp_path: Path) -> None:
     shutil.copytree(tiny_tweeteval / "irony", tmp_path / "datasets" / "irony")
     data = TweetEvalData(tmp_path, ["irony"])
-    assert data.root == tmp_path / "datasets" and data.tasks == ("irony",)
+    assert data.root == tmp_path / "datasets"
+    assert data.tasks == ("irony",)
     with pytest.raises(InvalidInputError, match="not among the data's tasks"):
         TfidfTweetEvalScorer(data, ["irony", "hate"])
 
@@ -352,7 +355,7 @@ def stand_in_datasets(tiny_tweeteval: Path, calls: list[tuple[Any, ...]]) -> typ
         for hub_split, split in hub_splits.items():
             if (tiny_tweeteval / config / f"{split}_text.txt").is_file():
                 texts, labels = data.read(config, split)
-                loaded[hub_split] = [{"text": t, "label": int(i)} for t, i in zip(texts, labels)]
+                loaded[hub_split] = [{"text": t, "label": int(i)} for t, i in zip(texts, labels, strict=True)]
         if config == "irony":
             loaded["train"][0]["text"] = "a tweet\nover two lines"
         return loaded
@@ -367,10 +370,12 @@ def test_hub_rows_become_a_tweeteval_folder(
     monkeypatch.setitem(sys.modules, "datasets", stand_in_datasets(tiny_tweeteval, calls))
     data = TweetEvalData.from_hub(["irony", "sentiment"], folder=tmp_path)
     assert calls == [(TWEETEVAL_HUB_DATASET, "irony"), (TWEETEVAL_HUB_DATASET, "sentiment")]
-    assert data.root == tmp_path and data.tasks == ("irony", "sentiment")
+    assert data.root == tmp_path
+    assert data.tasks == ("irony", "sentiment")
     texts, labels = data.read("irony", "train")
     original_texts, original_labels = TweetEvalData(tiny_tweeteval, ["irony"]).read("irony", "train")
-    assert texts[0] == "a tweet over two lines" and texts[1:] == original_texts[1:]
+    assert texts[0] == "a tweet over two lines"
+    assert texts[1:] == original_texts[1:]
     np.testing.assert_array_equal(labels, original_labels)
     assert data.training_split("sentiment") == "val"
     assert (tmp_path / "irony" / "mapping.txt").read_text() == "0\tnon_irony\n1\tirony\n"
@@ -391,7 +396,7 @@ def test_offline_backend_trains_on_the_hub(tiny_tweeteval: Path, monkeypatch: py
 def test_hub_labels_out_of_range_are_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     rows = {"train": [{"text": "a", "label": 2}]}
     monkeypatch.setitem(sys.modules, "datasets", types.SimpleNamespace(load_dataset=lambda name, config: rows))
-    with pytest.raises(ResourceUnavailableError, match="labels outside 0..1"):
+    with pytest.raises(ResourceUnavailableError, match=r"labels outside 0\.\.1"):
         TweetEvalData.from_hub(["hate"], folder=tmp_path)
     assert not (tmp_path / "hate").exists()
 
@@ -420,7 +425,8 @@ def test_build_command_writes_loadable_classifiers(tiny_tweeteval: Path, tmp_pat
     assert re.search(r"^irony \| 60 \| 20 \| 1\.000 \| 1\.000 \| 1\.000$", finished.stdout, re.MULTILINE)
     manifest = json.loads((out / "manifest.json").read_text())
     assert sorted(manifest["tasks"]) == ["emotion", "irony"]
-    assert manifest["tasks"]["emotion"]["n_training"] == 120 and manifest["tasks"]["emotion"]["test"]["accuracy"] == 1.0
+    assert manifest["tasks"]["emotion"]["n_training"] == 120
+    assert manifest["tasks"]["emotion"]["test"]["accuracy"] == 1.0
     assert str(tiny_tweeteval) not in json.dumps(manifest)  # no machine-specific path
     built = PretrainedTweetEvalScorer(out, ["irony", "emotion"])
     trained = TfidfTweetEvalScorer(TweetEvalData(tiny_tweeteval, ["irony", "emotion"]), ["irony", "emotion"])
@@ -445,7 +451,9 @@ def test_vader_sentiment() -> None:
         ["I love this, it is wonderful!", "This is terrible, I hate it.", "The bus comes at 5."], [""] * 3
     )
     assert values.shape == (3, 1)
-    assert values[0, 0] > 0.5 and values[1, 0] < -0.5 and values[2, 0] == 0.0
+    assert values[0, 0] > 0.5
+    assert values[1, 0] < -0.5
+    assert values[2, 0] == 0.0
     labels = vader.predict_labels("sentiment", ["I love this, it is wonderful!", "The bus comes at 5."])
     assert labels.tolist() == [2, 1]
     with pytest.raises(InvalidInputError, match="only scores sentiment"):
