@@ -32,7 +32,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -63,6 +63,7 @@ from alignpref.acquisition import (
     MutualInformation,
     QueryContext,
     VolumeRemoval,
+    expected_alignment,
 )
 from alignpref.domains.synthetic import SyntheticSettings, synthetic_problem
 from alignpref.metrics import EPICAlignment, NextStateReward, Transitions, build_metric
@@ -237,6 +238,17 @@ class FixedAlignment(ExpectedAlignment):
         return None
 
 
+class FixedFactors(ExpectedAlignment):
+    """The generalized acquisition with precomputed factors ``F = A B^T + B A^T`` (f^LL's, to time the scoring)."""
+
+    def __init__(self, metric: AlignmentMetric, factors: tuple[FloatArray, FloatArray]) -> None:
+        super().__init__(metric)
+        self.fixed_factors = factors
+
+    def alignment_factors(self, context: QueryContext) -> tuple[FloatArray, FloatArray]:
+        return self.fixed_factors
+
+
 def problem_metric(problem: Any, name: str) -> AlignmentMetric:
     """The metric ``name`` on the problem's target, with the problem's metric options."""
     return build_metric(name, problem.reward, problem.target, problem.beta, problem.metric_options.get(name))
@@ -269,50 +281,63 @@ def section_scoring(pools: Sequence[int], sample_counts: Sequence[int], threads:
             n_queries = context.queries.shape[0]
             policies = acquisitions(setting.problem)
             rho_metric = policies["expected alignment (rho)"].metric  # type: ignore[attr-defined]
+            ll_policy = policies["expected alignment (LL)"]
+            assert isinstance(ll_policy, ExpectedAlignment)
             F = ExpectedAlignment(rho_metric).alignment_matrix(context)
+            factors = ll_policy.alignment_factors(context)  # None where the rank is not below M: dense F
+            ll_scoring = (
+                FixedFactors(ll_policy.metric, factors)
+                if factors is not None
+                else FixedAlignment(ll_policy.metric, ll_policy.alignment_matrix(context))
+            )
+            ll_columns = 2 * factors[0].shape[1] + 2 if factors is not None else n_samples
             rng = np.random.default_rng(0)
-            bare = rng.random((2 * n_queries, n_samples)), rng.random((n_samples, n_samples))
-            bare32 = bare[0][:n_queries].astype(np.float32), bare[1].astype(np.float32)
+            nominal64 = rng.random((2 * n_queries, n_samples)), rng.random((n_samples, n_samples))
+            x32 = nominal64[0][:n_queries].astype(np.float32)
             contestants = {
-                "mixed": partial(FixedAlignment(rho_metric, F), context),
-                "float64": partial(FixedAlignment(rho_metric, F, "float64"), context),
-                "bare": partial(np.matmul, *bare),
-                "bare32": partial(np.matmul, *bare32),
+                "rho": partial(FixedAlignment(rho_metric, F), context),
+                "rho float64": partial(FixedAlignment(rho_metric, F, "float64"), context),
+                "LL": partial(ll_scoring, context),
+                "MI": partial(MutualInformation(), context),
+                "MI float64": partial(MutualInformation(precision="float64"), context),
+                "f64 (2N,M)@(M,M)": partial(np.matmul, *nominal64),
+                "f32 (N,M)@(M,M)": partial(np.matmul, x32, nominal64[1].astype(np.float32)),
+                "f32 (N,M)@(M,2r+2)": partial(np.matmul, x32, rng.random((n_samples, ll_columns), np.float32)),
             }
             for n_threads in threads:
                 with blas_threads(n_threads):
                     times = {name: timed(partial(a, context), repeats) for name, a in policies.items()}
                     turns = timed_interleaved(contestants, repeats)
                 selection_rows.append([pool, n_queries, n_samples, n_threads] + [ms(t.median) for t in times.values()])
-                nominal = 2.0 * n_queries * 2 * n_samples**2
-                mixed, product = turns["mixed"], turns["bare"]
+                needed = turns["f32 (N,M)@(M,M)"]
                 throughput_rows.append(
                     [
                         pool,
                         n_queries,
                         n_samples,
                         n_threads,
-                        ms(mixed.median),
-                        ms(turns["float64"].median),
-                        ms(product.median),
-                        f"{nominal / product.median / 1e9:.1f}",
-                        f"{nominal / mixed.median / 1e9:.1f}",
-                        f"**{median_ratio(product, mixed):.0%}**",
-                        f"{product.best / mixed.best:.0%}",
-                        f"{nominal / 2 / mixed.median / 1e9:.1f}",
-                        f"{nominal / 2 / turns['bare32'].median / 1e9:.1f}",
-                        f"{median_ratio(product, turns['float64']):.0%}",
+                        ms(turns["rho"].median),
+                        ms(turns["LL"].median),
+                        ms(turns["MI"].median),
+                        ms(needed.median),
+                        f"**{median_ratio(needed, turns['rho']):.2f}**",
+                        f"**{median_ratio(needed, turns['LL']):.2f}**",
+                        f"{median_ratio(turns['f32 (N,M)@(M,2r+2)'], turns['LL']):.2f}",
+                        f"{median_ratio(turns['f64 (2N,M)@(M,M)'], turns['rho']):.2f}",
+                        f"{median_ratio(turns['rho float64'], turns['rho']):.2f}",
+                        f"**{median_ratio(turns['MI float64'], turns['MI']):.1f}x**",
                     ]
                 )
     emit(table(["pool", "N pairs", "M", "BLAS threads", *acquisitions(setting.problem)], selection_rows))
     emit(
-        "\nGeneralized acquisition with a dense F given (f^rho's) against the bare product of the same shapes, "
-        "numpy float64 `(N k, M) @ (M, M)`, nominal 2 N k M^2 flops, measured in the same run. "
-        "The pairwise trick multiplies only the less likely answer, `(N, M) @ (M, M)` (the work "
-        "actually done, 2 N M^2 flops), in float32 with float64 rescoring of the contenders "
-        "(`precision='mixed'`, the default); `float64` is every score in float64. EA and the bare "
-        "products run in turns; 'EA / bare' is the median over the turns of bare time / EA time (the "
-        "fraction of the bare product's throughput, nominal flops), and the ratio of the best times.\n"
+        "\nEach selection against the product it actually needs, measured in turns in the same run (F, or "
+        "f^LL's rank-r factors, given: scoring only). A pairwise pi^f multiplies only the unlikely answer "
+        "of each pair: for a dense F (f^rho) that is the float32 `(N, M) @ (M, M)` product; f^LL's factored "
+        "form needs only `(N, M) @ (M, 2r + 2)` (where 2r < M; otherwise F is dense). Ratios are medians over the turns of product time / "
+        "selection time (the fraction of the product's throughput the selection reaches; goal >= 0.80 "
+        "against the float32 `(N, M) @ (M, M)`). 'nominal' is the float64 `(2 N, M) @ (M, M)` product of "
+        "the general formula (the ratio earlier versions reported). pi^MI needs no product: its column "
+        "compares the float32 pass with the float64 one (the algorithm before the float32 pass).\n"
     )
     emit(
         table(
@@ -321,21 +346,185 @@ def section_scoring(pools: Sequence[int], sample_counts: Sequence[int], threads:
                 "N",
                 "M",
                 "threads",
-                "EA mixed ms",
-                "EA float64 ms",
-                "bare f64 (Nk,M)@(M,M) ms",
-                "bare GFLOP/s",
-                "EA nominal GFLOP/s",
-                "EA / bare, median of turns (goal >= 60%)",
-                "EA / bare, best of each",
-                "EA work done GFLOP/s",
-                "f32 (N,M)@(M,M) GFLOP/s",
-                "EA float64 / bare",
+                "rho ms",
+                "LL ms",
+                "MI ms",
+                "f32 (N,M)@(M,M) ms",
+                "rho / f32 (N,M)@(M,M)",
+                "LL / f32 (N,M)@(M,M)",
+                "LL / f32 (N,M)@(M,2r+2)",
+                "rho / nominal f64 (2N,M)@(M,M)",
+                "rho: float64 time / mixed time",
+                "MI: float64 time / float32 time",
             ],
             throughput_rows,
         )
     )
     emit()
+
+
+def section_public(pairs_case: tuple[int, int], triples_case: tuple[int, int], repeats: int) -> None:
+    """The public ``expected_alignment(P, F)`` for pairs and triples against the float64 product of its shapes."""
+    emit("## 1b. The public function `expected_alignment(P, F)`\n")
+    rows = []
+    for k, (pool, n_samples) in ((2, pairs_case), (3, triples_case)):
+        setting = posterior_setting(pool, n_samples)
+        context = replace(setting.context, queries=alignpref.all_queries(pool, k))
+        P = alignpref.choice_probabilities(context.item_rewards, context.queries, context.beta)
+        weights = context.belief.weights
+        metric = acquisitions(setting.problem)["expected alignment (rho)"].metric  # type: ignore[attr-defined]
+        F = ExpectedAlignment(metric).alignment_matrix(context)
+        rng = np.random.default_rng(0)
+        n_queries = P.shape[0]
+        contestants = {
+            "mixed": partial(expected_alignment, P, F, weights),
+            "float64": partial(expected_alignment, P, F, weights, precision="float64"),
+            "product": partial(np.matmul, rng.random((k * n_queries, n_samples)), rng.random((n_samples,) * 2)),
+        }
+        with blas_threads(1):
+            turns = timed_interleaved(contestants, repeats)
+        rows.append(
+            [
+                k,
+                pool,
+                n_queries,
+                n_samples,
+                ms(turns["mixed"].median),
+                ms(turns["float64"].median),
+                ms(turns["product"].median),
+                f"**{median_ratio(turns['product'], turns['mixed']):.2f}**",
+                f"{median_ratio(turns['product'], turns['float64']):.2f}",
+            ]
+        )
+    emit(
+        "Answer probabilities `P (N, k, M)` given (Boltzmann, all k-subsets of the pool), F of f^rho, 1 BLAS "
+        "thread, in turns with the bare float64 `(N k, M) @ (M, M)` product of the same shapes (the general "
+        "formula's work). 'mixed' (the default) takes the pairwise identity for k = 2 (the product for the "
+        "unlikely answer only) and float32 products with float64 rescoring of the contenders. Goal for k = 2: "
+        ">= 2x the product's throughput.\n"
+    )
+    emit(
+        table(
+            [
+                "k",
+                "pool",
+                "N",
+                "M",
+                "mixed ms",
+                "float64 ms",
+                "f64 (N k,M)@(M,M) ms",
+                "mixed / product (throughput)",
+                "float64 / product",
+            ],
+            rows,
+        )
+    )
+    emit()
+
+
+def section_triples(pool: int, n_samples: int) -> None:
+    """Selections among all triples of a pool (the general path, ``k = 3``)."""
+    emit("## 1c. Triples (k = 3)\n")
+    setting = posterior_setting(pool, n_samples)
+    context = replace(setting.context, queries=alignpref.all_queries(pool, 3))
+    rows = []
+    with blas_threads(1):
+        for name, acquisition in acquisitions(setting.problem).items():
+            if name == "max regret":
+                continue  # pairs only
+            rows.append([name, ms(timed(partial(acquisition, context), 1).median)])
+    emit(
+        f"All {context.queries.shape[0]:,} triples of a pool of {pool}, M = {n_samples}, 1 BLAS thread, one "
+        "selection each (F or f^LL's factors included), Boltzmann choice among 3: the general path, in "
+        "float32 with float64 rescoring of the contenders (mixed precision) and f^LL's low-rank form.\n"
+    )
+    emit(table(["acquisition", "ms per selection"], rows))
+    emit()
+
+
+def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> None:
+    """pi^rho on large pools: screening with a certified low-rank F against the float32 product it avoids."""
+    emit("## 1d. Large pools: screening (pi^rho)\n")
+    rows = []
+    for pool, n_samples in cases:
+        setting = posterior_setting(pool, n_samples)
+        context = setting.context
+        n_queries = context.queries.shape[0]
+        metric = acquisitions(setting.problem)["expected alignment (rho)"].metric  # type: ignore[attr-defined]
+        F = ExpectedAlignment(metric).alignment_matrix(context)
+        screened = FixedAlignment(metric, F)
+        rng = np.random.default_rng(0)
+        matrix = rng.random((n_samples, n_samples), dtype=np.float32)
+        affordable = 2.0 * n_queries * n_samples**2 <= full_limit
+        sample_rows = n_queries if affordable else max(1, n_queries // 20)
+        x32 = rng.random((sample_rows, n_samples), dtype=np.float32)
+        with blas_threads(1):
+            product = timed(partial(np.matmul, x32, matrix), 1, warmup=0).median * n_queries / sample_rows
+            selection = timed(partial(screened, context), 1, warmup=0)
+            scores = screened(context)
+            if affordable:
+                dense = FixedAlignment(metric, F)
+                dense.screening = "off"
+                dense_scores = dense(context)
+                dense_time = ms(timed(partial(dense, context), 1, warmup=0).median)
+                same = set(np.flatnonzero(scores == scores.max())) == set(
+                    np.flatnonzero(dense_scores == dense_scores.max())
+                )
+                screened_out = f"{int((scores > dense_scores + 1e-9).sum()):,}"
+            else:
+                dense_time, same, screened_out = "-", "-", "-"
+        rows.append(
+            [
+                pool,
+                f"{n_queries:,}",
+                n_samples,
+                ms(selection.median),
+                ms(product) + ("" if affordable else " (from 1/20 of the rows)"),
+                f"**{product / selection.median:.1f}x**",
+                dense_time,
+                screened_out,
+                same,
+            ]
+        )
+    emit(
+        "One selection with F given, 1 BLAS thread (worker threads follow it: one). Screening "
+        "(`ExpectedAlignment(metric, screening='auto')`, the default, from M = 1000 samples and 8 candidates "
+        "per sample on) certifies a rank-r approximation of F (r = M/16 within [64, 256]), bounds every "
+        "candidate's score with one `(N, M) @ (M, r + 2)` product, and scores in full only the candidates "
+        "whose bound reaches the best (those chosen exactly). 'product' is the float32 `(N, M) @ (M, M)` "
+        "product alone (what the unscreened selection needs); 'dense' is the same selection with "
+        "screening='off', and 'same best' compares the two sets of maximizers.\n"
+    )
+    emit(
+        table(
+            [
+                "pool",
+                "N pairs",
+                "M",
+                "screened ms",
+                "f32 (N,M)@(M,M) ms",
+                "product / screened",
+                "dense ms",
+                "screened out",
+                "same best",
+            ],
+            rows,
+        )
+    )
+    emit()
+
+
+def section_aprel() -> None:
+    """The comparison against APReL itself, from issue 12's measurement (not run here)."""
+    emit("## 1e. Against APReL\n")
+    emit(
+        "Not measured by this script (APReL needs its own environment). Issue 12's side-by-side measurement, "
+        "with APReL installed from its repository in a separate virtual environment, 1 BLAS thread, on the "
+        "2-core machine described above: alignpref picks the same mutual-information query with the same "
+        "mutual information to 1e-15, **4,600x faster at 1,225 pairs and 5,700x at 4,950 pairs**; its "
+        "posterior is worth about 590 effective samples against APReL's 14 (about 9,000x the effective "
+        "samples per second). Those figures predate the float32 passes measured above.\n"
+    )
 
 
 # ----------------------------------------------------------------------------- 2. naive reference
@@ -625,7 +814,7 @@ def cli_command() -> list[str] | None:
     return [executable, "run", "synthetic", "--no-progress"] if probe.returncode == 0 else None
 
 
-def section_end_to_end(n_queries: int, n_samples: int, paper_scale: bool) -> None:
+def section_end_to_end(n_queries: int, n_samples: int, paper_scale: bool, quick: bool) -> None:
     emit("## 5. End to end\n")
     emit(
         f"One synthetic run (seed 0) of {n_queries} queries per policy, M = {n_samples} samples, ask + tell + "
@@ -663,10 +852,15 @@ def section_end_to_end(n_queries: int, n_samples: int, paper_scale: bool) -> Non
         with tempfile.TemporaryDirectory() as results:  # a fresh folder: nothing to resume
             began = time.perf_counter()
             completed = subprocess.run(
-                [*command, "--out", results], capture_output=True, text=True, check=False, timeout=3600
+                [*command, *(["--quick"] if quick else []), "--out", results],
+                capture_output=True,
+                text=True,
+                check=False,
+                timeout=3600,
             )
         emit(
-            f"`{' '.join(['alignpref', *command[1:]])}` (default settings, fresh results folder): "
+            f"`{' '.join(['alignpref', *command[1:], *(['--quick'] if quick else [])])}` "
+            f"({'--quick' if quick else 'default'} settings, fresh results folder): "
             f"{time.perf_counter() - began:.0f} s, exit code {completed.returncode}.\n"
         )
 
@@ -808,7 +1002,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument(
         "--sections",
-        default="scoring,naive,metrics,posterior,end_to_end,memory,max_regret",
+        default="scoring,public,triples,large,aprel,naive,metrics,posterior,end_to_end,memory,max_regret",
         help="comma-separated subset to run",
     )
     args = parser.parse_args(argv)
@@ -821,7 +1015,8 @@ def main(argv: Sequence[str] | None = None) -> None:
             "pools": (50, 100), "samples": (100, 500), "threads": (1, 2), "repeats": 3,
             "naive": [(50, 100)], "naive_per_sample": [(50, 100)], "metric_samples": (100, 500),
             "checkpoints": (5, 10), "runs": 4, "active": False, "reference_steps": 200, "e2e": (10, 500),
-            "memory": (100, 1000), "regret_samples": (100, 500),
+            "memory": (100, 1000), "regret_samples": (100, 500), "public": ((50, 500), (20, 300)),
+            "triples": (20, 300), "large": [(200, 1000)], "full_limit": 1e11,
         }  # fmt: skip
     else:
         plan = {
@@ -829,9 +1024,19 @@ def main(argv: Sequence[str] | None = None) -> None:
             "naive": [(50, 100), (100, 100), (200, 100), (100, 1000)], "naive_per_sample": [(50, 100), (100, 100)],
             "metric_samples": (100, 250, 500, 1000, 2000), "checkpoints": (10, 30, 50), "runs": 20, "active": True,
             "reference_steps": 1000, "e2e": (50, 1000), "memory": (200, 2000), "regret_samples": (100, 500, 1000),
+            "public": ((100, 1000), (40, 1000)), "triples": (100, 1000), "full_limit": 3e12,
+            "large": [(200, 2000), (400, 4000), (1000, 5000)],
         }  # fmt: skip
     if "scoring" in sections:
         section_scoring(plan["pools"], plan["samples"], plan["threads"], plan["repeats"])
+    if "public" in sections:
+        section_public(*plan["public"], plan["repeats"])
+    if "triples" in sections:
+        section_triples(*plan["triples"])
+    if "large" in sections:
+        section_large_pools(plan["large"], plan["full_limit"])
+    if "aprel" in sections:
+        section_aprel()
     if "naive" in sections:
         section_naive(plan["naive"], plan["naive_per_sample"], threads=1)
     if "metrics" in sections:
@@ -839,7 +1044,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if "posterior" in sections:
         section_posterior(plan["checkpoints"], plan["runs"], plan["active"], plan["reference_steps"])
     if "end_to_end" in sections:
-        section_end_to_end(*plan["e2e"], paper_scale=args.paper_scale)
+        section_end_to_end(*plan["e2e"], paper_scale=args.paper_scale, quick=args.quick)
     if "memory" in sections:
         section_memory(*plan["memory"])
     if "max_regret" in sections:
