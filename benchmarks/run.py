@@ -333,7 +333,8 @@ def section_scoring(pools: Sequence[int], sample_counts: Sequence[int], threads:
         "\nEach selection against the product it actually needs, measured in turns in the same run (F, or "
         "f^LL's rank-r factors, given: scoring only). A pairwise pi^f multiplies only the unlikely answer "
         "of each pair: for a dense F (f^rho) that is the float32 `(N, M) @ (M, M)` product; f^LL's factored "
-        "form needs only `(N, M) @ (M, 2r + 2)` (where 2r < M; otherwise F is dense). Ratios are medians over the turns of product time / "
+        "form needs only `(N, M) @ (M, 2r + 2)` (where 2r < M; otherwise F is dense). Ratios are medians "
+        "over the turns of product time / "
         "selection time (the fraction of the product's throughput the selection reaches; goal >= 0.80 "
         "against the float32 `(N, M) @ (M, M)`). 'nominal' is the float64 `(2 N, M) @ (M, M)` product of "
         "the general formula (the ratio earlier versions reported). pi^MI needs no product: its column "
@@ -460,13 +461,15 @@ def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> 
         x32 = rng.random((sample_rows, n_samples), dtype=np.float32)
         with blas_threads(1):
             product = timed(partial(np.matmul, x32, matrix), 1, warmup=0).median * n_queries / sample_rows
-            selection = timed(partial(screened, context), 1, warmup=0)
+            began = time.perf_counter()
             scores = screened(context)
+            selection = time.perf_counter() - began
             if affordable:
                 dense = FixedAlignment(metric, F)
                 dense.screening = "off"
+                began = time.perf_counter()
                 dense_scores = dense(context)
-                dense_time = ms(timed(partial(dense, context), 1, warmup=0).median)
+                dense_time = ms(time.perf_counter() - began)
                 same = set(np.flatnonzero(scores == scores.max())) == set(
                     np.flatnonzero(dense_scores == dense_scores.max())
                 )
@@ -478,16 +481,16 @@ def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> 
                 pool,
                 f"{n_queries:,}",
                 n_samples,
-                ms(selection.median),
+                ms(selection),
                 ms(product) + ("" if affordable else " (from 1/20 of the rows)"),
-                f"**{product / selection.median:.1f}x**",
+                f"**{product / selection:.1f}x**",
                 dense_time,
                 screened_out,
                 same,
             ]
         )
     emit(
-        "One selection with F given, 1 BLAS thread (worker threads follow it: one). Screening "
+        "One selection with F given (one run each, cold), 1 BLAS thread (worker threads follow it: one). Screening "
         "(`ExpectedAlignment(metric, screening='auto')`, the default, from M = 1000 samples and 8 candidates "
         "per sample on) certifies a rank-r approximation of F (r = M/16 within [64, 256]), bounds every "
         "candidate's score with one `(N, M) @ (M, r + 2)` product, and scores in full only the candidates "
