@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from random_arrays import random_probabilities, random_weights
+from random_arrays import random_context, random_probabilities, random_weights
 from scipy.special import xlogy
 
 import alignpref as ap
@@ -225,3 +225,28 @@ def monkeypatch_screening(monkeypatch):
     monkeypatch.setattr(ScreeningPlan, "min_samples", 1)
     monkeypatch.setattr(ScreeningPlan, "min_queries_per_sample", 1)
     monkeypatch.setattr(ScreeningPlan, "choose", classmethod(lambda cls, n, m: cls(rank=16, n_top=4)))
+
+
+@pytest.mark.parametrize("metric_name", ["rho", "ll"])
+def test_the_float32_triple_selection_keeps_the_float64_best_and_its_ties(rng, metric_name):
+    """k = 3 takes the general path: float32 products (f^LL's low-rank form), float64 rescoring of the contenders."""
+    context, items = random_context(rng, n_items=11, n_samples=60, k=3, beta=2.0)
+    queries = np.concatenate([context.queries, context.queries[rng.permutation(context.queries.shape[0])]])
+    context = QueryContext(queries, context.item_rewards, context.belief, context.beta, context.rng)
+    if metric_name == "rho":
+        metric = RhoAlignment(ap.LinearReward(), items)
+    else:
+        metric = LogLikelihoodAlignment(ap.LinearReward(), items, ap.all_queries(11)[:4], 2.0)
+    acquisition = mixed(ExpectedAlignment(metric))
+    if metric_name == "ll":
+        assert acquisition.alignment_factors(context) is not None  # the low-rank form is the one in use
+    scores = acquisition(context)
+    F = metric.matrix(context.belief.samples, context.belief.samples)
+    P = ap.choice_probabilities(context.item_rewards, queries, context.beta)
+    reference = plain_expected_alignment(P, F, context.belief.weights)
+    best = best_set(scores)
+    assert best == reference_best_set(reference)
+    assert len(best) == 2  # the best triple and its copy
+    np.testing.assert_allclose(scores[list(best)], reference[list(best)], rtol=1e-12)
+    assert not np.array_equal(scores, ExpectedAlignment(metric, precision="float64")(context))  # float32 was used
+    assert np.abs(scores - reference).max() <= 1e-3 * np.abs(F).max()
