@@ -62,7 +62,8 @@ def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, off
     scores, bound = float32_pairwise_scores(PairwiseForm32.dense(F, weights), weights, p)
     exact = exact_pairwise_scores(F, weights, p)
     errors = [abs(Fraction(score) - reference) for score, reference in zip(scores, exact, strict=True)]
-    assert all(error <= Fraction(limit) for error, limit in zip(errors, bound, strict=True))
+    # An infinite bound (a mass within 2^-10 of 1) sends the candidate to float64 rescoring.
+    assert all(limit == np.inf or error <= Fraction(limit) for error, limit in zip(errors, bound, strict=True))
 
 
 @settings(max_examples=25, deadline=None)

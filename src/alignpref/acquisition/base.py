@@ -206,6 +206,11 @@ class AnswerAcquisition(AcquisitionFunction):
 
 def check_probabilities(P: Any, name: str = "P") -> FloatArray:
     """Validate a ``(N, k, M)`` array of answer probabilities (each ``[n, :, i]`` sums to 1)."""
+    return checked_probabilities(P, name)[0]
+
+
+def checked_probabilities(P: Any, name: str = "P") -> tuple[FloatArray, FloatArray]:
+    """:func:`check_probabilities`, also returning ``|sum_a P[n, a, i] - 1|`` ``(N, M)`` (at most ``1.1e-5``)."""
     array = as_float_array(P, name, ndim=3)
     if array.shape[0] == 0:
         raise InvalidInputError(name, "the set of candidate queries is empty")
@@ -215,13 +220,14 @@ def check_probabilities(P: Any, name: str = "P") -> FloatArray:
         raise InvalidInputError(name, "there are no samples (M = 0)")
     if array.min() < 0 or array.max() > 1:
         raise InvalidInputError(name, f"probabilities must lie in [0, 1], got range [{array.min()}, {array.max()}]")
-    sums = array.sum(axis=1)
-    if not np.allclose(sums, 1.0, atol=1e-6):
-        worst = np.unravel_index(np.argmax(np.abs(sums - 1.0)), sums.shape)
+    deviations = np.abs(array.sum(axis=1) - 1.0)
+    if deviations.max() > 1e-6 + 1e-5:  # np.allclose(sums, 1, atol=1e-6) (no NaN here), without its temporaries
+        worst = np.unravel_index(np.argmax(deviations), deviations.shape)
+        sums = array.sum(axis=1)
         raise InvalidInputError(
             name, f"answer probabilities of query {worst[0]}, sample {worst[1]} sum to {sums[worst]!r}, not 1"
         )
-    return array
+    return array, deviations
 
 
 def check_weights(weights: Any, n_samples: int) -> FloatArray:

@@ -42,8 +42,8 @@ from alignpref.acquisition._threads import default_threads, run_workers
 from alignpref.acquisition.base import (
     AnswerAcquisition,
     QueryContext,
-    check_probabilities,
     check_weights,
+    checked_probabilities,
     row_slices,
 )
 from alignpref.acquisition.precision import (
@@ -95,7 +95,7 @@ def expected_alignment(P: Any, F: Any, weights: Any = None, precision: Precision
         ``(N,)`` expected posterior alignment after the answer to each query: the float64
         definition's for the best candidates and their ties, within the documented bounds for the others.
     """
-    probabilities = check_probabilities(P)
+    probabilities, deviations = checked_probabilities(P)
     n_samples = probabilities.shape[2]
     matrix = as_float_array(F, "F", ndim=2)
     if matrix.shape != (n_samples, n_samples):
@@ -107,7 +107,7 @@ def expected_alignment(P: Any, F: Any, weights: Any = None, precision: Precision
     forms = _AnswerForms.of(QuadraticForm.dense(matrix), w, mixed)
     if forms.rounded is None:
         return _general_scores(probabilities, w, forms.exact)
-    scores, bound = _float32_answer_scores(probabilities, w, forms, PRODUCT_BLOCK_ENTRIES)
+    scores, bound = _float32_answer_scores(probabilities, w, forms, PRODUCT_BLOCK_ENTRIES, deviations @ w)
     return rescore_contenders(
         scores, bound, lambda rows: rescore_distinct(probabilities[rows], lambda P: _general_scores(P, w, forms.exact))
     )
@@ -152,12 +152,13 @@ class _AnswerForms:
 
 
 def _float32_answer_scores(
-    P: FloatArray, weights: FloatArray, forms: _AnswerForms, block_entries: int
+    P: FloatArray, weights: FloatArray, forms: _AnswerForms, block_entries: int, deviation: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray]:
     """Float32 scores and their bounds ``(N,)`` from probabilities ``(N, A, M)`` (``forms.rounded`` set).
 
     Two answers: the pairwise identity on the unlikely answer (the one of smaller mass), with the
-    bound widened by ``sum_i v_i |P_0 + P_1 - 1|`` (probabilities need not sum to 1 exactly).
+    bound widened by ``deviation = sum_i v_i |P_0 + P_1 - 1|`` ``(N,)`` (probabilities need not sum
+    to 1 exactly; computed here when not given).
     More answers: every answer's ``x_a = fl32(v P_a)``.
     """
     n_queries, n_answers, n_samples = P.shape
@@ -186,9 +187,9 @@ def _float32_answer_scores(
         chosen = flat[2 * np.arange(rows.start, rows.stop) + unlikely[rows]]
         np.multiply(chosen, pairwise.weights32, out=x[:size], casting="same_kind")
         q, s, c = pairwise.products(x[:size], out[:size])
-        deviation = np.abs(P[rows, 0] + P[rows, 1] - 1.0) @ weights
+        block_deviation = np.abs(P[rows, 0] + P[rows, 1] - 1.0) @ weights if deviation is None else deviation[rows]
         scores[rows] = pairwise.scores(q, s, c)
-        bound[rows] = pairwise.bound(q, s, c, probability_error, 0.0) + pairwise.identity_error(deviation)
+        bound[rows] = pairwise.bound(q, s, c, probability_error, 0.0) + pairwise.identity_error(block_deviation)
     return scores, bound
 
 
@@ -295,7 +296,11 @@ class ExpectedAlignment(AnswerAcquisition):
     scores' masses and cross terms come out of the same product). ``n_threads`` worker threads
     share the blocks (default: the BLAS thread limit in effect). Pools of many candidates are
     screened first with a certified low-rank approximation of ``F``
-    (:mod:`alignpref.acquisition.screening`, when ``screening`` allows it).
+    (:mod:`alignpref.acquisition.screening`): with ``screening="auto"``, for a dense ``F`` (no
+    factored form), mixed precision, at least 1,000 samples and at least 8 pairwise candidates
+    per sample (:meth:`~alignpref.acquisition.screening.ScreeningPlan.choose`). The chosen query
+    and its ties are the dense float64 ones either way; screened-out candidates get an upper
+    bound of their score instead of the score.
 
     Other candidate sets (``A`` answers per query, any response model) go through the template's
     answer kernel, in float32 with the same rescoring, chunk by chunk; two answers use the pairwise
