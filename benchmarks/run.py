@@ -364,6 +364,58 @@ def section_scoring(pools: Sequence[int], sample_counts: Sequence[int], threads:
     emit()
 
 
+def section_goals(pool: int, n_samples: int, repeats: int) -> None:
+    """Issue 12's goals in process CPU time: each selection against its product, interleaved, 1 BLAS thread."""
+    emit("## 0. Goals of issue 12 (CPU time)\n")
+    setting = posterior_setting(pool, n_samples)
+    context = setting.context
+    n_queries = context.queries.shape[0]
+    policies = acquisitions(setting.problem)
+    rho_metric = policies["expected alignment (rho)"].metric  # type: ignore[attr-defined]
+    ll_policy = policies["expected alignment (LL)"]
+    assert isinstance(ll_policy, ExpectedAlignment)
+    F = ExpectedAlignment(rho_metric).alignment_matrix(context)
+    factors = ll_policy.alignment_factors(context)
+    ll_scoring = (
+        FixedFactors(ll_policy.metric, factors)
+        if factors is not None
+        else FixedAlignment(ll_policy.metric, ll_policy.alignment_matrix(context))
+    )
+    P = alignpref.choice_probabilities(context.item_rewards, context.queries, context.beta)
+    rng = np.random.default_rng(0)
+    x64, F64 = rng.random((2 * n_queries, n_samples)), rng.random((n_samples, n_samples))
+    contestants = {
+        "pi^rho (F given)": partial(FixedAlignment(rho_metric, F), context),
+        "pi^LL (factors given)": partial(ll_scoring, context),
+        "pi^MI": partial(MutualInformation(), context),
+        "pi^MI, float64 pass": partial(MutualInformation(precision="float64"), context),
+        "expected_alignment(P, F)": partial(expected_alignment, P, F, context.belief.weights),
+        "f32 (N,M)@(M,M)": partial(np.matmul, x64[:n_queries].astype(np.float32), F64.astype(np.float32)),
+        "f64 (2N,M)@(M,M)": partial(np.matmul, x64, F64),
+    }
+    with blas_threads(1):
+        turns = timed_interleaved(contestants, repeats)
+    cpu = {name: float(np.median(timing.cpu)) for name, timing in turns.items()}
+    rows = [
+        [
+            name,
+            ms(cpu[name]),
+            f"{cpu['f32 (N,M)@(M,M)'] / cpu[name]:.2f}",
+            f"{cpu['f64 (2N,M)@(M,M)'] / cpu[name]:.2f}",
+        ]
+        for name in contestants
+    ]
+    emit(
+        f"Pool of {pool} ({n_queries:,} pairs), M = {n_samples}, 1 BLAS thread, {repeats} repeats in turns; "
+        "median process CPU time (what other jobs on the machine disturb least), and the throughput "
+        "ratio against each product (product CPU time / this CPU time). Goals: pi^rho and pi^LL >= 0.80 "
+        "of the float32 `(N, M) @ (M, M)`; `expected_alignment(P, F)` for pairs >= 2 of the float64 "
+        "`(2 N, M) @ (M, M)`; pi^MI >= 2x its float64 pass (the algorithm before the float32 one).\n"
+    )
+    emit(table(["", "CPU ms", "/ f32 (N,M)@(M,M)", "/ f64 (2N,M)@(M,M)"], rows))
+    emit(f"\npi^MI: float32 pass {cpu['pi^MI, float64 pass'] / cpu['pi^MI']:.1f}x faster than the float64 pass.\n")
+
+
 def section_public(pairs_case: tuple[int, int], triples_case: tuple[int, int], repeats: int) -> None:
     """The public ``expected_alignment(P, F)`` for pairs and triples against the float64 product of its shapes."""
     emit("## 1b. The public function `expected_alignment(P, F)`\n")
@@ -1005,7 +1057,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument(
         "--sections",
-        default="scoring,public,triples,large,aprel,naive,metrics,posterior,end_to_end,memory,max_regret",
+        default="goals,scoring,public,triples,large,aprel,naive,metrics,posterior,end_to_end,memory,max_regret",
         help="comma-separated subset to run",
     )
     args = parser.parse_args(argv)
@@ -1018,7 +1070,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             "pools": (50, 100), "samples": (100, 500), "threads": (1, 2), "repeats": 3,
             "naive": [(50, 100)], "naive_per_sample": [(50, 100)], "metric_samples": (100, 500),
             "checkpoints": (5, 10), "runs": 4, "active": False, "reference_steps": 200, "e2e": (10, 500),
-            "memory": (100, 1000), "regret_samples": (100, 500), "public": ((50, 500), (20, 300)),
+            "memory": (100, 1000), "regret_samples": (100, 500), "public": ((50, 500), (20, 300)), "goals": (50, 500),
             "triples": (20, 300), "large": [(200, 1000)], "full_limit": 1e11,
         }  # fmt: skip
     else:
@@ -1027,9 +1079,11 @@ def main(argv: Sequence[str] | None = None) -> None:
             "naive": [(50, 100), (100, 100), (200, 100), (100, 1000)], "naive_per_sample": [(50, 100), (100, 100)],
             "metric_samples": (100, 250, 500, 1000, 2000), "checkpoints": (10, 30, 50), "runs": 20, "active": True,
             "reference_steps": 1000, "e2e": (50, 1000), "memory": (200, 2000), "regret_samples": (100, 500, 1000),
-            "public": ((100, 1000), (40, 1000)), "triples": (100, 1000), "full_limit": 3e12,
+            "public": ((100, 1000), (40, 1000)), "triples": (100, 1000), "full_limit": 3e12, "goals": (100, 1000),
             "large": [(200, 2000), (400, 4000), (1000, 5000)],
         }  # fmt: skip
+    if "goals" in sections:
+        section_goals(*plan["goals"], 7)
     if "scoring" in sections:
         section_scoring(plan["pools"], plan["samples"], plan["threads"], plan["repeats"])
     if "public" in sections:
