@@ -268,6 +268,56 @@ def test_summarize_on_an_unfinished_grid_prints_the_command_that_completes_it(tm
     assert _invoke("summarize", str(out)).exit_code == 0
 
 
+def test_seeds_of_a_running_grid_are_read_from_its_runs_and_equal_the_finished_grids(tmp_path):
+    out = tmp_path / "grid"
+    run_grid(_tiny_grid(seeds=3), out, workers=1, progress=False)
+    finished = load_grid(out)
+    for cell in finished.grid.cells:  # as if the grid were still running: no combined tables, seed 2 unfinished
+        (out / cell.name / "metrics.parquet").unlink()
+        (out / cell.name / "runs" / "loglikelihood" / "seed-0002.metrics.parquet").unlink()
+    with pytest.raises(InvalidInputError, match="has not finished"):
+        load_grid(out)
+    with pytest.raises(InvalidInputError, match=r"lack runs of seeds 0\.\.2"):
+        load_grid(out, seeds=3)
+    partial = load_grid(out, seeds=[0, 1])
+    assert partial.seeds == (0, 1)
+    assert load_grid(out, seeds=2).seeds == (0, 1)
+    for name, table in finished.metrics.items():
+        expected = table[table["seed"].isin([0, 1])].reset_index(drop=True)
+        pd.testing.assert_frame_equal(partial.metrics[name], expected)
+    with pytest.raises(InvalidInputError, match=r"\[7\] are not seeds of this sweep"):
+        load_grid(out, seeds=[1, 7])
+    with pytest.raises(InvalidInputError, match="not a count of seeds between 1 and 3"):
+        load_grid(out, seeds=4)
+    result = _invoke("summarize", str(out), "--seeds", "0-1", "--out", str(tmp_path / "partial.md"))
+    assert result.exit_code == 0, result.output
+    assert "Over 2 seeds per cell" in (tmp_path / "partial.md").read_text()
+    result = _invoke("summarize", str(out), "--seeds", "3")
+    assert result.exit_code == 1
+    assert "lack runs of seeds 0..2" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_seeds_of_a_running_sweep_are_read_from_its_runs(tmp_path):
+    spec = build_spec("synthetic", **{**TINY_OPTIONS, "seeds": 3})
+    finished = run_sweep(spec, tmp_path / "sweep", workers=1, progress=False)
+    (tmp_path / "sweep" / "metrics.parquet").unlink()
+    (tmp_path / "sweep" / "runs" / "loglikelihood" / "seed-0002.metrics.parquet").unlink()
+    result = _invoke("summarize", str(tmp_path / "sweep"), "--seeds", "2", "--out", str(tmp_path / "partial.md"))
+    assert result.exit_code == 0, result.output
+    reference = tmp_path / "reference"  # a finished folder holding the finished sweep's first two seeds
+    reference.mkdir()
+    (reference / "settings.toml").write_bytes((tmp_path / "sweep" / "settings.toml").read_bytes())
+    finished[finished["seed"] < 2].to_parquet(reference / "metrics.parquet")
+    expected = _invoke("summarize", str(reference), "--out", str(tmp_path / "expected.md"))
+    assert expected.exit_code == 0, expected.output
+    assert (tmp_path / "partial.md").read_text() == (tmp_path / "expected.md").read_text()
+    result = _invoke("plot", str(tmp_path / "sweep"), "--seeds", "0,2")
+    assert result.exit_code == 1
+    assert "run seed=2 policy=loglikelihood" in result.output
+    assert "choose seeds whose runs have all finished" in result.output
+
+
 @pytest.mark.parametrize(
     ("arguments", "message"),
     [

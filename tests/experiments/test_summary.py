@@ -109,7 +109,7 @@ def grid_results(rng) -> GridResults:
         slopes = {"loglikelihood": {"mutual_information": 1.0, "loglikelihood": 1.0 + effect / 3, "rho": 1.0},
                   "rho": {"mutual_information": 1.0, "loglikelihood": 1.0, "rho": 1.0}}  # fmt: skip
         metrics[cell.name] = _runs(rng, 12, slopes, offsets)
-    return GridResults(Path("unused"), grid, metrics)
+    return GridResults(Path("unused"), grid, metrics, tuple(range(12)))
 
 
 def test_a_grids_claims_are_tested_per_claim_with_the_no_shift_controls(grid_results):

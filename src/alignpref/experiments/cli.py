@@ -19,7 +19,7 @@ import tomllib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -27,6 +27,9 @@ from alignpref.acquisition.registry import POLICY_NAMES
 from alignpref.domains.registry import DOMAINS
 from alignpref.errors import AlignprefError
 from alignpref.experiments.results import SETTINGS_FILE
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 DEFAULT_RESULTS = Path("results")
 #: Exit code after Ctrl-C (128 + SIGINT), as shells report it.
@@ -287,25 +290,47 @@ def run(
     type=click.Path(dir_okay=False, path_type=Path),
     help="Figure path (default RESULTS/figure, or RESULTS/gain-map for a grid); .png and .pdf are written.",
 )
+@click.option(
+    "--seeds",
+    help="Only these seeds: a count (the sweep's first N), a range (0-9) or a list (0,4,9); the sweep may still "
+    "be running, as long as every run of these seeds has finished. Default: every seed of a finished sweep.",
+)
 @friendly_errors
-def plot(results: Path, query_counts: str | None, output: Path | None) -> None:
+def plot(results: Path, query_counts: str | None, output: Path | None, seeds: str | None) -> None:
     """Draw the paper's figure for RESULTS: mean +- se over seeds against the number of queries.
 
     For a grid: its gain map, one panel per claim, cells x K, with the claims that hold marked.
     """
     from alignpref.experiments.grid import is_grid_folder, load_grid
     from alignpref.experiments.plotting import plot_gain_map, plot_results
-    from alignpref.experiments.results import load_metrics
     from alignpref.experiments.summary import grid_table
 
     folder = results if results.is_dir() else results.parent
+    chosen = _parse_seeds(seeds)
     if is_grid_folder(results):
-        table = grid_table(load_grid(results), _parse_counts(query_counts))
+        table = grid_table(load_grid(results, _seed_selection(chosen)), _parse_counts(query_counts))
         written = plot_gain_map(table, output or folder / "gain-map")
     else:
-        written = plot_results(load_metrics(results), output or folder / "figure")
+        written = plot_results(_sweep_metrics(results, chosen), output or folder / "figure")
     for path in written:
         click.echo(f"wrote {path}")
+
+
+def _seed_selection(chosen: int | range | list[int] | None) -> int | list[int] | None:
+    """``--seeds`` as :func:`~alignpref.experiments.results.select_seeds` takes it."""
+    return list(chosen) if isinstance(chosen, range) else chosen
+
+
+def _sweep_metrics(results: Path, chosen: int | range | list[int] | None) -> pd.DataFrame:
+    """The metrics of a finished sweep, or of the chosen seeds of one (finished or still running)."""
+    from alignpref.experiments.results import load_metrics, load_run_metrics
+
+    selection = _seed_selection(chosen)
+    if selection is None:
+        return load_metrics(results)
+    if not results.is_dir():
+        raise click.BadParameter("--seeds needs a results folder, not a table", param_hint="'--seeds'")
+    return load_run_metrics(results, selection)
 
 
 def _parse_counts(text: str | None) -> list[int] | None:
@@ -326,15 +351,19 @@ def _parse_counts(text: str | None) -> list[int] | None:
     type=click.Path(dir_okay=False, path_type=Path),
     help="Markdown file (default RESULTS/summary.md); the claims table goes beside it as .csv and .parquet.",
 )
+@click.option(
+    "--seeds",
+    help="Only these seeds: a count (the sweep's first N), a range (0-9) or a list (0,4,9); the sweep may still "
+    "be running, as long as every run of these seeds has finished. Default: every seed of a finished sweep.",
+)
 @friendly_errors
-def summarize(results: Path, query_counts: str | None, output: Path | None) -> None:
+def summarize(results: Path, query_counts: str | None, output: Path | None, seeds: str | None) -> None:
     """Print and write the summary tables of RESULTS (mean +- se, gain over pi^MI, Wilcoxon p, queries saved).
 
     The experiment's claims get a table of their own (gain, p, Holm-corrected decision, queries saved); for a
     grid, a row per claim, cell and K, with the no-shift control contrast where the grid has shift=none cells.
     """
     from alignpref.experiments.grid import is_grid_folder, load_grid
-    from alignpref.experiments.results import load_metrics
     from alignpref.experiments.summary import (
         claims_table,
         default_query_counts,
@@ -345,12 +374,13 @@ def summarize(results: Path, query_counts: str | None, output: Path | None) -> N
 
     counts = _parse_counts(query_counts)
     folder = results if results.is_dir() else results.parent
+    chosen = _parse_seeds(seeds)
     if is_grid_folder(results):
-        loaded = load_grid(results)
+        loaded = load_grid(results, _seed_selection(chosen))
         table = grid_table(loaded, counts)
-        text = grid_markdown(table, list(loaded.grid.axes), len(loaded.grid.first.seeds))
+        text = grid_markdown(table, list(loaded.grid.axes), len(loaded.seeds))
     else:
-        metrics = load_metrics(results)
+        metrics = _sweep_metrics(results, chosen)
         claims = _claims_of(folder)
         text = summary_markdown(metrics, counts, claims=claims)
         table = claims_table(metrics, claims, counts or default_query_counts(metrics))

@@ -47,7 +47,7 @@ import pandas as pd
 
 from alignpref.domains.registry import domain_spec
 from alignpref.errors import InvalidInputError
-from alignpref.experiments.results import METRICS_FILE, SETTINGS_FILE, ResultStore
+from alignpref.experiments.results import METRICS_FILE, SETTINGS_FILE, ResultStore, select_seeds
 from alignpref.experiments.sweep import (
     GRID_KEY,
     SweepFolder,
@@ -276,25 +276,28 @@ def is_grid_folder(folder: str | Path) -> bool:
 
 @dataclass(frozen=True)
 class GridResults:
-    """A finished grid read back: its spec and each cell's metrics (restricted to the grid's seeds and policies).
+    """A grid read back: its spec and each cell's metrics (restricted to the seeds read and the grid's policies).
 
     Attributes:
         folder: the grid's folder.
         grid: the grid as its settings describe it.
         metrics: cell name -> tidy metrics table.
+        seeds: the seeds the tables hold (the grid's, or those asked for).
     """
 
     folder: Path
     grid: GridSpec
     metrics: Mapping[str, pd.DataFrame]
+    seeds: tuple[int, ...]
 
 
-def load_grid(folder: str | Path) -> GridResults:
-    """Read a finished grid.
+def load_grid(folder: str | Path, seeds: int | Sequence[int] | None = None) -> GridResults:
+    """Read a grid: every seed of a finished grid, or some seeds (see :func:`select_seeds`) of one still running.
 
     Raises:
-        InvalidInputError: ``folder`` is not a grid, or some cell has not finished every run of the grid (the
-            message gives the command that completes it).
+        InvalidInputError: ``folder`` is not a grid, ``seeds`` names seeds the grid does not have, or some cell
+            has not finished every run of the grid (or of ``seeds``; the message gives the command that
+            completes it).
     """
     root = Path(folder)
     settings = ResultStore(root).read_settings()
@@ -303,9 +306,17 @@ def load_grid(folder: str | Path) -> GridResults:
     experiment = settings.get("experiment")
     grid = build_grid(str(experiment), config=settings)
     first = grid.first
+    chosen = tuple(first.seeds) if seeds is None else select_seeds(seeds, list(first.seeds))
     metrics, unfinished = {}, 0
     for cell in grid.cells:
+        store = ResultStore(root / cell.name)
         path = root / cell.name / METRICS_FILE
+        if seeds is not None:
+            if store.count_finished(chosen, first.policies) < len(chosen) * len(first.policies):
+                unfinished += 1
+                continue
+            metrics[cell.name] = store.read_metrics(chosen, first.policies)
+            continue
         if not path.exists():
             unfinished += 1
             continue
@@ -320,9 +331,10 @@ def load_grid(folder: str | Path) -> GridResults:
         resume = shlex.join(
             ["alignpref", "run", str(experiment), "--config", str(root / SETTINGS_FILE), "--out", str(root)]
         )
+        which = "" if seeds is None else f" of seeds {chosen[0]}..{chosen[-1]}"
         raise InvalidInputError(
             "results",
-            f"the grid in {root} has not finished ({unfinished} of {len(grid.cells)} cells lack runs); "
+            f"the grid in {root} has not finished ({unfinished} of {len(grid.cells)} cells lack runs{which}); "
             f"complete it with: {resume}",
         )
-    return GridResults(root, grid, metrics)
+    return GridResults(root, grid, metrics, chosen)

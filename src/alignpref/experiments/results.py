@@ -35,7 +35,7 @@ import os
 import secrets
 import shlex
 import tomllib
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -172,23 +172,67 @@ class ResultStore:
             raise _cannot_write(self.root, error) from error
         atomic_write(self.root / SETTINGS_FILE, tomli_w.dumps(settings).encode())
 
-    def combine(self, seeds: Iterable[int], policies: Iterable[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
-        """Concatenate the runs of ``seeds x policies`` into the two tables and write them."""
-        metrics, queries = [], []
+    def read_metrics(self, seeds: Iterable[int], policies: Iterable[str]) -> pd.DataFrame:
+        """The metrics of the runs ``seeds x policies`` read from ``runs/`` (nothing is written).
+
+        Raises:
+            StateError: one of the runs has not finished.
+        """
+        tables = []
         for policy in sorted(policies):
             for seed in sorted(seeds):
                 if not self.is_finished(seed, policy):
-                    raise StateError(f"run seed={seed} policy={policy} has not finished")
-                metrics.append(pd.read_parquet(self._run_path(seed, policy, "metrics")))
-                queries.append(pd.read_parquet(self._run_path(seed, policy, "queries")))
-        metric_table = pd.concat(metrics, ignore_index=True).sort_values(
+                    raise StateError(f"run seed={seed} policy={policy} in {self.root} has not finished")
+                tables.append(pd.read_parquet(self._run_path(seed, policy, "metrics")))
+        table = pd.concat(tables, ignore_index=True).sort_values(
             ["policy", "seed", "metric", "n_queries"], kind="stable"
         )
+        return table.reset_index(drop=True)
+
+    def combine(self, seeds: Iterable[int], policies: Iterable[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """Concatenate the runs of ``seeds x policies`` into the two tables and write them."""
+        seeds, policies = sorted(seeds), sorted(policies)
+        metric_table = self.read_metrics(seeds, policies)
+        queries = [pd.read_parquet(self._run_path(seed, policy, "queries")) for policy in policies for seed in seeds]
         query_table = pd.concat(queries, ignore_index=True).sort_values(["policy", "seed", "index"], kind="stable")
-        metric_table, query_table = metric_table.reset_index(drop=True), query_table.reset_index(drop=True)
+        query_table = query_table.reset_index(drop=True)
         atomic_write(self.root / METRICS_FILE, _parquet_bytes(metric_table))
         atomic_write(self.root / QUERIES_FILE, _parquet_bytes(query_table))
         return metric_table, query_table
+
+
+def select_seeds(requested: int | Sequence[int], seeds: Sequence[int]) -> tuple[int, ...]:
+    """The seeds of a sweep to analyse: the first ``requested`` of ``seeds``, or the listed ones (all in ``seeds``).
+
+    Raises:
+        InvalidInputError: a count outside 1..len(seeds), or a listed seed the sweep does not have.
+    """
+    if isinstance(requested, int):
+        if not 1 <= requested <= len(seeds):
+            raise InvalidInputError("seeds", f"{requested} is not a count of seeds between 1 and {len(seeds)}")
+        return tuple(seeds[:requested])
+    unknown = sorted(set(requested) - set(seeds))
+    if unknown:
+        raise InvalidInputError("seeds", f"{unknown[:5]} are not seeds of this sweep ({seeds[0]}..{seeds[-1]})")
+    return tuple(sorted(set(requested)))
+
+
+def load_run_metrics(results: str | Path, seeds: int | Sequence[int]) -> pd.DataFrame:
+    """The metrics of some seeds of a sweep, finished or not, read from its runs (every policy of those seeds).
+
+    Raises:
+        InvalidInputError: ``results`` is not a results folder, ``seeds`` names seeds it does not have, or one of
+            their runs has not finished (the message names it).
+    """
+    store = ResultStore(results)
+    settings = store.read_settings()
+    if settings is None or "seeds" not in settings or "policies" not in settings:
+        raise InvalidInputError("results", f"{results} is not a results folder (no {SETTINGS_FILE} with its seeds)")
+    chosen = select_seeds(seeds, list(settings["seeds"]))
+    try:
+        return store.read_metrics(chosen, settings["policies"])
+    except StateError as error:
+        raise InvalidInputError("seeds", f"{error}; choose seeds whose runs have all finished") from error
 
 
 def load_metrics(results: str | Path) -> pd.DataFrame:
