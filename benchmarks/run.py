@@ -512,10 +512,12 @@ def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> 
         sample_rows = n_queries if affordable else max(1, n_queries // 20)
         x32 = rng.random((sample_rows, n_samples), dtype=np.float32)
         with blas_threads(1):
-            product = timed(partial(np.matmul, x32, matrix), 1, warmup=0).median * n_queries / sample_rows
-            began = time.perf_counter()
+            product_timing = timed(partial(np.matmul, x32, matrix), 1, warmup=0)
+            product = product_timing.median * n_queries / sample_rows
+            product_cpu = product_timing.cpu_median * n_queries / sample_rows
+            began, began_cpu = time.perf_counter(), time.process_time()
             scores = screened(context)
-            selection = time.perf_counter() - began
+            selection, selection_cpu = time.perf_counter() - began, time.process_time() - began_cpu
             if affordable:
                 dense = FixedAlignment(metric, F)
                 dense.screening = "off"
@@ -536,6 +538,8 @@ def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> 
                 ms(selection),
                 ms(product) + ("" if affordable else " (from 1/20 of the rows)"),
                 f"**{product / selection:.1f}x**",
+                f"{selection_cpu:.1f} / {product_cpu:.1f}",
+                f"**{product_cpu / selection_cpu:.1f}x**",
                 dense_time,
                 screened_out,
                 same,
@@ -559,6 +563,8 @@ def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> 
                 "screened ms",
                 "f32 (N,M)@(M,M) ms",
                 "product / screened",
+                "CPU s: screened / product",
+                "product / screened, CPU",
                 "dense ms",
                 "screened out",
                 "same best",
