@@ -3,7 +3,8 @@
 The modules follow the paper (Ellis et al., "A Generalized Acquisition
 Function for Preference-based Reward Learning"):
 
-- :mod:`alignpref.response`: the Boltzmann human response model, simulated humans, beta calibration;
+- :mod:`alignpref.response`: the human response models (:class:`Choice`, the paper's Boltzmann model;
+  :class:`WeakComparison`; :class:`Ranking`), simulated humans, beta calibration;
 - :mod:`alignpref.rewards`: reward families ``R_w``;
 - :mod:`alignpref.priors` and :mod:`alignpref.posterior`: ``p(w)`` and the SMC posterior ``p(w | D)``;
 - :mod:`alignpref.queries`: candidate queries;
@@ -23,20 +24,28 @@ from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
 from alignpref.priors import BoxPrior, CustomPrior, Prior, UnitSpherePrior
 from alignpref.queries import all_queries, candidate_queries, grouped_queries, subsample_queries
 from alignpref.response import (
+    ABOUT_EQUAL,
+    Choice,
+    Ranking,
+    ResponseModel,
     SimulatedHuman,
+    WeakComparison,
     agreement,
     calibrate_beta,
     choice_log_probabilities,
     choice_probabilities,
+    response_model,
 )
 from alignpref.rewards import FunctionReward, GoalDistanceReward, LinearReward, RewardFamily
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ABOUT_EQUAL",
     "AlignprefError",
     "Belief",
     "BoxPrior",
+    "Choice",
     "CustomPrior",
     "FunctionReward",
     "GoalDistanceReward",
@@ -45,12 +54,15 @@ __all__ = [
     "LinearReward",
     "PreferenceLikelihood",
     "Prior",
+    "Ranking",
+    "ResponseModel",
     "RewardFamily",
     "SMCPosterior",
     "SimulatedHuman",
     "StateError",
     "TargetDomain",
     "UnitSpherePrior",
+    "WeakComparison",
     "agreement",
     "all_queries",
     "calibrate_beta",
@@ -58,5 +70,6 @@ __all__ = [
     "choice_log_probabilities",
     "choice_probabilities",
     "grouped_queries",
+    "response_model",
     "subsample_queries",
 ]
