@@ -1,6 +1,8 @@
 """The ask/tell loop: choose a query, hear the answer, update the posterior.
 
-The source-domain pool (the items the person compares) and the target domain
+The answers follow a response model (:mod:`alignpref.response`: a choice of the best item by
+default, or a weak comparison, or a ranking), and ``tell`` takes the answer in that model's
+encoding. The source-domain pool (the items the person compares) and the target domain
 (where the reward will be deployed, :class:`~alignpref.metrics.TargetDomain`)
 are separate inputs: the paper's pi^f policies score source queries by the
 alignment they buy on the target.
@@ -28,6 +30,7 @@ from alignpref.metrics.target import TargetDomain
 from alignpref.posterior import Belief, PreferenceLikelihood, SMCPosterior
 from alignpref.priors import Prior
 from alignpref.queries import all_queries
+from alignpref.response import Choice, FeedbackSpec, ResponseModel, response_model
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -53,13 +56,18 @@ class Learner:
         items: source-domain pool (first axis = item) in the reward family's format.
         prior: prior over the parameters.
         beta: rationality coefficient of the response model.
+        feedback: the response model of the answers: a :class:`~alignpref.response.ResponseModel`
+            (:class:`~alignpref.response.Choice`, :class:`~alignpref.response.WeakComparison`,
+            :class:`~alignpref.response.Ranking`), its name or its ``config()``; default ``"choice"``.
+            The posterior, the acquisition, f^LL and :meth:`tell` use it.
         acquisition: a policy name or alias (see :data:`alignpref.acquisition.POLICIES`)
             or an :class:`~alignpref.acquisition.AcquisitionFunction`.
         target: target domain, needed by the pi^f policies and by :meth:`evaluate`.
         metric_options: options of the metrics built on ``target`` (by a pi^f policy and by
             :meth:`evaluate`), per metric: ``{"rho": {"beta": 2.0}, "epic": {"discount": 0.9}}``
             (see :data:`alignpref.metrics.METRICS`); default each metric's defaults.
-        candidates: ``(N, k)`` candidate queries over ``items``; default all pairs.
+        candidates: ``(N, k)`` candidate queries over ``items``; default all pairs (a ranking of more
+            items needs candidates of that many).
         n_samples: posterior particles ``M``.
         ess_threshold: resample below this fraction of ``M`` effective samples.
         n_moves: Metropolis steps per rejuvenation.
@@ -67,8 +75,12 @@ class Learner:
 
     Attributes:
         posterior_: the :class:`~alignpref.posterior.SMCPosterior`.
+        feedback_: the response model in use.
         queries_: ``(K, k)`` queries answered so far (item indices).
-        answers_: ``(K,)`` chosen item of each.
+        answers_: the answers told, as one array
+            (:meth:`~alignpref.response.ResponseModel.answer_array`): ``(K,)`` chosen items for choices,
+            ``(K,)`` preferred items or ``ABOUT_EQUAL`` for weak comparisons, ``(K, k)`` rankings.
+        answer_indices_: ``(K,)`` index of each answer under the response model.
         candidates_: ``(N, k)`` candidate queries.
         acquisition_: the acquisition function in use.
     """
@@ -80,6 +92,7 @@ class Learner:
         *,
         prior: Prior,
         beta: float,
+        feedback: FeedbackSpec = "choice",
         acquisition: str | AcquisitionFunction = "mutual_information",
         target: TargetDomain | None = None,
         metric_options: MetricOptions | None = None,
@@ -93,6 +106,7 @@ class Learner:
         self.items = items
         self.prior = prior
         self.beta = beta
+        self.feedback = feedback
         self.acquisition = acquisition
         self.target = target
         self.metric_options = metric_options
@@ -104,13 +118,14 @@ class Learner:
         self._validate_params()
 
     # ------------------------------------------------------------- lifecycle
-    def _validate_params(self) -> tuple[float, Any, IndexArray, AcquisitionFunction]:
-        """Check every setting; return the checked ``beta``, items, candidates and acquisition function."""
+    def _validate_params(self) -> tuple[float, ResponseModel, Any, IndexArray, AcquisitionFunction]:
+        """Check every setting; return the checked ``beta``, response model, items, candidates and acquisition."""
         if not isinstance(self.reward, RewardFamily):
             raise InvalidInputError("reward", f"expected a RewardFamily, got {type(self.reward).__name__}")
         if not isinstance(self.prior, Prior):
             raise InvalidInputError("prior", f"expected a Prior, got {type(self.prior).__name__}")
         beta = positive_scalar(self.beta, "beta")
+        feedback = response_model(self.feedback)
         items = self.reward.check_items(self.items, "items")
         expected_dimension = self.reward.parameter_dimension(items)
         if expected_dimension is not None and expected_dimension != self.prior.dimension:
@@ -123,6 +138,7 @@ class Learner:
             candidates = all_queries(n_items, 2)
         else:
             candidates = as_queries(self.candidates, "candidates", n_items=n_items)
+        feedback.check_k(candidates.shape[1], "candidates")
         metric_options = check_metric_options(self.metric_options)
         acquisition = self.acquisition
         if not isinstance(acquisition, AcquisitionFunction):
@@ -132,7 +148,12 @@ class Learner:
                 )
             try:
                 acquisition = make_acquisition(
-                    acquisition, reward=self.reward, target=self.target, beta=beta, metric_options=metric_options
+                    acquisition,
+                    reward=self.reward,
+                    target=self.target,
+                    beta=beta,
+                    metric_options=metric_options,
+                    feedback=feedback,
                 )
             except InvalidInputError as error:
                 if error.argument != "policy":
@@ -141,11 +162,11 @@ class Learner:
         # The posterior's own settings: its constructor checks them and draws nothing.
         SMCPosterior(self.prior, self.n_samples, ess_threshold=self.ess_threshold, n_moves=self.n_moves)
         _check_random_state(self.random_state)
-        return beta, items, candidates, acquisition
+        return beta, feedback, items, candidates, acquisition
 
     def reset(self) -> Learner:
         """Validate the settings, draw the posterior from the prior and forget every answer."""
-        self.beta_, self.items_, self.candidates_, self.acquisition_ = self._validate_params()
+        self.beta_, self.feedback_, self.items_, self.candidates_, self.acquisition_ = self._validate_params()
         posterior_seed, learner_seed = _spawn_seeds(self.random_state)
         self.rng_ = np.random.default_rng(learner_seed)
         self.posterior_ = SMCPosterior(
@@ -156,7 +177,8 @@ class Learner:
             random_state=np.random.default_rng(posterior_seed),
         ).initialize()
         self.queries_ = np.empty((0, self.candidates_.shape[1]), dtype=np.intp)
-        self.answers_ = np.empty(0, dtype=np.intp)
+        self.answer_indices_ = np.empty(0, dtype=np.intp)
+        self.answers_ = self.feedback_.answer_array(self.queries_, self.answer_indices_)
         self._pending: IndexArray | None = None
         self._metrics: dict[str, AlignmentMetric] = {}
         if isinstance(self.acquisition, str) and isinstance(self.acquisition_, ExpectedAlignment):
@@ -179,6 +201,7 @@ class Learner:
             belief=belief,
             beta=self.beta_,
             rng=self.rng_,
+            feedback=self.feedback_,
         )
         scores = np.asarray(self.acquisition_(context), dtype=np.float64)
         if scores.shape != (self.candidates_.shape[0],) or np.isnan(scores).any():
@@ -196,9 +219,12 @@ class Learner:
         return self._pending.copy()
 
     def tell(self, query: Any, answer: Any) -> Learner:
-        """Record that ``answer`` (an item index) was chosen in ``query`` and update the posterior.
+        """Record the person's ``answer`` to ``query`` and update the posterior.
 
-        Any valid query may be told, not only the one :meth:`ask` returned.
+        ``answer`` is in the response model's encoding (:mod:`alignpref.response.models`): the chosen
+        item's index for choices; the preferred item's index or :data:`~alignpref.response.ABOUT_EQUAL`
+        for weak comparisons; all of the query's items, best first, for rankings. Any valid query may
+        be told, not only the one :meth:`ask` returned; its items must be in the order they were shown.
         """
         self._ensure_started()
         checked = as_queries(
@@ -210,12 +236,10 @@ class Learner:
             raise InvalidInputError(
                 "query", f"expected {self.queries_.shape[1]} items like the candidates, got {checked.shape[1]}"
             )
-        if isinstance(answer, bool) or not isinstance(answer, (int, np.integer)):
-            raise InvalidInputError("answer", f"expected the chosen item's index (an int), got {answer!r}")
-        if int(answer) not in checked[0]:
-            raise InvalidInputError("answer", f"item {int(answer)} is not in the query {checked[0].tolist()}")
+        index = self.feedback_.answer_index(checked[0], answer, "answer")
         self.queries_ = np.concatenate([self.queries_, checked])
-        self.answers_ = np.append(self.answers_, int(answer)).astype(np.intp)
+        self.answer_indices_ = np.append(self.answer_indices_, index).astype(np.intp)
+        self.answers_ = self.feedback_.answer_array(self.queries_, self.answer_indices_)
         self._pending = None
         self.posterior_.update(self._likelihood())
         return self
@@ -227,8 +251,9 @@ class Learner:
         return self
 
     def _likelihood(self) -> PreferenceLikelihood:
-        positions = np.argmax(self.queries_ == self.answers_[:, None], axis=1)
-        return PreferenceLikelihood(self.reward, self.items_, self.queries_, positions, self.beta_)
+        return PreferenceLikelihood(
+            self.reward, self.items_, self.queries_, self.answer_indices_, self.beta_, feedback=self.feedback_
+        )
 
     # ------------------------------------------------------------ inspection
     def belief(self) -> Belief:
@@ -244,7 +269,9 @@ class Learner:
         canonical = metric_spec(name).name
         if canonical not in self._metrics:
             options = check_metric_options(self.metric_options).get(canonical)
-            self._metrics[canonical] = build_metric(canonical, self.reward, self.target, self.beta_, options)
+            self._metrics[canonical] = build_metric(
+                canonical, self.reward, self.target, self.beta_, options, feedback=self.feedback_
+            )
         return self._metrics[canonical]
 
     def evaluate(
@@ -271,11 +298,16 @@ class Learner:
 
     # ----------------------------------------------------------- persistence
     def state_dict(self) -> dict[str, Any]:
-        """Data, posterior and random state: enough for an identically configured learner to continue."""
+        """Data, posterior and random state: enough for an identically configured learner to continue.
+
+        ``answers`` are :attr:`answers_` (for choices, the chosen items, as state format 1 always had them)
+        and ``feedback`` is the response model's ``config()`` (states written before it existed are choices).
+        """
         self._ensure_started()
         return {
             "format": _STATE_FORMAT,
             "fingerprint": self._fingerprint(),
+            "feedback": self.feedback_.config(),
             "queries": self.queries_.copy(),
             "answers": self.answers_.copy(),
             "pending": None if self._pending is None else self._pending.copy(),
@@ -298,11 +330,18 @@ class Learner:
         previous = dict(self.__dict__)
         try:
             self.reset()
+            saved = state.get("feedback", Choice().config())
+            if saved != self.feedback_.config():
+                raise StateError(
+                    f"the saved state holds answers of the response model {saved}, this learner's is "
+                    f"{self.feedback_.config()}"
+                )
             if state["fingerprint"] != self._fingerprint():
                 raise StateError("the saved state belongs to a learner with other items, candidates or settings")
             n_items = len(self.items_)
-            self.queries_ = as_index_array(state["queries"], "state['queries']", n_items=n_items, ndim=2)
-            self.answers_ = as_index_array(state["answers"], "state['answers']", n_items=n_items, ndim=1)
+            self.queries_ = as_queries(state["queries"], "state['queries']", n_items=n_items, allow_empty=True)
+            self.answer_indices_ = self.feedback_.answer_indices(self.queries_, state["answers"], "state['answers']")
+            self.answers_ = self.feedback_.answer_array(self.queries_, self.answer_indices_)
             pending = state.get("pending")
             self._pending = None if pending is None else as_index_array(pending, "state['pending']", ndim=1)
             self.rng_.bit_generator.state = state["rng_state"]
@@ -354,7 +393,15 @@ class Learner:
         items = np.asarray(self.items_)
         digest.update(np.ascontiguousarray(items).tobytes() if items.dtype != object else repr(items.tolist()).encode())
         digest.update(np.ascontiguousarray(self.candidates_).tobytes())
-        settings = (self.beta_, self.n_samples, self.prior.dimension, _fingerprint_name(self.acquisition_))
+        settings: tuple[Any, ...] = (
+            self.beta_,
+            self.n_samples,
+            self.prior.dimension,
+            _fingerprint_name(self.acquisition_),
+        )
+        if not isinstance(self.feedback_, Choice):
+            # Choices add nothing, so that the fingerprints of state format 1 (all choices) stay valid.
+            settings += (json.dumps(self.feedback_.config(), sort_keys=True),)
         digest.update(repr(settings).encode())
         return digest.hexdigest()
 

@@ -1,7 +1,7 @@
 """The posterior ``p(w | D) ∝ p(w) prod_k P(q_k | Q_k, R_w)``, as weighted samples.
 
-:class:`PreferenceLikelihood` is the product of the Boltzmann answer
-probabilities of a data set. :class:`SMCPosterior` tracks the posterior with
+:class:`PreferenceLikelihood` is the product of the answer probabilities of a
+data set under a response model (the Boltzmann choice by default). :class:`SMCPosterior` tracks the posterior with
 sequential Monte Carlo (adaptive tempered SMC with resample-move):
 
 1. After an answer, every particle is reweighted by the new answer's
@@ -43,7 +43,7 @@ from alignpref._validation import (
 )
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.priors import Prior
-from alignpref.response import scale_halved, scaled_log_softmax
+from alignpref.response import FeedbackSpec, response_model, scale_halved
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -80,31 +80,48 @@ class Belief:
 
 
 class PreferenceLikelihood:
-    """``log prod_k P(q_k | Q_k, R_w)`` for a data set of answered queries.
+    """``log prod_k P(q_k | Q_k, R_w)`` for a data set of answered queries, under a response model.
 
     Args:
         reward: the reward family.
         items: the items the queries index (first axis = item).
         queries: ``(K, k)`` item indices of the answered queries.
-        answers: ``(K,)`` position (0..k-1) of the chosen item inside each query.
+        answers: ``(K,)`` index of each answer under ``feedback``
+            (:meth:`~alignpref.response.ResponseModel.answer_index`; for choices, the position 0..k-1 of
+            the chosen item inside its query).
         beta: rationality coefficient.
+        feedback: the response model (default :class:`~alignpref.response.Choice`).
     """
 
-    def __init__(self, reward: RewardFamily, items: Any, queries: Any, answers: Any, beta: float) -> None:
+    def __init__(
+        self,
+        reward: RewardFamily,
+        items: Any,
+        queries: Any,
+        answers: Any,
+        beta: float,
+        feedback: FeedbackSpec = "choice",
+    ) -> None:
         if not isinstance(reward, RewardFamily):
             raise InvalidInputError("reward", f"expected a RewardFamily, got {type(reward).__name__}")
         self.reward = reward
         self.items = reward.check_items(items, "items")
+        self.feedback = response_model(feedback)
         self.queries = as_index_array(queries, "queries", n_items=len(self.items), ndim=2)
-        self.answers = as_index_array(answers, "answers", n_items=max(self.queries.shape[1], 1), ndim=1)
-        if self.answers.shape[0] != self.queries.shape[0]:
-            raise InvalidInputError("answers", f"expected {self.queries.shape[0]} answers, got {self.answers.shape[0]}")
+        n_queries, k = self.queries.shape
+        if n_queries:
+            self.feedback.check_k(k, "queries")
+        n_answers = max(self.feedback.n_answers(k), 1)
+        self.answers = as_index_array(answers, "answers", n_items=n_answers, ndim=1)
+        if self.answers.shape[0] != n_queries:
+            raise InvalidInputError("answers", f"expected {n_queries} answers, got {self.answers.shape[0]}")
         self.beta = positive_scalar(beta, "beta")
         # Only the items that occur in the data are ever evaluated.
         self._used, inverse = np.unique(self.queries, return_inverse=True)
         self._local_queries = inverse.reshape(self.queries.shape)
         self._used_items = self.items[self._used] if len(self._used) else self.items[:0]
-        if self.queries.shape[1] == 2:
+        self._pairwise = self.feedback.has_margins(k)
+        if self._pairwise:
             answered = np.arange(self.queries.shape[0])
             self._chosen = self._local_queries[answered, self.answers]
             self._other = self._local_queries[answered, 1 - self.answers]
@@ -115,7 +132,7 @@ class PreferenceLikelihood:
             return np.zeros(params.shape[0])
         # Halved before the gathers, so that no reward difference overflows (see alignpref.response).
         halves = 0.5 * self.reward(params, self._used_items)  # (M, n_used)
-        if self.queries.shape[1] == 2:
+        if self._pairwise:
             # log P(chosen) = -softplus(m), m = beta (r_other - r_chosen), softplus(m) = max(m, 0) + log1p(exp(-|m|)).
             margin = scale_halved(halves[:, self._other] - halves[:, self._chosen], self.beta)  # (M, K)
             softplus = np.log1p(np.exp(-np.abs(margin)))
@@ -123,8 +140,7 @@ class PreferenceLikelihood:
             with np.errstate(over="ignore"):  # a log-likelihood below -1.8e308 is -inf, its float64 rounding
                 pairwise: FloatArray = -softplus.sum(axis=1)
             return pairwise
-        log_p = scaled_log_softmax(halves[:, self._local_queries], self.beta, axis=2, halved=True)  # (M, K, k)
-        chosen = np.take_along_axis(log_p, self.answers[None, :, None], axis=2)[:, :, 0]
+        chosen = self.feedback.chosen_log_probabilities(halves, self._local_queries, self.answers, self.beta)  # (M, K)
         with np.errstate(over="ignore"):
             total: FloatArray = chosen.sum(axis=1)
         return total

@@ -12,25 +12,28 @@ weights. :class:`AnswerAcquisition` owns the work around that function:
 - *chunking*: candidates are scored in chunks of at most ``max_chunk_entries`` entries of
   ``(chunk, A, M)`` (2 MB of float64), so memory stays bounded for any pool and every
   elementwise pass over a chunk runs in a core's L2 cache instead of main memory;
-- *the pairwise dispatch*: for a Boltzmann choice between two items every answer probability
-  follows from one ``(N, M)`` array of margins ``m = beta (R(q_0) - R(q_1))``,
-  ``P(first) = sigmoid(m)``. An acquisition that writes a margin kernel receives chunks of
-  margins for such candidates (no ``(N, 2, M)`` log-softmax, half the memory traffic); every
-  other candidate set goes to its answer kernel.
+- *the pairwise dispatch*: for a Boltzmann choice between two items (:class:`~alignpref.response.Choice`
+  with ``k = 2``) every answer probability follows from one ``(N, M)`` array of margins
+  ``m = beta (R(q_0) - R(q_1))``, ``P(first) = sigmoid(m)``. An acquisition that writes a margin
+  kernel receives chunks of margins for such candidates (no ``(N, 2, M)`` log-softmax, half the
+  memory traffic); every other candidate set, and every other response model (weak comparisons,
+  rankings), goes to its answer kernel.
 
 Each acquisition writes its kernels: :meth:`AnswerAcquisition._answer_kernel` (``(n, A, M)``
 probabilities, for any number ``A`` of answers per query) and, optionally,
 :meth:`~AnswerAcquisition._margin_kernel` (``(n, M)`` margins) and
 :meth:`~AnswerAcquisition._prepare` (query-independent work done once per call, such as pi^f's
 ``F``). The answer probabilities come from :meth:`QueryContext.answer_log_probabilities`, the one
-place where the response model turns rewards into probabilities.
+place where the response model (``QueryContext.feedback``) turns rewards into probabilities;
+``A`` is the model's number of answers (``k`` for a choice, 3 for a weak comparison, ``k!`` for a
+ranking).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, ClassVar
 
@@ -40,7 +43,7 @@ from numpy.typing import NDArray
 from alignpref._validation import as_float_array, sample_weights
 from alignpref.errors import InvalidInputError
 from alignpref.posterior import Belief
-from alignpref.response import pairwise_margins, query_log_probabilities
+from alignpref.response import Choice, ResponseModel, pairwise_margins
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -60,6 +63,7 @@ class QueryContext:
         belief: the posterior samples, weights and log-densities.
         beta: rationality coefficient of the response model.
         rng: generator for randomized acquisitions.
+        feedback: the response model the answers follow (default :class:`~alignpref.response.Choice`).
     """
 
     queries: IndexArray
@@ -67,6 +71,12 @@ class QueryContext:
     belief: Belief
     beta: float
     rng: np.random.Generator
+    feedback: ResponseModel = field(default_factory=Choice)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.feedback, ResponseModel):
+            raise InvalidInputError("feedback", f"expected a ResponseModel, got {type(self.feedback).__name__}")
+        self.feedback.check_k(int(self.queries.shape[1]), "queries")
 
     @cached_property
     def item_major_rewards(self) -> FloatArray:
@@ -82,11 +92,16 @@ class QueryContext:
     @property
     def has_margins(self) -> bool:
         """Whether every answer probability follows from the ``(N, M)`` margins (a Boltzmann choice of 2 items)."""
-        return bool(self.queries.shape[1] == 2)
+        return self.feedback.has_margins(int(self.queries.shape[1]))
+
+    @property
+    def n_answers(self) -> int:
+        """``A``, the number of answers to each candidate under the response model."""
+        return self.feedback.n_answers(int(self.queries.shape[1]))
 
     def answer_log_probabilities(self, rows: slice) -> FloatArray:
         """``(n, A, M)`` log-probability of every answer of the candidates ``rows`` under every sample."""
-        return query_log_probabilities(self.halved_item_rewards, self.queries[rows], self.beta, halved=True)
+        return self.feedback.item_major_log_probabilities(self.halved_item_rewards, self.queries[rows], self.beta)
 
     def margins(self, rows: slice, out: FloatArray) -> FloatArray:
         """``beta (R[q_0] - R[q_1])`` of the pairwise candidates ``rows`` into ``out (n, M)``: ``P(first) = sigmoid``.
@@ -169,7 +184,7 @@ class AnswerAcquisition(AcquisitionFunction):
         """Every candidate through the answer kernel, chunk by chunk."""
         state = self._prepare(context)
         weights = context.belief.weights
-        n_queries, n_answers = context.queries.shape
+        n_queries, n_answers = context.queries.shape[0], context.n_answers
         scores = np.empty(n_queries)
         for rows in row_slices(slice(0, n_queries), self._chunk_rows(n_answers, weights.shape[0])):
             log_probabilities = context.answer_log_probabilities(rows)

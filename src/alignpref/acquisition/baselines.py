@@ -24,7 +24,7 @@ from alignpref.acquisition.base import (
     check_weights,
 )
 from alignpref.errors import InvalidInputError
-from alignpref.response import sigmoid
+from alignpref.response import Choice, ResponseModel, sigmoid
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -293,16 +293,31 @@ def _max_regret_by_staircase(
     return scores
 
 
+def check_max_regret_feedback(feedback: ResponseModel) -> None:
+    """Refuse every response model but :class:`~alignpref.response.Choice`, with an error naming ``feedback``.
+
+    Max regret (Wilde et al. 2020) asks the optimal items of two samples and scores the pair by
+    their regret; it is defined for a strict choice between them, and says nothing of what an
+    "about equal" or a ranking of more items would be worth.
+    """
+    if not isinstance(feedback, Choice):
+        raise InvalidInputError(
+            "feedback", f"max regret is defined for pairwise choices (Choice()), not for answers of {feedback!r}"
+        )
+
+
 class MaxRegret(AcquisitionFunction):
-    """Max regret over the candidate pool (pairwise queries); see :func:`max_regret`.
+    """Max regret over the candidate pool (pairwise choices); see :func:`max_regret`.
 
     When every sample agrees on the best item, all scores are ``-inf`` and the
-    learner breaks the tie uniformly at random.
+    learner breaks the tie uniformly at random. Any response model but
+    :class:`~alignpref.response.Choice` is refused (:func:`check_max_regret_feedback`).
     """
 
     name = "max_regret"
 
     def __call__(self, context: QueryContext) -> FloatArray:
+        check_max_regret_feedback(context.feedback)
         if context.queries.shape[1] != 2:
             raise InvalidInputError(
                 "queries", f"max regret is defined for pairwise queries, got k = {context.queries.shape[1]}"

@@ -15,13 +15,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from alignpref.acquisition.base import AcquisitionFunction
-from alignpref.acquisition.baselines import MaxRegret, RandomAcquisition, VolumeRemoval
+from alignpref.acquisition.baselines import MaxRegret, RandomAcquisition, VolumeRemoval, check_max_regret_feedback
 from alignpref.acquisition.expected_alignment import ExpectedAlignment
 from alignpref.acquisition.mutual_information import MutualInformation
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.metrics.registry import MetricOptions, build_metric, check_metric_options, metric_spec
 from alignpref.metrics.target import TargetDomain
+from alignpref.response import Choice, FeedbackSpec, ResponseModel, response_model
 from alignpref.rewards import RewardFamily
 
 
@@ -35,6 +36,7 @@ class PolicyInputs:
         target: the target domain.
         beta: the response model's rationality coefficient.
         metric_options: options per metric (:func:`alignpref.metrics.registry.check_metric_options`).
+        feedback: the response model of the answers (f^LL is measured under it, max regret refuses all but choices).
     """
 
     policy: str
@@ -42,13 +44,14 @@ class PolicyInputs:
     target: TargetDomain | None = None
     beta: float | None = None
     metric_options: MetricOptions = field(default_factory=dict)
+    feedback: ResponseModel = field(default_factory=Choice)
 
     def metric(self, name: str) -> AlignmentMetric:
-        """The alignment metric ``name`` on the target, with its options."""
+        """The alignment metric ``name`` on the target, with its options and the response model."""
         if self.reward is None or self.beta is None:
             raise InvalidInputError("policy", f"policy {self.policy!r} needs the reward family and beta")
         options = self.metric_options.get(metric_spec(name).name)
-        return build_metric(name, self.reward, self.target, self.beta, options)
+        return build_metric(name, self.reward, self.target, self.beta, options, feedback=self.feedback)
 
 
 PolicyFactory = Callable[[PolicyInputs], AcquisitionFunction]
@@ -82,6 +85,11 @@ def _expected_alignment(metric: str, label: str) -> PolicySpec:
     )
 
 
+def _max_regret(inputs: PolicyInputs) -> AcquisitionFunction:
+    check_max_regret_feedback(inputs.feedback)
+    return MaxRegret()
+
+
 POLICIES: Mapping[str, PolicySpec] = {
     spec.name: spec
     for spec in (
@@ -90,7 +98,7 @@ POLICIES: Mapping[str, PolicySpec] = {
         _expected_alignment("rho", r"$\pi^{\rho}$"),
         _expected_alignment("epic", r"$\pi^{EPIC}$"),
         PolicySpec("volume_removal", "volume removal", lambda inputs: VolumeRemoval(), aliases=("volume",)),
-        PolicySpec("max_regret", "max regret", lambda inputs: MaxRegret(), aliases=("regret",)),
+        PolicySpec("max_regret", "max regret", _max_regret, aliases=("regret",)),
         PolicySpec("random", "random", lambda inputs: RandomAcquisition()),
     )
 }
@@ -129,11 +137,15 @@ def make_acquisition(
     target: TargetDomain | None = None,
     beta: float | None = None,
     metric_options: Mapping[str, Mapping[str, Any]] | None = None,
+    feedback: FeedbackSpec = "choice",
 ) -> AcquisitionFunction:
     """The acquisition function of policy ``name``.
 
     The pi^f policies (``loglikelihood``, ``rho``, ``epic``) build their metric on ``target`` and need
     ``reward`` and ``beta``; ``metric_options`` set that metric's options (``{"rho": {"beta": 2.0}}``).
+    ``feedback`` is the response model of the answers (default choices): f^LL is measured under it,
+    and ``max_regret`` refuses every model but :class:`~alignpref.response.Choice`.
     """
     spec = policy_spec(name)
-    return spec.factory(PolicyInputs(spec.name, reward, target, beta, check_metric_options(metric_options)))
+    options = check_metric_options(metric_options)
+    return spec.factory(PolicyInputs(spec.name, reward, target, beta, options, response_model(feedback)))

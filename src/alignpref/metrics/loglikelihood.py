@@ -1,10 +1,14 @@
-"""The log-likelihood alignment ``f^LL`` (the paper's pi^LL metric).
+"""The log-likelihood alignment ``f^LL`` (the paper's pi^LL metric), under any response model.
 
 ``g(w, w') = sum_{Q in Qset} log P(q = argmax_{xi in Q} R_{w'}(xi) | Q, R_w)`` and
 ``f^LL(w, w') = g(w, w') + g(w', w)``, with ``Qset`` a query set from the
-*target* (deployment) domain. For whole batches, ``g`` is one matrix product:
-the log-probabilities ``(Ma, |Qset| k)`` of every answer under ``a`` times the
-one-hot ``(|Qset| k, Mb)`` of the answers ``b`` prefers.
+*target* (deployment) domain. Under a response model with other answers, the answer ``w'``
+gives is the mode of its answer distribution, ``q = argmax_a P(a | Q, R_{w'})``
+(:meth:`~alignpref.response.ResponseModel.mode`): for a choice that is the paper's
+``argmax_{xi in Q} R_{w'}(xi)`` (for any beta), for a ranking the items sorted by ``R_{w'}``,
+for a weak comparison the preferred item or "about equal". For whole batches, ``g`` is one
+matrix product: the log-probabilities ``(Ma, |Qset| A)`` of every answer under ``a`` times the
+one-hot ``(|Qset| A, Mb)`` of the answers ``b`` gives (``A`` answers per query, ``k`` for choices).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from numpy.typing import NDArray
 from alignpref._validation import as_float_array, as_queries, positive_scalar
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.response import scaled_log_softmax
+from alignpref.response import FeedbackSpec, ResponseModel, response_model
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -26,7 +30,9 @@ FloatArray = NDArray[np.float64]
 _BLOCK_ENTRIES = 4_000_000
 
 
-def loglikelihood_matrix(rewards_a: Any, rewards_b: Any, queries: Any, beta: float) -> FloatArray:
+def loglikelihood_matrix(
+    rewards_a: Any, rewards_b: Any, queries: Any, beta: float, feedback: FeedbackSpec = "choice"
+) -> FloatArray:
     """``f^LL`` between two batches of rewards on the target items.
 
     Args:
@@ -34,6 +40,7 @@ def loglikelihood_matrix(rewards_a: Any, rewards_b: Any, queries: Any, beta: flo
         rewards_b: ``(Mb, n_items)`` rewards of the same items under batch b.
         queries: ``(n_queries, k)`` target query set, indices into the items.
         beta: rationality coefficient of the response model.
+        feedback: the response model the target queries are answered under (default choices).
 
     Returns:
         ``(Ma, Mb)``: ``F[i, j] = g(a_i, b_j) + g(b_j, a_i)`` (<= 0; ties in the
@@ -45,30 +52,36 @@ def loglikelihood_matrix(rewards_a: Any, rewards_b: Any, queries: Any, beta: flo
         raise InvalidInputError("rewards_b", f"expected {a.shape[1]} items like rewards_a, got {b.shape[1]}")
     checked = as_queries(queries, "queries", n_items=a.shape[1])
     beta = positive_scalar(beta, "beta")
-    return _loglikelihood_matrix(a, b, checked, beta)
+    model = response_model(feedback)
+    model.check_k(checked.shape[1], "queries")
+    return _loglikelihood_matrix(a, b, checked, beta, model)
 
 
-def _loglikelihood_matrix(a: FloatArray, b: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
+def _loglikelihood_matrix(
+    a: FloatArray, b: FloatArray, queries: NDArray[np.intp], beta: float, feedback: ResponseModel
+) -> FloatArray:
     n_queries, k = queries.shape
-    chunk = max(1, _BLOCK_ENTRIES // (max(a.shape[0], b.shape[0]) * k))
+    chunk = max(1, _BLOCK_ENTRIES // (max(a.shape[0], b.shape[0]) * feedback.n_answers(k)))
     total = np.zeros((a.shape[0], b.shape[0]))
     with np.errstate(over="ignore"):  # sums below -1.8e308 round to -inf, their float64 value
         for start in range(0, n_queries, chunk):
             block = queries[start : start + chunk]
-            forward = _g(a, b, block, beta)
-            total += forward + (forward if b is a else _g(b, a, block, beta)).T
+            forward = _g(a, b, block, beta, feedback)
+            total += forward + (forward if b is a else _g(b, a, block, beta, feedback)).T
     return total
 
 
-def _g(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
-    """``g[i, j] = sum_Q log P(argmax_Q R_chooser_j | Q, R_scorer_i)``, shape ``(M_scorer, M_chooser)``.
+def _g(
+    scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta: float, feedback: ResponseModel
+) -> FloatArray:
+    """``g[i, j] = sum_Q log P(mode_Q(R_chooser_j) | Q, R_scorer_i)``, shape ``(M_scorer, M_chooser)``.
 
     A log-probability of ``-inf`` (its exact value is below ``-1.8e308``) must
     not meet a 0 of the one-hot in the product (``0 * -inf`` is NaN): such
     entries are summed as 0 and the pairs that prefer one of them get ``-inf``.
     """
-    log_p = _answer_log_probabilities(scorer, queries, beta)
-    preferred = _preferred_answers(chooser, queries).T
+    log_p = _answer_log_probabilities(scorer, queries, beta, feedback)
+    preferred = _preferred_answers(chooser, queries, beta, feedback).T
     impossible = np.isneginf(log_p)
     if not impossible.any():
         return log_p @ preferred
@@ -77,16 +90,20 @@ def _g(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta:
     return total
 
 
-def _answer_log_probabilities(rewards: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray:
-    """``(M, n_queries k)`` log-probability of every answer of every query (all <= 0, ``-inf`` below the range)."""
+def _answer_log_probabilities(
+    rewards: FloatArray, queries: NDArray[np.intp], beta: float, feedback: ResponseModel
+) -> FloatArray:
+    """``(M, n_queries A)`` log-probability of every answer of every query (all <= 0, ``-inf`` below the range)."""
     halves = 0.5 * rewards  # halved before the gather: see alignpref.response
-    return scaled_log_softmax(halves[:, queries], beta, axis=2, halved=True).reshape(rewards.shape[0], -1)
+    return feedback.sample_major_log_probabilities(halves, queries, beta).reshape(rewards.shape[0], -1)
 
 
-def _preferred_answers(rewards: FloatArray, queries: NDArray[np.intp]) -> FloatArray:
-    """``(M, n_queries k)`` one-hot of the answer each reward ranks first in each query (ties: the first item)."""
-    preferred = np.argmax(rewards[:, queries], axis=2)  # (M, n_queries)
-    one_hot = np.zeros((rewards.shape[0], *queries.shape))
+def _preferred_answers(
+    rewards: FloatArray, queries: NDArray[np.intp], beta: float, feedback: ResponseModel
+) -> FloatArray:
+    """``(M, n_queries A)`` one-hot of the answer each reward makes most likely (choices: ties go to the first item)."""
+    preferred = feedback.sample_major_mode(rewards, queries, beta)  # (M, n_queries)
+    one_hot = np.zeros((rewards.shape[0], queries.shape[0], feedback.n_answers(queries.shape[1])))
     np.put_along_axis(one_hot, preferred[:, :, None], 1.0, axis=2)
     return one_hot.reshape(rewards.shape[0], -1)
 
@@ -99,27 +116,33 @@ class LogLikelihoodAlignment(AlignmentMetric):
         items: target-domain items (first axis = item).
         queries: ``(n_queries, k)`` target query set over ``items``.
         beta: rationality coefficient (the human model's).
+        feedback: the response model the target queries are answered under (default choices).
     """
 
     name = "loglikelihood"
 
-    def __init__(self, reward: RewardFamily, items: Any, queries: Any, beta: float) -> None:
+    def __init__(
+        self, reward: RewardFamily, items: Any, queries: Any, beta: float, feedback: FeedbackSpec = "choice"
+    ) -> None:
         self.reward = reward
         self.items = reward.check_items(items, "items")
         self.queries = as_queries(queries, "queries", n_items=len(self.items))
         self.beta = positive_scalar(beta, "beta")
+        self.feedback = response_model(feedback)
+        self.feedback.check_k(self.queries.shape[1], "queries")
 
     def factors(self, params: FloatArray) -> tuple[FloatArray, FloatArray] | None:
-        """``F = L O^T + O L^T``: ``L`` the answers' log-probabilities, ``O`` the preferred ones; rank ``|Qset| k``."""
-        if 2 * self.queries.size >= params.shape[0]:
+        """``F = L O^T + O L^T``: ``L`` the answers' log-probabilities, ``O`` the modes' one-hot; rank ``|Qset| A``."""
+        n_answers = self.feedback.n_answers(self.queries.shape[1])
+        if 2 * self.queries.shape[0] * n_answers >= params.shape[0]:
             return None
         rewards = self.reward(params, self.items)
-        log_p = _answer_log_probabilities(rewards, self.queries, self.beta)
+        log_p = _answer_log_probabilities(rewards, self.queries, self.beta, self.feedback)
         if np.isneginf(log_p).any():
             return None  # no finite factors: matrix() gives the -inf entries
-        return log_p, _preferred_answers(rewards, self.queries)
+        return log_p, _preferred_answers(rewards, self.queries, self.beta, self.feedback)
 
     def matrix(self, params_a: FloatArray, params_b: FloatArray) -> FloatArray:
         rewards_a = self.reward(params_a, self.items)
         rewards_b = rewards_a if params_b is params_a else self.reward(params_b, self.items)
-        return _loglikelihood_matrix(rewards_a, rewards_b, self.queries, self.beta)
+        return _loglikelihood_matrix(rewards_a, rewards_b, self.queries, self.beta, self.feedback)

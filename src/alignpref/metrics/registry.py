@@ -4,9 +4,9 @@ The learner, the pi^f policies (:mod:`alignpref.acquisition.registry`), the expe
 figures and summaries all read :data:`METRICS`. A metric is either
 
 - an **alignment metric** ``f(R_w, R_w')`` (:class:`~alignpref.metrics.base.AlignmentMetric`), built
-  from the reward family, the :class:`~alignpref.metrics.target.TargetDomain`, the response model's
-  beta and its own options by :func:`build_metric`; it is reported as its posterior expectation
-  ``E_w f(R_w, R_true)`` and any of them can drive a pi^f policy; or
+  from the reward family, the :class:`~alignpref.metrics.target.TargetDomain`, the response model
+  (its beta and the model itself) and its own options by :func:`build_metric`; it is reported as
+  its posterior expectation ``E_w f(R_w, R_true)`` and any of them can drive a pi^f policy; or
 - a **belief summary** (``mean_distance``): a number computed from the posterior and the true
   parameters, reported next to the alignment metrics.
 
@@ -29,6 +29,7 @@ from alignpref.metrics.epic import EPICAlignment, TransitionReward, Transitions
 from alignpref.metrics.loglikelihood import LogLikelihoodAlignment
 from alignpref.metrics.rho import RhoAlignment
 from alignpref.metrics.target import TargetDomain
+from alignpref.response import FeedbackSpec, ResponseModel, response_model
 from alignpref.rewards import RewardFamily
 
 if TYPE_CHECKING:
@@ -38,8 +39,9 @@ FloatArray = NDArray[np.float64]
 MetricOptions = Mapping[str, Mapping[str, Any]]
 """Options per metric: ``{"rho": {"beta": 2.0}, "epic": {"discount": 0.9}}``."""
 
-MetricFactory = Callable[[RewardFamily, TargetDomain | None, float, Mapping[str, Any]], AlignmentMetric]
-"""``(reward, target, beta, options) -> metric``; ``options`` complete (defaults filled in)."""
+MetricFactory = Callable[[RewardFamily, TargetDomain | None, float, Mapping[str, Any], ResponseModel], AlignmentMetric]
+"""``(reward, target, beta, options, feedback) -> metric``; ``options`` complete (defaults filled in), ``feedback``
+the response model of the answers."""
 
 BeliefSummary = Callable[["Belief", FloatArray], float]
 """``(belief, true_params (p,)) -> value``."""
@@ -97,19 +99,33 @@ def _needed(target: TargetDomain | None, metric: str, fields: Iterable[str], why
 
 
 def _loglikelihood(
-    reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]
+    reward: RewardFamily,
+    target: TargetDomain | None,
+    beta: float,
+    options: Mapping[str, Any],
+    feedback: ResponseModel,
 ) -> AlignmentMetric:
     checked = _needed(target, "loglikelihood", ("items", "queries"), "a target query set")
-    return LogLikelihoodAlignment(reward, checked.items, checked.queries, beta)
+    return LogLikelihoodAlignment(reward, checked.items, checked.queries, beta, feedback)
 
 
-def _rho(reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]) -> AlignmentMetric:
+def _rho(
+    reward: RewardFamily,
+    target: TargetDomain | None,
+    beta: float,
+    options: Mapping[str, Any],
+    feedback: ResponseModel,
+) -> AlignmentMetric:
     checked = _needed(target, "rho", ("items",), "the target trajectories")
     return RhoAlignment(reward, checked.items, beta=options["beta"])
 
 
 def _epic(
-    reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]
+    reward: RewardFamily,
+    target: TargetDomain | None,
+    beta: float,
+    options: Mapping[str, Any],
+    feedback: ResponseModel,
 ) -> AlignmentMetric:
     fields = ("transitions", "transition_reward", "state_samples", "action_samples")
     checked = _needed(target, "epic", fields, "transitions of the target domain and EPIC's sample sets")
@@ -126,7 +142,11 @@ def _epic(
 
 
 def _cosine(
-    reward: RewardFamily, target: TargetDomain | None, beta: float, options: Mapping[str, Any]
+    reward: RewardFamily,
+    target: TargetDomain | None,
+    beta: float,
+    options: Mapping[str, Any],
+    feedback: ResponseModel,
 ) -> AlignmentMetric:
     return CosineAlignment()
 
@@ -217,6 +237,8 @@ def build_metric(
     target: TargetDomain | None,
     beta: float,
     options: Mapping[str, Any] | None = None,
+    *,
+    feedback: FeedbackSpec = "choice",
 ) -> AlignmentMetric:
     """The alignment metric ``name`` on ``target``.
 
@@ -227,10 +249,12 @@ def build_metric(
         beta: the response model's rationality coefficient (``f^LL`` uses it).
         options: the metric's options (``rho``: ``beta``, the projection's inverse temperature, default 1;
             ``epic``: ``discount``, default 0.99).
+        feedback: the response model of the answers (default :class:`~alignpref.response.Choice`); ``f^LL``
+            scores the target queries answered under it.
     """
     spec = metric_spec(name)
     if spec.factory is None:
         raise InvalidInputError(
             "metric", f"{spec.name!r} is a summary of the belief, not an alignment metric f(R_w, R_w')"
         )
-    return spec.factory(reward, target, beta, spec.resolved_options(options))
+    return spec.factory(reward, target, beta, spec.resolved_options(options), response_model(feedback))
