@@ -28,11 +28,14 @@ def random_context(
     k: int = 2,
     weighted: bool = True,
     beta: float = 1.5,
+    feedback: ap.ResponseModel | None = None,
 ) -> tuple[QueryContext, np.ndarray]:
-    """A context of all ``k``-item queries over ``(n_items, 3)`` random items, and those items."""
+    """A context of all ``k``-item queries over ``(n_items, 3)`` random items, and those items (choices by default)."""
     samples = ap.UnitSpherePrior(3).sample(n_samples, rng)
     items = rng.standard_normal((n_items, 3)) * 2
     weights = random_weights(rng, n_samples) if weighted else np.full(n_samples, 1 / n_samples)
     belief = Belief(samples, weights, rng.standard_normal(n_samples))
-    context = QueryContext(ap.all_queries(n_items, k), samples @ items.T, belief, beta, np.random.default_rng(0))
+    queries = ap.all_queries(n_items, k)
+    model = ap.Choice() if feedback is None else feedback
+    context = QueryContext(queries, samples @ items.T, belief, beta, np.random.default_rng(0), feedback=model)
     return context, items

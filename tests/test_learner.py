@@ -299,3 +299,117 @@ def test_readme_example_runs():
     namespace: dict = {}
     exec(compile(match.group(1), "README example", "exec"), namespace)
     assert namespace["learner"].answers_.shape[0] == 15
+
+
+# ------------------------------------------------------------------ other response models (issue 15)
+@pytest.mark.parametrize(
+    ("feedback", "k", "policy"),
+    [
+        (ap.WeakComparison(0.5), 2, "mutual_information"),
+        (ap.WeakComparison(0.5), 2, "loglikelihood"),
+        (ap.Ranking(), 3, "mutual_information"),
+        (ap.Ranking(), 3, "loglikelihood"),
+        (ap.Ranking(), 3, "volume_removal"),
+        (ap.Ranking(), 3, "random"),
+    ],
+)
+def test_a_learner_learns_from_the_answers_of_another_model(rng, feedback, k, policy):
+    source = rng.standard_normal((14, D))
+    truth = ap.UnitSpherePrior(D).sample(1, rng)[0]
+    candidates = ap.all_queries(14, k)
+    beta = ap.calibrate_beta(source @ truth, candidates, feedback=feedback)
+    target = TargetDomain(items=rng.standard_normal((10, D)), queries=ap.all_queries(10, k)[::3])
+    learner = ap.Learner(
+        ap.LinearReward(),
+        source,
+        prior=ap.UnitSpherePrior(D),
+        beta=beta,
+        feedback=feedback,
+        acquisition=policy,
+        target=target,
+        candidates=candidates,
+        n_samples=200,
+        random_state=0,
+    )
+    human = ap.SimulatedHuman(source @ truth, beta, random_state=1, feedback=feedback)
+    before = learner.evaluate(truth, ["cosine"])["cosine"]
+    for _ in range(15):
+        query = learner.ask()
+        learner.tell(query, human.answer(query))
+    assert learner.evaluate(truth, ["cosine"])["cosine"] > max(before, 0.5)
+    assert learner.answer_indices_.shape == (15,)
+    expected_shape = (15, k) if isinstance(feedback, ap.Ranking) else (15,)
+    assert learner.answers_.shape == expected_shape
+
+
+def _feedback_learner(problem, feedback, seed=0, **settings):
+    source, _, _, beta = problem
+    k = 3 if feedback == "ranking" or isinstance(feedback, ap.Ranking) else 2
+    return ap.Learner(
+        ap.LinearReward(),
+        source,
+        prior=ap.UnitSpherePrior(D),
+        beta=beta,
+        feedback=feedback,
+        candidates=settings.pop("candidates", ap.all_queries(len(source), k)[::7]),
+        n_samples=100,
+        random_state=seed,
+        **settings,
+    )
+
+
+def test_tell_takes_the_models_answer_and_names_a_bad_one(problem):
+    weak = _feedback_learner(problem, {"model": "weak", "delta": 0.3})
+    weak.tell([4, 7], ap.ABOUT_EQUAL).tell([4, 7], 7)
+    np.testing.assert_array_equal(weak.answers_, [ap.ABOUT_EQUAL, 7])
+    np.testing.assert_array_equal(weak.answer_indices_, [2, 1])
+    with pytest.raises(InvalidInputError, match="item 3 is not in the query") as error:
+        weak.tell([4, 7], 3)
+    assert error.value.argument == "answer"
+    with pytest.raises(InvalidInputError, match="expected 2 items like the candidates"):
+        weak.tell([4, 7, 9], 4)
+    ranking = _feedback_learner(problem, "ranking")
+    ranking.tell([2, 5, 9], (9, 2, 5))
+    np.testing.assert_array_equal(ranking.answers_, [[9, 2, 5]])
+    for bad, message in [(9, "expected a ranking"), ((9, 2), "got 2 items"), ((9, 9, 5), "ranks item 9 twice")]:
+        with pytest.raises(InvalidInputError, match=message):
+            ranking.tell([2, 5, 9], bad)
+    assert len(ranking.answers_) == 1  # refused answers change nothing
+    assert len(weak.answers_) == 2
+    with pytest.raises(InvalidInputError, match="feedback"):
+        _feedback_learner(problem, "stars")
+    with pytest.raises(InvalidInputError, match="weak comparisons answer pairs") as error:
+        _feedback_learner(problem, ap.WeakComparison(0.1), candidates=ap.all_queries(6, 3))
+    assert error.value.argument == "candidates"
+    with pytest.raises(InvalidInputError, match="max regret is defined for pairwise choices"):
+        _feedback_learner(problem, ap.WeakComparison(0.1), acquisition="max_regret")
+
+
+@pytest.mark.parametrize("feedback", [ap.WeakComparison(0.3), ap.Ranking()], ids=lambda model: model.name)
+def test_a_restored_learner_keeps_its_model_and_continues_identically(problem, tmp_path, feedback):
+    source, _, truth, beta = problem
+    original = _feedback_learner(problem, feedback, seed=2, acquisition="mutual_information")
+    human = ap.SimulatedHuman(source @ truth, beta, random_state=5, feedback=feedback)
+    for _ in range(5):
+        query = original.ask()
+        original.tell(query, human.answer(query))
+    path = original.save(tmp_path / "learner.npz")
+    restored = _feedback_learner(problem, feedback, seed=99, acquisition="mutual_information").restore(path)
+    np.testing.assert_array_equal(restored.answers_, original.answers_)
+    for _ in range(3):
+        query = original.ask()
+        np.testing.assert_array_equal(restored.ask(), query)
+        answer = human.answer(query)
+        original.tell(query, answer)
+        restored.tell(query, answer)
+    np.testing.assert_array_equal(restored.belief().samples, original.belief().samples)
+
+
+def test_a_state_of_one_model_is_refused_by_a_learner_of_another(problem):
+    weak = _feedback_learner(problem, ap.WeakComparison(0.3))
+    weak.tell([4, 7], ap.ABOUT_EQUAL)
+    for other in (ap.WeakComparison(0.4), ap.Choice()):
+        learner = _feedback_learner(problem, other).tell([4, 7], 4)
+        with pytest.raises(StateError, match="response model"):
+            learner.load_state_dict(weak.state_dict())
+        np.testing.assert_array_equal(learner.answers_, [4])

@@ -250,3 +250,40 @@ def test_data_impossible_under_every_particle_is_an_error_that_keeps_the_posteri
         posterior.update(PreferenceLikelihood(ap.LinearReward(), items, [[0, 1]], [1], 1e10))
     np.testing.assert_array_equal(posterior.samples_, samples)
     assert np.isfinite(posterior.log_weights_).all()
+
+
+# ------------------------------------------------------------------ weak comparisons (issue 15)
+def _weak_log_density(items, queries, indices, beta, delta):
+    """``log prod P(answer | Q, w)`` on the circle grid from the model's definition, ``P(equal) = 1 - P(1) - P(2)``."""
+    margins = beta * (CIRCLE @ (items[queries[:, 0]] - items[queries[:, 1]]).T)  # (grid, K)
+    first = 1.0 / (1.0 + np.exp(delta - margins))
+    second = 1.0 / (1.0 + np.exp(delta + margins))
+    probabilities = np.stack([first, second, 1.0 - first - second], axis=2)
+    return np.log(np.take_along_axis(probabilities, indices[None, :, None], axis=2)[:, :, 0]).sum(axis=1)
+
+
+@pytest.mark.parametrize(("beta", "delta", "n_answers"), [(3.0, 1.0, 25), (8.0, 3.0, 40)])
+def test_smc_matches_quadrature_on_the_circle_for_weak_comparisons(rng, beta, delta, n_answers):
+    model = ap.WeakComparison(delta)
+    items = rng.standard_normal((30, 2))
+    truth = np.array([np.cos(1.0), np.sin(1.0)])
+    queries = ap.all_queries(30)[rng.choice(435, n_answers, replace=False)]
+    indices = ap.SimulatedHuman(items @ truth, beta, random_state=3, feedback=model).answer_indices(queries)
+    assert (indices == 2).sum() >= 3  # the data holds "about equal" answers
+    log_density = _weak_log_density(items, queries, indices, beta, delta)
+    likelihood = PreferenceLikelihood(ap.LinearReward(), items, queries, indices, beta, feedback=model)
+    # Where the posterior has mass (1 - P(1) - P(2) loses digits to cancellation far in its tails).
+    mass = log_density > log_density.max() - 40.0
+    np.testing.assert_allclose(likelihood(CIRCLE)[mass], log_density[mass], rtol=1e-9)
+    density = np.exp(log_density - log_density.max())
+    cdf = np.cumsum(density / density.sum())
+    posterior = SMCPosterior(ap.UnitSpherePrior(2), N_PARTICLES, n_moves=10, random_state=0).initialize()
+    for count in range(1, n_answers + 1):
+        posterior.update(PreferenceLikelihood(ap.LinearReward(), items, queries[:count], indices[:count], beta, model))
+    belief = posterior.belief()
+    assert _kuiper(belief.samples, belief.weights, cdf) < KUIPER_99
+    # The same check tells this posterior from the one that ignores "about equal" (a choice for the first item).
+    as_choices = np.where(indices == 2, 0, indices)
+    wrong = _weak_log_density(items, queries, as_choices, beta, delta)
+    wrong_cdf = np.cumsum(np.exp(wrong - wrong.max()) / np.exp(wrong - wrong.max()).sum())
+    assert _kuiper(belief.samples, belief.weights, wrong_cdf) > KUIPER_99

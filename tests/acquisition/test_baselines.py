@@ -14,10 +14,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from random_arrays import random_context
+from response_reference import reference_probabilities
 
 import alignpref as ap
 from alignpref.acquisition import QueryContext, RandomAcquisition, max_regret, volume_removal
 from alignpref.acquisition.baselines import _favourites, _max_regret_by_sample_pairs, _max_regret_by_staircase
+from alignpref.errors import InvalidInputError
 
 
 @settings(max_examples=60, deadline=None)
@@ -212,3 +214,32 @@ def test_a_regret_beyond_the_range_keeps_a_finite_log():
     rewards = np.array([[1e308, -1e308], [-1e308, 1e308]])
     score = max_regret(rewards, [[0, 1]], np.zeros(2))[0]
     assert score == pytest.approx(np.log(4.0) + np.log(1e308), rel=1e-15)
+
+
+# ------------------------------------------------------------------ other response models (issue 15)
+@pytest.mark.parametrize(("model", "k"), [(ap.WeakComparison(0.8), 2), (ap.Ranking(), 3)])
+@pytest.mark.parametrize("variant", ["worst_case", "expected"])
+def test_volume_removal_uses_the_models_answers(rng, model, k, variant):
+    context, _ = random_context(rng, n_items=7, n_samples=20, k=k, feedback=model)
+    P = np.stack(
+        [reference_probabilities(model, context.item_rewards, query, context.beta) for query in context.queries]
+    )
+    mean = P @ context.belief.weights  # (N, A)
+    reference = 1.0 - mean.max(axis=1) if variant == "worst_case" else 1.0 - (mean**2).sum(axis=1)
+    np.testing.assert_allclose(ap.acquisition.VolumeRemoval(variant)(context), reference, rtol=1e-10, atol=1e-13)
+
+
+@pytest.mark.parametrize("model", [ap.WeakComparison(0.1), ap.Ranking()], ids=lambda model: model.name)
+def test_max_regret_refuses_a_model_it_does_not_define(rng, model):
+    context, _ = random_context(rng, n_items=6, n_samples=10, feedback=model)
+    with pytest.raises(InvalidInputError, match="max regret is defined for pairwise choices") as error:
+        ap.acquisition.MaxRegret()(context)
+    assert error.value.argument == "feedback"
+    with pytest.raises(InvalidInputError, match="max regret is defined for pairwise choices"):
+        ap.acquisition.make_acquisition("max_regret", feedback=model)
+
+
+def test_random_scores_any_models_candidates_from_one_draw_each(rng):
+    context, _ = random_context(rng, n_items=6, n_samples=10, k=3, feedback=ap.Ranking())
+    scores = RandomAcquisition()(context)
+    np.testing.assert_array_equal(scores, np.random.default_rng(0).random(len(context.queries)))

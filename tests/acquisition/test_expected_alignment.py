@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from random_arrays import random_context, random_probabilities, random_weights
+from response_reference import reference_probabilities
 
 import alignpref as ap
 from alignpref.acquisition import ExpectedAlignment, QueryContext, expected_alignment
@@ -154,3 +155,26 @@ def test_alignments_beyond_the_float64_range_are_a_clear_error_not_nan(rng):
         acquisition(context)
     assert error.value.argument == "metric"
     assert np.isfinite(ExpectedAlignment(RhoAlignment(ap.LinearReward(), items))(context)).all()  # rho is bounded
+
+
+# ------------------------------------------------------------------ other response models (issue 15)
+@pytest.mark.parametrize(
+    ("model", "k"), [(ap.WeakComparison(0.5), 2), (ap.WeakComparison(3.0), 2), (ap.Ranking(), 3), (ap.Ranking(), 4)]
+)
+@pytest.mark.parametrize("metric_name", ["loglikelihood", "rho"])
+def test_expected_alignment_equals_the_greedy_objective_over_the_models_answers(rng, model, k, metric_name):
+    context, _ = random_context(rng, n_items=7, n_samples=14, k=k, feedback=model)
+    target_items = rng.standard_normal((6, 3))
+    if metric_name == "loglikelihood":
+        metric = LogLikelihoodAlignment(ap.LinearReward(), target_items, ap.all_queries(6, k), 1.5, model)
+    else:
+        metric = RhoAlignment(ap.LinearReward(), target_items)
+    acquisition = ExpectedAlignment(metric, precision="float64")
+    F = metric.matrix(context.belief.samples, context.belief.samples)
+    P = np.stack(
+        [reference_probabilities(model, context.item_rewards, query, context.beta) for query in context.queries]
+    )
+    reference = greedy_objective_slow(P, F, context.belief.weights)
+    np.testing.assert_allclose(acquisition(context), reference, rtol=1e-9, atol=1e-11)
+    mixed = ExpectedAlignment(metric)(context)
+    assert np.argmax(mixed) == np.argmax(reference)

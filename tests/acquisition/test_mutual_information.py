@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from random_arrays import random_probabilities, random_weights
+from random_arrays import random_context, random_probabilities, random_weights
+from response_reference import reference_probabilities
 
-from alignpref.acquisition import mutual_information
+import alignpref as ap
+from alignpref.acquisition import MutualInformation, mutual_information
 
 
 def test_generalized_objective_with_log_posterior_is_mutual_information(rng):
@@ -58,3 +62,38 @@ def test_mutual_information_lies_between_zero_and_log_k(seed, k, n_samples):
 def test_an_uninformative_query_has_zero_information(rng):
     P = np.full((1, 2, 25), 0.5)
     assert mutual_information(P)[0] == pytest.approx(0.0, abs=1e-15)
+
+
+# ------------------------------------------------------------------ other response models (issue 15)
+def _brute_force_information(model, context):
+    """``sum_a sum_i v_i P(a | i) log(P(a | i) / pbar_a)`` answer by answer, from the written-out probabilities."""
+    rewards = context.item_rewards
+    weights = context.belief.weights
+    scores = []
+    for query in context.queries:
+        P = reference_probabilities(model, rewards, query, context.beta)  # (A, M)
+        information = 0.0
+        for answer in range(P.shape[0]):
+            marginal = float(P[answer] @ weights)
+            for i, weight in enumerate(weights):
+                if P[answer, i] > 0:
+                    information += weight * P[answer, i] * np.log(P[answer, i] / marginal)
+        scores.append(information)
+    return np.array(scores)
+
+
+@pytest.mark.parametrize(
+    ("model", "k"), [(ap.WeakComparison(0.5), 2), (ap.WeakComparison(3.0), 2), (ap.Ranking(), 3), (ap.Ranking(), 4)]
+)
+def test_mutual_information_equals_brute_force_over_the_answers(rng, model, k):
+    context, _ = random_context(rng, n_items=7, n_samples=25, k=k, feedback=model)
+    scores = MutualInformation()(context)
+    np.testing.assert_allclose(scores, _brute_force_information(model, context), rtol=1e-9, atol=1e-13)
+    assert (scores <= np.log(model.n_answers(k)) + 1e-12).all()
+
+
+def test_weak_comparisons_near_delta_zero_score_like_choices(rng):
+    """As delta -> 0 "about equal" vanishes: the answer kernel's scores tend to the choices' margin kernel's."""
+    choice, _ = random_context(rng, n_items=8, n_samples=30, weighted=False)
+    weak = replace(choice, feedback=ap.WeakComparison(1e-9))
+    np.testing.assert_allclose(MutualInformation()(weak), MutualInformation()(choice), rtol=1e-6, atol=1e-9)

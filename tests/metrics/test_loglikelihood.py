@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from response_reference import reference_probabilities
 
 import alignpref as ap
 from alignpref.metrics import LogLikelihoodAlignment, loglikelihood_matrix, rho_matrix
@@ -110,3 +111,40 @@ def test_the_issues_examples_are_finite_and_exact():
     assert loglikelihood_matrix([[1e308, 0]], [[1e308, 0]], [[0, 1]], 10)[0, 0] == 0.0
     # The exact value, -10 * 1e308, is beyond the range: -inf, the float64 rounding, not NaN.
     assert loglikelihood_matrix([[1e308, 0]], [[0, 1]], [[0, 1]], 10)[0, 0] == -np.inf
+
+
+# ------------------------------------------------------------------ other response models (issue 15)
+def _loglikelihood_under(model, a, b, queries, beta):
+    """``g(x, y) + g(y, x)``, ``g(x, y) = sum_Q log P(y's most likely answer | Q, x)``, answer by answer."""
+
+    def g(scorer, chooser):
+        total = 0.0
+        for query in queries:
+            told = int(np.argmax(reference_probabilities(model, chooser[None, :], query, beta)[:, 0]))
+            total += np.log(reference_probabilities(model, scorer[None, :], query, beta)[told, 0])
+        return total
+
+    return np.array([[g(x, y) + g(y, x) for y in b] for x in a])
+
+
+@pytest.mark.parametrize(("model", "k"), [(ap.WeakComparison(0.4), 2), (ap.WeakComparison(4.0), 2), (ap.Ranking(), 3)])
+def test_loglikelihood_under_another_model_scores_its_most_likely_answers(rng, model, k):
+    a, b = rng.standard_normal((5, 9)), rng.standard_normal((4, 9))
+    queries = ap.all_queries(9, k)[:15]
+    expected = _loglikelihood_under(model, a, b, queries, 1.5)
+    np.testing.assert_allclose(loglikelihood_matrix(a, b, queries, 1.5, model), expected, rtol=1e-10)
+    items = rng.standard_normal((9, 3))
+    params = rng.standard_normal((60, 3))
+    metric = LogLikelihoodAlignment(ap.LinearReward(), items, queries[:4], 1.5, feedback=model)
+    factors = metric.factors(params)
+    assert factors is not None
+    left, right = factors
+    np.testing.assert_allclose(left @ right.T + right @ left.T, metric.matrix(params, params), rtol=1e-10, atol=1e-10)
+
+
+def test_the_loglikelihood_of_rankings_of_two_is_that_of_choices(rng):
+    a = rng.standard_normal((6, 8))
+    queries = ap.all_queries(8)
+    np.testing.assert_array_equal(
+        loglikelihood_matrix(a, a, queries, 2.0, "ranking"), loglikelihood_matrix(a, a, queries, 2.0)
+    )
