@@ -21,7 +21,12 @@ class InvalidInputError(AlignprefError, ValueError):
 
     def __init__(self, argument: str, message: str) -> None:
         self.argument = argument
+        self.message = message
         super().__init__(f"{argument}: {message}")
+
+    def __reduce__(self) -> tuple[type[InvalidInputError], tuple[str, str]]:
+        """Pickle by the constructor's arguments, so that the error crosses process boundaries (sweep workers)."""
+        return type(self), (self.argument, self.message)
 
 
 class StateError(AlignprefError, RuntimeError):

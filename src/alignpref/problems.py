@@ -21,14 +21,15 @@ def learner_for(
 ) -> Learner:
     """A :class:`~alignpref.Learner` on ``problem`` with query policy ``policy``.
 
-    The learner gets the problem's source pool, candidates, prior, beta, target domain and metric
-    options; ``settings`` are further :class:`~alignpref.Learner` arguments (``ess_threshold``, ``n_moves``).
+    The learner gets the problem's source pool, candidates, prior, beta, response model, target domain
+    and metric options; ``settings`` are further :class:`~alignpref.Learner` arguments (``ess_threshold``, ``n_moves``).
     """
     return Learner(
         problem.reward,
         problem.source_items,
         prior=problem.prior,
         beta=problem.beta,
+        feedback=problem.feedback,
         acquisition=policy,
         target=problem.target,
         metric_options=problem.metric_options,

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import Prior
+from alignpref.response import Choice, ResponseModel
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -88,6 +89,8 @@ class Problem:
         metrics: metric names reported for this domain (see :data:`alignpref.metrics.METRICS`).
         display: how a person sees the source items.
         metric_options: options of the metrics on ``target``, per metric (``{"rho": {"beta": 1.0}}``).
+        feedback: the response model of the answers (default :class:`~alignpref.response.Choice`):
+            ``candidates`` and the target's queries are queries it answers, and ``beta`` is calibrated for it.
     """
 
     domain: str
@@ -102,6 +105,7 @@ class Problem:
     metrics: tuple[str, ...]
     display: ItemDisplay
     metric_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    feedback: ResponseModel = field(default_factory=Choice)
 
     def true_item_rewards(self) -> FloatArray:
         """``(n_items,)`` rewards of the source items under the true parameters."""

@@ -30,6 +30,7 @@ from typing import Any
 
 from alignpref._validation import positive_int
 from alignpref.domains.base import Problem
+from alignpref.domains.feedback import FEEDBACK_DEFAULTS
 from alignpref.errors import InvalidInputError, ResourceUnavailableError
 
 ProblemBuilder = Callable[[int], Problem]
@@ -225,7 +226,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
             pool_size_setting="n_source",
             n_seeds=50,
-            settings_added={"shift": "mixture", "target_scale": 1.0},
+            settings_added={"shift": "mixture", "target_scale": 1.0, **FEEDBACK_DEFAULTS},
             quick={
                 "n_seeds": 3,
                 "n_queries": 8,
@@ -246,6 +247,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             n_seeds=100,
             extra="feeding",
             claims=(*CORE_CLAIMS, Claim("C-EPIC", "epic", "epic")),
+            settings_added=FEEDBACK_DEFAULTS,
             quick={
                 "n_seeds": 2,
                 "n_queries": 5,
@@ -268,6 +270,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             n_seeds=50,
             extra="nlp",
             claims=(*CORE_CLAIMS, Claim("C-LL-vs-rho", "loglikelihood", "rho", baseline="rho")),
+            settings_added=FEEDBACK_DEFAULTS,
             quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
         ),
     )

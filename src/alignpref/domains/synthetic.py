@@ -49,6 +49,9 @@ trajectories whose 4,950 pairs are the candidates (as in the authors' code);
 100 target trajectories, which are the trajectory set of ``f^rho``; and
 ``n_target_queries = 100`` distinct random pairs of those target trajectories,
 the query set of ``f^LL``.
+
+The answers follow the response model of the settings ``feedback``, ``delta`` and ``k``
+(:mod:`alignpref.domains.feedback`; default the paper's choice between two).
 """
 
 from __future__ import annotations
@@ -62,6 +65,7 @@ from numpy.typing import NDArray
 
 from alignpref._validation import fraction, positive_int, positive_scalar
 from alignpref.domains.base import FeatureDisplay, Problem
+from alignpref.domains.feedback import feedback_model, inactive_feedback_settings, k_item_queries
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import UnitSpherePrior
@@ -90,8 +94,12 @@ class SyntheticSettings:
     n_target_queries: int = 100
     agreement: float = 0.95
     rho_beta: float = 1.0
+    feedback: str = "choice"
+    delta: float = 1.0
+    k: int = 2
 
     def __post_init__(self) -> None:
+        feedback_model(self.feedback, self.delta, self.k)
         positive_int(self.n_features, "n_features", minimum=1)
         positive_int(self.n_source, "n_source", minimum=2)
         positive_int(self.n_target_items, "n_target_items", minimum=2)
@@ -110,8 +118,8 @@ class SyntheticSettings:
             )
 
     def inactive_settings(self) -> frozenset[str]:
-        """The settings that do not change the problem under this ``shift``."""
-        inactive = set()
+        """The settings that do not change the problem under this ``shift`` and ``feedback``."""
+        inactive = set(inactive_feedback_settings(self.feedback))
         if self.shift != "scale":
             inactive.add("target_scale")
         if self.shift != "mixture":
@@ -143,16 +151,22 @@ def synthetic_problem(seed: int, settings: SyntheticSettings | None = None) -> P
     """The instance of seed ``seed``: true weights, source pool, target set and calibrated beta."""
     settings = settings or SyntheticSettings()
     seed = positive_int(seed, "seed", minimum=0)
-    truth_rng, source_rng, target_rng, query_rng = (
-        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)
+    # The fifth stream draws the candidates of k > 2 items; the first four are those of pairs.
+    truth_rng, source_rng, target_rng, query_rng, candidate_rng = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)
     )
+    feedback = feedback_model(settings.feedback, settings.delta, settings.k)
     prior = UnitSpherePrior(settings.n_features)
     truth = prior.sample(1, truth_rng)[0]
     source = source_features(settings.n_source, settings, source_rng)
     target_items = target_features(settings.n_target_items, settings, target_rng)
-    target_queries = subsample_queries(all_queries(settings.n_target_items), settings.n_target_queries, query_rng)
-    candidates = all_queries(settings.n_source)
-    beta = calibrate_beta(source @ truth, candidates, settings.agreement)
+    if settings.k == 2:
+        target_queries = subsample_queries(all_queries(settings.n_target_items), settings.n_target_queries, query_rng)
+        candidates = all_queries(settings.n_source)
+    else:
+        target_queries = k_item_queries(settings.n_target_items, settings.k, settings.n_target_queries, query_rng)
+        candidates = k_item_queries(settings.n_source, settings.k, math.comb(settings.n_source, 2), candidate_rng)
+    beta = calibrate_beta(source @ truth, candidates, settings.agreement, feedback=feedback)
     return Problem(
         domain="synthetic",
         seed=seed,
@@ -166,4 +180,5 @@ def synthetic_problem(seed: int, settings: SyntheticSettings | None = None) -> P
         metrics=("loglikelihood", "rho", "cosine"),
         display=FeatureDisplay(tuple(f"feature {i + 1}" for i in range(settings.n_features)), source),
         metric_options={"rho": {"beta": settings.rho_beta}},
+        feedback=feedback,
     )

@@ -49,7 +49,7 @@ from alignpref.domains.registry import domain_spec
 from alignpref.errors import AlignprefError, InvalidInputError, ResourceUnavailableError
 from alignpref.experiments.results import ResultStore
 from alignpref.problems import learner_for
-from alignpref.response import SimulatedHuman
+from alignpref.response import Answer, SimulatedHuman
 
 #: Spawn keys of the per-seed random streams (the problem itself uses the first children of the seed).
 HUMAN_STREAM, LEARNER_STREAM = 1001, 1002
@@ -143,6 +143,12 @@ def build_spec(
     if len(set(chosen_policies)) != len(chosen_policies):
         raise InvalidInputError("policies", f"lists a policy twice: {list(chosen_policies)}")
     resolved = experiment.resolved_settings(domain)
+    chosen_policies = _policies_for_feedback(
+        chosen_policies,
+        resolved.get("feedback", "choice"),
+        resolved.get("k", 2),
+        chosen=policies is not None or "policies" in config,
+    )
     return SweepSpec(
         experiment=experiment_name,
         seeds=seed_list,
@@ -220,6 +226,22 @@ def _seed_list(seeds: Any) -> tuple[int, ...]:
     return tuple(int(seed) for seed in seed_list)
 
 
+def _policies_for_feedback(policies: tuple[str, ...], feedback: str, k: int, *, chosen: bool) -> tuple[str, ...]:
+    """The policies defined for the answers of the settings: max regret is for choices between two items only.
+
+    The experiment's default policies leave it out under other feedback; a chosen list that has it is an error.
+    """
+    if (feedback == "choice" and k == 2) or "max_regret" not in policies:
+        return policies
+    if chosen:
+        raise InvalidInputError(
+            "policies",
+            f"max_regret is defined for choices between two items, not for feedback = {feedback!r} with k = {k}; "
+            "leave it out",
+        )
+    return tuple(policy for policy in policies if policy != "max_regret")
+
+
 def _first_given(*values: Any) -> Any:
     """The first value that is not ``None`` (the experiment's default comes last)."""
     return next(value for value in values if value is not None)
@@ -234,10 +256,22 @@ def _evaluate(learner: Any, problem: Problem, n_queries: int, seed: int, policy:
 
 
 def simulated_person(problem: Problem, seed: int) -> SimulatedHuman:
-    """The simulated person of seed ``seed``: the same answer stream for every policy."""
+    """The simulated person of seed ``seed``, answering under the problem's response model: the same answer
+    stream for every policy."""
     return SimulatedHuman(
-        problem.true_item_rewards(), problem.beta, random_state=np.random.SeedSequence(seed, spawn_key=(HUMAN_STREAM,))
+        problem.true_item_rewards(),
+        problem.beta,
+        random_state=np.random.SeedSequence(seed, spawn_key=(HUMAN_STREAM,)),
+        feedback=problem.feedback,
     )
+
+
+def _answer_columns(answer: Answer) -> dict[str, int]:
+    """A told answer as query-table columns: ``answer`` (an item, or -1 for "about equal"), or a ranking's
+    ``rank_0`` (best), ``rank_1``, ..."""
+    if isinstance(answer, tuple):
+        return {f"rank_{position}": int(item) for position, item in enumerate(answer)}
+    return {"answer": answer}
 
 
 def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -268,7 +302,7 @@ def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) ->
                     "policy": policy,
                     "index": index,
                     **{f"item_{i}": int(v) for i, v in enumerate(query)},
-                    "answer": answer,
+                    **_answer_columns(answer),
                 }
             )
             rows.extend(_evaluate(learner, problem, index + 1, seed, policy))

@@ -13,6 +13,8 @@ learned from the answers is deployed on the **Jaco** (target). The reward is
   them; their ``n_target * 20`` transitions are EPIC's coverage, and EPIC's state
   and action distributions are ``n_epic_samples`` states and actions drawn
   from those transitions independently (discount ``epic_discount``);
+- answers under the response model of ``feedback``, ``delta`` and ``k`` (:mod:`alignpref.domains.feedback`;
+  default a choice between two);
 - prior uniform on ``PRIOR_BOX`` (mouth +- 0.3 m); beta calibrated to 95%
   agreement on the Sawyer pairs.
 
@@ -22,6 +24,7 @@ in it), so EPIC uses its exact next-state reduction.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -29,6 +32,7 @@ from numpy.typing import NDArray
 
 from alignpref._validation import fraction, positive_int
 from alignpref.domains.base import Problem, RobotMotion, TrajectoryDisplay
+from alignpref.domains.feedback import feedback_model, inactive_feedback_settings, k_item_queries
 from alignpref.domains.feeding.scene import GOAL_BOX, MOUTH, PRIOR_BOX
 from alignpref.domains.feeding.trajectories import FeedingTrajectories, generate_trajectories
 from alignpref.metrics.epic import NextStateReward, Transitions
@@ -58,8 +62,12 @@ class FeedingSettings:
     epic_discount: float = 0.99
     agreement: float = 0.95
     rho_beta: float = 1.0
+    feedback: str = "choice"
+    delta: float = 1.0
+    k: int = 2
 
     def __post_init__(self) -> None:
+        feedback_model(self.feedback, self.delta, self.k)
         for name in ("n_goals", "n_target_queries", "n_steps"):
             positive_int(getattr(self, name), name)
         for name in ("n_source", "n_target", "n_epic_samples"):
@@ -67,6 +75,10 @@ class FeedingSettings:
         positive_int(self.goal_set_seed, "goal_set_seed", minimum=0)
         fraction(self.agreement, "agreement", low=0.5)
         fraction(self.epic_discount, "epic_discount", open_interval=False)
+
+    def inactive_settings(self) -> frozenset[str]:
+        """The settings that do not change the problem under this ``feedback``."""
+        return inactive_feedback_settings(self.feedback)
 
 
 def true_goals(settings: FeedingSettings) -> FloatArray:
@@ -80,8 +92,9 @@ def spoon_reward(params: FloatArray, states: FloatArray) -> FloatArray:
 
 
 def _instance_generators(seed: int) -> list[np.random.Generator]:
-    """The generators of seed ``seed``'s Sawyer paths, Jaco paths, target queries and EPIC samples."""
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
+    """The generators of seed ``seed``'s Sawyer paths, Jaco paths, target queries, EPIC samples and candidates of
+    ``k > 2`` items (the first four are those of pairs)."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
 
 
 def source_trajectories(seed: int, settings: FeedingSettings | None = None) -> FeedingTrajectories:
@@ -99,24 +112,30 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
     """The feeding instance of seed ``seed``."""
     settings = settings or FeedingSettings()
     seed = positive_int(seed, "seed", minimum=0)
-    _, jaco_rng, query_rng, epic_rng = _instance_generators(seed)
+    _, jaco_rng, query_rng, epic_rng, candidate_rng = _instance_generators(seed)
+    feedback = feedback_model(settings.feedback, settings.delta, settings.k)
     truth = true_goals(settings)[seed % settings.n_goals]
     sawyer = source_trajectories(seed, settings)
     jaco = generate_trajectories("jaco", settings.n_target, jaco_rng, n_steps=settings.n_steps)
     reward = GoalDistanceReward()
-    candidates = all_queries(settings.n_source)
+    if settings.k == 2:
+        candidates = all_queries(settings.n_source)
+        target_queries = subsample_queries(all_queries(settings.n_target), settings.n_target_queries, query_rng)
+    else:
+        candidates = k_item_queries(settings.n_source, settings.k, math.comb(settings.n_source, 2), candidate_rng)
+        target_queries = k_item_queries(settings.n_target, settings.k, settings.n_target_queries, query_rng)
     states, actions, next_states = jaco.transitions()
     draw = epic_rng.integers(0, len(states), size=(2, settings.n_epic_samples))
     target = TargetDomain(
         items=jaco.spoon_positions,
-        queries=subsample_queries(all_queries(settings.n_target), settings.n_target_queries, query_rng),
+        queries=target_queries,
         transitions=Transitions(states, actions, next_states),
         transition_reward=NextStateReward(spoon_reward),
         state_samples=states[draw[0]],
         action_samples=actions[draw[1]],
     )
     source_items = np.asarray(sawyer.spoon_positions)
-    beta = calibrate_beta(reward(truth[None], source_items)[0], candidates, settings.agreement)
+    beta = calibrate_beta(reward(truth[None], source_items)[0], candidates, settings.agreement, feedback=feedback)
     return Problem(
         domain="feeding",
         seed=seed,
@@ -134,6 +153,7 @@ def feeding_problem(seed: int, settings: FeedingSettings | None = None) -> Probl
             motion=RobotMotion("sawyer", np.asarray(sawyer.joint_angles)),
         ),
         metric_options={"rho": {"beta": settings.rho_beta}, "epic": {"discount": settings.epic_discount}},
+        feedback=feedback,
     )
 
 
@@ -149,5 +169,5 @@ def labeling_problem(seed: int, settings: FeedingSettings = LABELING_SETTINGS) -
     """
     problem = feeding_problem(seed, settings)
     mouth_rewards = problem.reward(np.asarray(MOUTH)[None, :], problem.source_items)[0]
-    beta = calibrate_beta(mouth_rewards, problem.candidates, settings.agreement)
+    beta = calibrate_beta(mouth_rewards, problem.candidates, settings.agreement, feedback=problem.feedback)
     return replace(problem, true_params=None, beta=beta)

@@ -27,11 +27,13 @@ from numpy.typing import NDArray
 
 from alignpref._validation import fraction, positive_int
 from alignpref.domains.base import Problem, TextDisplay
+from alignpref.domains.feedback import feedback_model, inactive_feedback_settings
 from alignpref.domains.shp.data import SHP_HUB_DATASET, load_shp
 from alignpref.domains.shp.features import compute_features, normalize
+from alignpref.errors import InvalidInputError
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import UnitSpherePrior
-from alignpref.queries import grouped_queries
+from alignpref.queries import grouped_queries, subsample_queries
 from alignpref.response import calibrate_beta
 from alignpref.rewards import LinearReward
 
@@ -56,6 +58,10 @@ class SHPSettings:
         max_source_posts: keep only the first this many source posts (0: all).
         agreement: beta is calibrated to this agreement on the source pairs.
         rho_beta: inverse temperature of the rho projection.
+        feedback, delta, k: the response model of the answers (:mod:`alignpref.domains.feedback`). Queries
+            are ``k`` comments of one post, for the candidates and for ``f^LL``'s target set alike (posts
+            with fewer comments ask nothing; more ``k``-subsets than the community has pairs are subsampled
+            to that many).
     """
 
     data: str = SHP_HUB_DATASET
@@ -66,10 +72,18 @@ class SHPSettings:
     max_source_posts: int = 0
     agreement: float = 0.95
     rho_beta: float = 1.0
+    feedback: str = "choice"
+    delta: float = 1.0
+    k: int = 2
 
     def __post_init__(self) -> None:
+        feedback_model(self.feedback, self.delta, self.k)
         positive_int(self.max_source_posts, "max_source_posts", minimum=0)
         fraction(self.agreement, "agreement", low=0.5)
+
+    def inactive_settings(self) -> frozenset[str]:
+        """The settings that do not change the problem under this ``feedback``."""
+        return inactive_feedback_settings(self.feedback)
 
 
 @dataclass(frozen=True)
@@ -117,15 +131,35 @@ def prepare_shp(settings: SHPSettings) -> SHPData:
     )
 
 
+def post_queries(groups: NDArray[np.intp], k: int, rng: np.random.Generator) -> NDArray[np.intp]:
+    """Every set of ``k`` comments of one post; for ``k > 2`` at most as many as there are pairs (a random subset).
+
+    Raises:
+        InvalidInputError: no post has ``k`` comments (naming ``k``).
+    """
+    pairs = grouped_queries(groups)
+    if k == 2:
+        return pairs
+    try:
+        queries = grouped_queries(groups, k)
+    except InvalidInputError as error:
+        raise InvalidInputError("k", f"no post has {k} or more comments to rank together") from error
+    return subsample_queries(queries, len(pairs), rng)
+
+
 def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | None = None) -> Problem:
     """The NLP instance of seed ``seed`` (``data`` from :func:`prepare_shp`, computed if not given)."""
     settings = settings or SHPSettings()
     data = data if data is not None else prepare_shp(settings)
     seed = positive_int(seed, "seed", minimum=0)
     prior = UnitSpherePrior(data.source_features.shape[1])
-    truth = prior.sample(1, np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0]))[0]
-    candidates = grouped_queries(data.source_groups)
-    beta = calibrate_beta(data.source_features @ truth, candidates, settings.agreement)
+    truth_stream, query_stream = np.random.SeedSequence(seed).spawn(2)
+    truth = prior.sample(1, np.random.default_rng(truth_stream))[0]
+    feedback = feedback_model(settings.feedback, settings.delta, settings.k)
+    query_rng = np.random.default_rng(query_stream)
+    candidates = post_queries(data.source_groups, settings.k, query_rng)
+    target_queries = post_queries(data.target_groups, settings.k, query_rng)
+    beta = calibrate_beta(data.source_features @ truth, candidates, settings.agreement, feedback=feedback)
     return Problem(
         domain="shp",
         seed=seed,
@@ -133,12 +167,13 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
         prior=prior,
         source_items=data.source_features,
         candidates=candidates,
-        target=TargetDomain(items=data.target_features, queries=grouped_queries(data.target_groups)),
+        target=TargetDomain(items=data.target_features, queries=target_queries),
         beta=beta,
         true_params=truth,
         metrics=("loglikelihood", "rho", "cosine"),
         display=TextDisplay(data.source_comments, data.source_posts),
         metric_options={"rho": {"beta": settings.rho_beta}},
+        feedback=feedback,
     )
 
 
