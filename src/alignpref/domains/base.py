@@ -73,6 +73,20 @@ ItemDisplay = FeatureDisplay | TextDisplay | TrajectoryDisplay
 
 
 @dataclass(frozen=True)
+class DataAnswers:
+    """Answers that come from the data instead of a simulated person (:mod:`alignpref.domains.answers`).
+
+    Attributes:
+        source_scores: ``(n_source,)`` scores of the source items, which answer the learner's queries.
+        target_answers: ``(n_target_queries,)`` index of the answer the target data gives to each query of
+            ``Problem.target.queries`` (under ``Problem.feedback``), which the results are measured on.
+    """
+
+    source_scores: FloatArray
+    target_answers: IndexArray
+
+
+@dataclass(frozen=True)
 class Problem:
     """One instance of a domain.
 
@@ -91,6 +105,7 @@ class Problem:
         metric_options: options of the metrics on ``target``, per metric (``{"rho": {"beta": 1.0}}``).
         feedback: the response model of the answers (default :class:`~alignpref.response.Choice`):
             ``candidates`` and the target's queries are queries it answers, and ``beta`` is calibrated for it.
+        data_answers: answers from the data (then ``true_params`` is ``None`` and nobody is simulated), or ``None``.
     """
 
     domain: str
@@ -106,6 +121,7 @@ class Problem:
     display: ItemDisplay
     metric_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     feedback: ResponseModel = field(default_factory=Choice)
+    data_answers: DataAnswers | None = None
 
     def true_item_rewards(self) -> FloatArray:
         """``(n_items,)`` rewards of the source items under the true parameters."""

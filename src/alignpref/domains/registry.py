@@ -270,7 +270,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             n_seeds=50,
             extra="nlp",
             claims=(*CORE_CLAIMS, Claim("C-LL-vs-rho", "loglikelihood", "rho", baseline="rho")),
-            settings_added=FEEDBACK_DEFAULTS,
+            settings_added={"answers": "simulated", **FEEDBACK_DEFAULTS},
             quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
         ),
     )

@@ -44,6 +44,7 @@ from threadpoolctl import threadpool_limits
 
 from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
+from alignpref.domains.answers import CommunityPerson, data_metrics
 from alignpref.domains.base import Problem
 from alignpref.domains.registry import domain_spec
 from alignpref.errors import AlignprefError, InvalidInputError, ResourceUnavailableError
@@ -248,16 +249,25 @@ def _first_given(*values: Any) -> Any:
 
 
 def _evaluate(learner: Any, problem: Problem, n_queries: int, seed: int, policy: str) -> list[dict[str, Any]]:
-    values = learner.evaluate(problem.true_params, problem.metrics)
+    if problem.data_answers is None:
+        values = learner.evaluate(problem.true_params, problem.metrics)
+    else:
+        target = problem.target
+        answers = problem.data_answers.target_answers
+        values = data_metrics(
+            learner.belief(), problem.reward, target.items, target.queries, answers, problem.beta, problem.feedback
+        )
     return [
         {"seed": seed, "policy": policy, "n_queries": n_queries, "metric": name, "value": value}
         for name, value in values.items()
     ]
 
 
-def simulated_person(problem: Problem, seed: int) -> SimulatedHuman:
+def simulated_person(problem: Problem, seed: int) -> SimulatedHuman | CommunityPerson:
     """The simulated person of seed ``seed``, answering under the problem's response model: the same answer
-    stream for every policy."""
+    stream for every policy (the data's answers, where the problem has them)."""
+    if problem.data_answers is not None:
+        return CommunityPerson(problem.data_answers.source_scores, problem.feedback)
     return SimulatedHuman(
         problem.true_item_rewards(),
         problem.beta,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import tomllib
@@ -13,6 +14,7 @@ import pytest
 import alignpref as ap
 from alignpref.domains.shp.problem import SHPData, SHPSettings, prepare_shp, shp_problem
 from alignpref.errors import InvalidInputError
+from alignpref.experiments.sweep import build_spec, run_single, simulated_person
 from alignpref.problems import learner_for
 
 
@@ -108,3 +110,70 @@ def test_the_offline_config_reads_only_what_ships(tmp_path: Path, monkeypatch: p
     assert load_shp(settings.data, subreddit=settings.source).n_comments == 405
     assert load_shp(settings.data, subreddit=settings.target).n_comments == 245
     assert isinstance(offline_backend(settings.tweeteval_data or None).scorers[0], PretrainedTweetEvalScorer)
+
+
+# ------------------------------------------------------------------ feedback types and the data's answers (issue 15)
+def _scored(data: SHPData) -> SHPData:
+    """``data`` with scores: source comment ``i`` scores ``i % 4``, target comment ``j`` scores ``(7 - j) % 3``."""
+    n_source, n_target = len(data.source_groups), len(data.target_groups)
+    return dataclasses.replace(
+        data, source_scores=np.arange(n_source) % 4.0, target_scores=(7 - np.arange(n_target)) % 3.0
+    )
+
+
+def test_rankings_ask_about_the_comments_of_one_post(rng: np.random.Generator) -> None:
+    data = _toy_data(rng)
+    problem = shp_problem(0, SHPSettings(feedback="ranking", k=3), data)
+    assert problem.feedback == ap.Ranking()
+    np.testing.assert_array_equal(problem.candidates, [[2, 3, 4], [7, 8, 9]])  # the two posts of 3 comments
+    np.testing.assert_array_equal(problem.target.queries, [[2, 3, 4]])
+    with pytest.raises(InvalidInputError, match="no post has 4 or more comments") as error:
+        shp_problem(0, SHPSettings(feedback="ranking", k=4), data)
+    assert error.value.argument == "k"
+
+
+@pytest.mark.parametrize(("feedback", "k"), [("choice", 2), ("weak", 2), ("ranking", 3)])
+def test_the_data_answers_when_answers_are_scores(rng: np.random.Generator, feedback: str, k: int) -> None:
+    data = _scored(_toy_data(rng))
+    problem = shp_problem(1, SHPSettings(answers="scores", feedback=feedback, k=k), data)
+    assert problem.true_params is None
+    assert problem.data_answers is not None
+    assert problem.metrics == ("data_loglikelihood", "data_agreement")
+    scores = data.target_scores
+    for query, index in zip(problem.target.queries, problem.data_answers.target_answers, strict=True):
+        answer = problem.feedback.answer(query, int(index))
+        if feedback == "ranking":
+            assert [scores[item] for item in answer] == sorted(scores[query], reverse=True)
+        elif answer == ap.ABOUT_EQUAL:
+            assert scores[query[0]] == scores[query[1]]
+        else:
+            assert scores[answer] == scores[query].max()
+    learner = learner_for(problem, "mutual_information", n_samples=50, random_state=0)
+    person = simulated_person(problem, 1)
+    for _ in range(3):
+        query = learner.ask()
+        answer = person.answer(query)
+        np.testing.assert_array_equal(np.atleast_1d(answer), np.atleast_1d(person.answer(query)))  # the data's
+        learner.tell(query, answer)
+
+
+def test_answers_are_checked_and_need_scores(rng: np.random.Generator) -> None:
+    with pytest.raises(InvalidInputError, match="answers"):
+        SHPSettings(answers="votes")
+    with pytest.raises(InvalidInputError, match="needs the comments' scores"):
+        shp_problem(0, SHPSettings(answers="scores"), _toy_data(rng))
+    unscored = dataclasses.replace(_scored(_toy_data(rng)), target_scores=np.full(7, np.nan))
+    with pytest.raises(InvalidInputError, match="target scores"):
+        shp_problem(0, SHPSettings(answers="scores"), unscored)
+
+
+def test_a_sweep_answered_by_the_shipped_data_reports_the_data_metrics(small_data: Path) -> None:
+    settings = {"data": str(small_data), "source": "pets", "target": "philosophy", "answers": "scores"}
+    spec = build_spec("shp", seeds=[0], policies=["mi"], n_queries=3, n_samples=40, settings=settings)
+    prepared = prepare_shp(SHPSettings(**spec.settings))
+    metrics, queries = run_single(spec, 0, "mutual_information", prepared)
+    assert set(metrics["metric"]) == {"data_loglikelihood", "data_agreement"}
+    assert ((metrics["value"] <= 0) | (metrics["metric"] == "data_agreement")).all()
+    scores = prepared.source_scores
+    for _, row in queries.iterrows():
+        assert scores[row["answer"]] == max(scores[row["item_0"]], scores[row["item_1"]])

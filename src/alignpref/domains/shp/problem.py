@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from alignpref._validation import fraction, positive_int
-from alignpref.domains.base import Problem, TextDisplay
+from alignpref.domains.answers import DATA_METRICS, check_scores, score_answer_indices
+from alignpref.domains.base import DataAnswers, Problem, TextDisplay
 from alignpref.domains.feedback import feedback_model, inactive_feedback_settings
 from alignpref.domains.shp.data import SHP_HUB_DATASET, load_shp
 from alignpref.domains.shp.features import compute_features, normalize
@@ -38,6 +39,10 @@ from alignpref.response import calibrate_beta
 from alignpref.rewards import LinearReward
 
 FloatArray = NDArray[np.float64]
+
+
+#: Who answers the NLP experiment's queries (the ``answers`` setting).
+ANSWER_SOURCES = ("simulated", "scores")
 
 
 @dataclass(frozen=True)
@@ -58,6 +63,11 @@ class SHPSettings:
         max_source_posts: keep only the first this many source posts (0: all).
         agreement: beta is calibrated to this agreement on the source pairs.
         rho_beta: inverse temperature of the rho projection.
+        answers: who answers: ``"simulated"`` (the default and the paper's: a simulated person with random
+            true weights per seed) or ``"scores"`` (the data itself: the comments' community scores answer,
+            :mod:`alignpref.domains.answers`; the results are then measured against the target community's
+            own answers, and beta, which no true reward calibrates, is the one calibrated for the seed's
+            random weights, as for a real person in :func:`labeling_problem`).
         feedback, delta, k: the response model of the answers (:mod:`alignpref.domains.feedback`). Queries
             are ``k`` comments of one post, for the candidates and for ``f^LL``'s target set alike (posts
             with fewer comments ask nothing; more ``k``-subsets than the community has pairs are subsampled
@@ -72,12 +82,15 @@ class SHPSettings:
     max_source_posts: int = 0
     agreement: float = 0.95
     rho_beta: float = 1.0
+    answers: str = "simulated"
     feedback: str = "choice"
     delta: float = 1.0
     k: int = 2
 
     def __post_init__(self) -> None:
         feedback_model(self.feedback, self.delta, self.k)
+        if self.answers not in ANSWER_SOURCES:
+            raise InvalidInputError("answers", f"must be one of {', '.join(ANSWER_SOURCES)}, got {self.answers!r}")
         positive_int(self.max_source_posts, "max_source_posts", minimum=0)
         fraction(self.agreement, "agreement", low=0.5)
 
@@ -98,6 +111,8 @@ class SHPData:
         target_features: ``(n_target, 11)`` target features, z-scored with the source's statistics.
         target_groups: ``(n_target,)`` post index of each target comment.
         feature_names: the 11 names.
+        source_scores: ``(n_source,)`` community score of each source comment (NaN if unknown).
+        target_scores: ``(n_target,)`` community score of each target comment (NaN if unknown).
     """
 
     source_features: FloatArray
@@ -107,6 +122,8 @@ class SHPData:
     target_features: FloatArray
     target_groups: NDArray[np.intp]
     feature_names: tuple[str, ...]
+    source_scores: FloatArray | None = None
+    target_scores: FloatArray | None = None
 
 
 def prepare_shp(settings: SHPSettings) -> SHPData:
@@ -128,6 +145,8 @@ def prepare_shp(settings: SHPSettings) -> SHPData:
         target_features=np.asarray(target_z.values),
         target_groups=np.asarray(target.groups),
         feature_names=tuple(source_z.names),
+        source_scores=np.asarray(source.comment_scores)[keep],
+        target_scores=np.asarray(target.comment_scores),
     )
 
 
@@ -160,6 +179,15 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
     candidates = post_queries(data.source_groups, settings.k, query_rng)
     target_queries = post_queries(data.target_groups, settings.k, query_rng)
     beta = calibrate_beta(data.source_features @ truth, candidates, settings.agreement, feedback=feedback)
+    data_answers = None
+    if settings.answers == "scores":
+        if data.source_scores is None or data.target_scores is None:
+            raise InvalidInputError("answers", "answers = 'scores' needs the comments' scores; this data has none")
+        source_scores = check_scores(data.source_scores, "source scores")
+        target_answers = score_answer_indices(
+            check_scores(data.target_scores, "target scores"), target_queries, feedback
+        )
+        data_answers = DataAnswers(source_scores=source_scores, target_answers=target_answers)
     return Problem(
         domain="shp",
         seed=seed,
@@ -169,11 +197,12 @@ def shp_problem(seed: int, settings: SHPSettings | None = None, data: SHPData | 
         candidates=candidates,
         target=TargetDomain(items=data.target_features, queries=target_queries),
         beta=beta,
-        true_params=truth,
-        metrics=("loglikelihood", "rho", "cosine"),
+        true_params=None if data_answers is not None else truth,
+        metrics=DATA_METRICS if data_answers is not None else ("loglikelihood", "rho", "cosine"),
         display=TextDisplay(data.source_comments, data.source_posts),
         metric_options={"rho": {"beta": settings.rho_beta}},
         feedback=feedback,
+        data_answers=data_answers,
     )
 
 
