@@ -161,6 +161,13 @@ def test_bad_shift_settings_are_named(settings, message):
 
 
 def test_settings_that_do_not_apply_to_a_shift_are_listed():
-    assert SyntheticSettings().inactive_settings() == {"target_scale"}
-    assert SyntheticSettings(shift="none").inactive_settings() == {"target_scale", "mixture_mean", "mixture_std"}
-    assert SyntheticSettings(shift="scale").inactive_settings() == {"mixture_mean", "mixture_std"}
+    # delta sets the weak comparisons only (tests/domains/test_feedback.py).
+    assert SyntheticSettings().inactive_settings() == {"target_scale", "delta"}
+    assert SyntheticSettings(shift="none").inactive_settings() == {
+        "target_scale",
+        "mixture_mean",
+        "mixture_std",
+        "delta",
+    }
+    assert SyntheticSettings(shift="scale").inactive_settings() == {"mixture_mean", "mixture_std", "delta"}
+    assert SyntheticSettings(shift="scale", feedback="weak").inactive_settings() == {"mixture_mean", "mixture_std"}

@@ -76,3 +76,18 @@ def test_settings_are_checked():
         FeedingSettings(n_source=1)
     with pytest.raises(InvalidInputError, match="epic_discount"):
         FeedingSettings(epic_discount=1.5)
+
+
+@pytest.mark.parametrize(("feedback", "k"), [("weak", 2), ("ranking", 3)])
+def test_the_feedback_settings_make_the_problem_of_their_response_model(feedback, k):
+    settings = FeedingSettings(n_source=10, n_target=10, n_target_queries=8, feedback=feedback, k=k)
+    problem = feeding_problem(4, settings)
+    default = feeding_problem(4, FeedingSettings(n_source=10, n_target=10, n_target_queries=8))
+    assert problem.feedback == (ap.WeakComparison(1.0) if feedback == "weak" else ap.Ranking())
+    assert problem.candidates.shape == (45, k)  # as many k-subsets as there are pairs (45 of 10 paths)
+    assert problem.target.queries.shape == (8, k)
+    np.testing.assert_array_equal(problem.source_items, default.source_items)  # the same Sawyer paths
+    rewards = problem.true_item_rewards()
+    assert ap.agreement(rewards, problem.candidates, problem.beta, feedback=problem.feedback) == pytest.approx(
+        settings.agreement, abs=1e-3
+    )
