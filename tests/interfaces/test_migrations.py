@@ -110,9 +110,16 @@ def revision_of(url: str) -> str | None:
 
 
 def as_upgraded(expected: dict[str, Any]) -> dict[str, Any]:
-    """What the old store read, with the schema version the upgrade records."""
+    """What the old store read, with the schema version the upgrade records and each exported answer's type.
+
+    Every answer of an old database is a choice (schema version 3 added the other types): its exported
+    ``answer`` is the chosen item.
+    """
     upgraded = json.loads(json.dumps(expected))
     upgraded["settings"]["schema_version"] = SCHEMA_VERSION
+    for session in upgraded["sessions"].values():
+        for row in session["log"]:
+            row.update(answer_type="choice", answer=row["choice"])
     return upgraded
 
 
@@ -150,12 +157,16 @@ def test_an_upgraded_database_has_the_schema_of_a_new_one(tmp_path: Path, dialec
 
 
 @pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
-def test_a_new_database_has_exactly_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
+def test_the_first_revision_makes_exactly_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
     url = empty_database(dialect, tmp_path)
     load_dump(url, dialect, "2")
     before = schema(url)
+    (tmp_path / "new").mkdir()
     url = empty_database(dialect, tmp_path / "new")
-    Store(url).close()
+    engine = create_engine(url, poolclass=NullPool)
+    with engine.begin() as connection:
+        command.upgrade(migrations.config(connection), "2")
+    engine.dispose()
     assert schema(url) == before
 
 
@@ -232,12 +243,13 @@ def test_serve_upgrades_an_old_database_and_its_annotators_go_on(tmp_path: Path)
 
 
 def test_a_database_of_a_newer_alignpref_is_refused(database: str) -> None:
+    newer = str(int(SCHEMA_VERSION) + 1)
     Store(database).close()
     engine = create_engine(database, poolclass=NullPool)
     with engine.begin() as connection:
-        connection.execute(text("UPDATE alembic_version SET version_num = '3'"))
+        connection.execute(text(f"UPDATE alembic_version SET version_num = '{newer}'"))
     engine.dispose()
-    with pytest.raises(StateError, match="schema version 3, newer than this alignpref knows"):
+    with pytest.raises(StateError, match=f"schema version {newer}, newer than this alignpref knows"):
         Store(database)
 
 
@@ -248,7 +260,7 @@ def test_an_unknown_version_from_before_alembic_is_refused(tmp_path: Path) -> No
     with engine.begin() as connection:
         connection.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="0"))
     engine.dispose()
-    with pytest.raises(StateError, match="schema version 0, this alignpref needs 2"):
+    with pytest.raises(StateError, match=f"schema version 0, this alignpref needs {SCHEMA_VERSION}"):
         Store(url)
     assert revision_of(url) is None  # left as it was
 

@@ -7,12 +7,15 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
+from alembic import command
 from sqlalchemy import func, select, text, update
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import IntegrityError
 
 from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces import migrations
 from alignpref.interfaces.store import (
+    SCHEMA_VERSION,
     ConflictError,
     StaleQueryError,
     StaleUndoError,
@@ -83,18 +86,20 @@ def test_a_version_1_database_is_upgraded_in_place_and_keeps_its_data(database: 
     alice = store.add_annotator(session_id, "alice", "a" * 64)
     query = store.record_query(session_id, 0, step=0, items=[0, 1])
     store.record_answer(session_id, alice.id, query.id, 1)
-    operator_sessions.drop(store.engine)  # what alignpref with schema version 1 made, before Alembic
+    with store.engine.begin() as conn:  # what alignpref with schema version 1 made, before Alembic
+        command.downgrade(migrations.config(conn), "2")
+    operator_sessions.drop(store.engine)
     with store.engine.begin() as conn:
         conn.execute(text("DROP TABLE alembic_version"))
         conn.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="1"))
     store.close()
 
     upgraded = Store(database)
-    assert upgraded.get_setting("schema_version") == "2"
+    assert upgraded.get_setting("schema_version") == SCHEMA_VERSION
     assert [(a.query.items, a.choice) for a in upgraded.state(session_id).answers] == [((0, 1), 1)]
     upgraded.add_operator_session("b" * 64, timedelta(hours=1))
     assert upgraded.operator_session("b" * 64) is not None
-    assert Store(database).get_setting("schema_version") == "2"  # and opens again as it is
+    assert Store(database).get_setting("schema_version") == SCHEMA_VERSION  # and opens again as it is
 
 
 def test_session_names_are_unique(store: Store) -> None:

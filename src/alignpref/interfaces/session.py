@@ -6,12 +6,20 @@ of the answers in force. Replay asks each query again, checks that it is the que
 that was shown, and tells the answer, so the rebuilt learner is the one an
 uninterrupted session would have. A snapshot of the learner after each answer is
 stored as a speed-up: replay starts from the latest snapshot of an answer in force.
+
+A session's response model (``feedback``: :class:`~alignpref.response.Choice`, the default,
+:class:`~alignpref.response.WeakComparison` or :class:`~alignpref.response.Ranking`) is one of its
+settings. Answers arrive and are stored in the model's encoding (an item, ``ABOUT_EQUAL``, a
+ranking) and replay tells each one back as it was stored. The learner is built in one place,
+:func:`session_learner`: today's :class:`~alignpref.learner.Learner` takes choices only, so it
+refuses a session of another model (the operator form and ``alignpref label`` show its message).
 """
 
 from __future__ import annotations
 
 import secrets
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +36,7 @@ from alignpref.interfaces.render import parameter_names
 from alignpref.interfaces.store import AnswerRecord, ConflictError, QueryRecord, SessionRecord, SessionState, Store
 from alignpref.learner import Learner
 from alignpref.problems import learner_for
+from alignpref.response import Answer, Choice, FeedbackSpec, ResponseModel, response_model
 
 _MAX_POLICY_LENGTH = 64
 _MAX_ATTEMPTS = 20
@@ -65,6 +74,30 @@ class Estimate:
     n_answers: int
 
 
+LearnerFactory = Callable[[Problem, str, ResponseModel, int, int], Learner]
+"""Builds a session's learner from ``(problem, policy, feedback, n_samples, learner_seed)``."""
+
+
+def session_learner(
+    problem: Problem, policy: str, feedback: ResponseModel, n_samples: int, learner_seed: int
+) -> Learner:
+    """The learner of a session: the one place where the session's response model meets the learner.
+
+    Its answers are told as stored, in ``feedback``'s encoding (:meth:`Labeling.answer`). Today's
+    :class:`~alignpref.learner.Learner` models choices only, so a session of another model is refused.
+
+    Raises:
+        InvalidInputError: ``feedback`` is not :class:`~alignpref.response.Choice` (naming ``feedback``).
+    """
+    if not isinstance(feedback, Choice):
+        raise InvalidInputError(
+            "feedback",
+            f"{feedback.name!r} answers need a learner that models them, and this alignpref's learner models "
+            "choices only; use feedback 'choice'",
+        )
+    return learner_for(problem, policy, n_samples=n_samples, random_state=learner_seed)
+
+
 @dataclass
 class _CachedLearner:
     answer_ids: tuple[int, ...]
@@ -98,11 +131,15 @@ class Labeling:
     Args:
         store: the database.
         allowed_domains: the domains new sessions may use (``None``: any, including ``MODULE:FUNCTION``).
+        learners: builds each session's learner (default :func:`session_learner`).
     """
 
-    def __init__(self, store: Store, allowed_domains: tuple[str, ...] | None = None) -> None:
+    def __init__(
+        self, store: Store, allowed_domains: tuple[str, ...] | None = None, learners: LearnerFactory = session_learner
+    ) -> None:
         self.store = store
         self.allowed_domains = allowed_domains
+        self.learners = learners
         self._problems: dict[tuple[str, int], Problem] = {}
         self._learners: dict[int, _CachedLearner] = {}
         self._locks: dict[int, threading.Lock] = {}
@@ -138,8 +175,12 @@ class Labeling:
         seed: int = 0,
         learner_seed: int | None = None,
         n_samples: int = 500,
+        feedback: FeedbackSpec = "choice",
     ) -> SessionRecord:
-        """Check the settings by building the problem and the learner, then store a new session."""
+        """Check the settings by building the problem and the learner, then store a new session.
+
+        ``feedback``: the response model of its answers (a model, its name or its config).
+        """
         name = check_name(name)
         budget = bounded_int(budget, "budget", 1, MAX_BUDGET)
         seed = bounded_int(seed, "seed", 0, MAX_SEED)
@@ -154,9 +195,12 @@ class Labeling:
             raise InvalidInputError(
                 "domain", f"unknown domain {shown_value(str(domain))}; choose one of {', '.join(self.allowed_domains)}"
             )
+        model = response_model(feedback)
         if self.store.session_by_name(name) is not None:
             raise InvalidInputError("name", f"a session named {name!r} already exists")
-        learner = learner_for(self._problem(domain, seed), policy, n_samples=n_samples, random_state=learner_seed)
+        problem = self._problem(domain, seed)
+        model.check_k(int(problem.candidates.shape[1]), "feedback")
+        learner = self.learners(problem, policy, model, n_samples, learner_seed)
         return self.store.create_session(
             name=name,
             domain=domain,
@@ -166,6 +210,7 @@ class Labeling:
             learner_seed=learner_seed,
             n_samples=n_samples,
             learner_fingerprint=learner.state_dict()["fingerprint"],
+            feedback=model,
         )
 
     # ----------------------------------------------------------------- queries
@@ -185,9 +230,13 @@ class Labeling:
                 continue  # another thread or process changed the session: read it again
         raise StateError(f"session {session_id} kept changing while its next query was computed")
 
-    def answer(self, session_id: int, annotator_id: int, query_id: int, choice: int) -> Progress:
-        """Record an answer (committed before the next query is computed) and return the new progress."""
-        self.store.record_answer(session_id, annotator_id, query_id, choice)
+    def answer(self, session_id: int, annotator_id: int, query_id: int, answer: Answer) -> Progress:
+        """Record an answer (committed before the next query is computed) and return the new progress.
+
+        ``answer`` is in the encoding of the session's response model: the chosen item (choices), the
+        preferred item or ``ABOUT_EQUAL`` (weak comparisons), the items best first (rankings).
+        """
+        self.store.record_answer(session_id, annotator_id, query_id, answer)
         return self.progress(session_id)
 
     def undo(self, session_id: int, annotator_id: int, answer_id: int) -> Progress:
@@ -206,8 +255,8 @@ class Labeling:
     # ------------------------------------------------------------------ replay
     def fresh_learner(self, session: SessionRecord) -> Learner:
         """A learner with the session's settings and no answers, checked against the stored fingerprint."""
-        learner = learner_for(
-            self.problem(session), session.policy, n_samples=session.n_samples, random_state=session.learner_seed
+        learner = self.learners(
+            self.problem(session), session.policy, session.response_model, session.n_samples, session.learner_seed
         )
         if learner.state_dict()["fingerprint"] != session.learner_fingerprint:
             raise StateError(
@@ -237,7 +286,7 @@ class Labeling:
                     f"replay of session {state.session.name!r} diverged at answer {answer.query.step + 1}: the learner "
                     f"asks {asked.tolist()}, the stored query is {list(answer.query.items)}"
                 )
-            learner.tell(asked, answer.choice)
+            learner.tell(asked, answer.answer)
             new_snapshots.append((answer.id, learner.to_bytes()))
         self.store.save_snapshots(new_snapshots)
         self._learners[state.session.id] = _CachedLearner(answer_ids, learner)

@@ -78,6 +78,7 @@ from sqlalchemy.orm import (
 
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.interfaces import migrations
+from alignpref.response import ABOUT_EQUAL, Answer, Choice, Ranking, ResponseModel, WeakComparison, response_model
 
 SCHEMA_VERSION = migrations.head()
 """The schema version (Alembic revision) this alignpref writes."""
@@ -119,6 +120,10 @@ class ItemList(TypeDecorator[tuple[int, ...]]):
         return None if value is None else tuple(int(i) for i in value)
 
 
+def _choice_config() -> dict[str, Any]:
+    return Choice().config()
+
+
 class Base(MappedAsDataclass, DeclarativeBase, kw_only=True):
     """The store's tables; each mapped class is a dataclass of one row."""
 
@@ -154,6 +159,15 @@ class SessionRecord(Base):
     learner_fingerprint: Mapped[str] = mapped_column(String(64))
     revision: Mapped[int] = mapped_column(default=0, compare=False)
     created_at: Mapped[datetime] = mapped_column(default_factory=_now)
+    # The response model's config (ResponseModel.config()); sessions from before schema version 3 are choices.
+    feedback: Mapped[dict[str, Any]] = mapped_column(
+        JSON, default_factory=_choice_config, server_default='{"model": "choice"}'
+    )
+
+    @property
+    def response_model(self) -> ResponseModel:
+        """The session's response model: which answers its annotators give."""
+        return response_model(self.feedback, "feedback")
 
 
 class AnnotatorRecord(Base):
@@ -187,7 +201,13 @@ class QueryRecord(Base):
 
 
 class AnswerRecord(Base):
-    """An answer to a shown query: ``choice`` is the chosen item index; ``undo`` the undo that withdrew it, if any."""
+    """An answer to a shown query, of the session's response model; ``undo`` the undo that withdrew it, if any.
+
+    ``answer_type`` is the model's name (``"choice"``, ``"weak"``, ``"ranking"``); ``choice`` the answer's
+    one item: the chosen item, :data:`~alignpref.response.ABOUT_EQUAL` (``-1``) for "about equal", the
+    item ranked first; ``ranking`` a ranking's items, best first (``None`` for the other types).
+    :attr:`answer` is the answer in the response model's encoding, what the learner is told.
+    """
 
     __tablename__ = "answers"
 
@@ -199,6 +219,13 @@ class AnswerRecord(Base):
     query: Mapped[QueryRecord] = relationship(lazy="raise")
     answered_at: Mapped[datetime] = mapped_column(default_factory=_now)
     undo: Mapped[UndoRecord | None] = relationship(lazy="joined", default=None)
+    answer_type: Mapped[str] = mapped_column(String(16), default=Choice.name, server_default=Choice.name)
+    ranking: Mapped[tuple[int, ...] | None] = mapped_column(ItemList, default=None)
+
+    @property
+    def answer(self) -> Answer:
+        """The answer in the response model's encoding: an item, ``-1`` (about equal), or a ranking (a tuple)."""
+        return self.ranking if self.answer_type == Ranking.name and self.ranking is not None else self.choice
 
     @property
     def undone_at(self) -> datetime | None:
@@ -314,14 +341,22 @@ class AnswerLogRow:
     position: int
     step: int
     items: tuple[int, ...]
-    choice: int
+    answer_type: str
+    answer: Answer
     annotator: str
     shown_at: datetime
     answered_at: datetime
     undone_at: datetime | None
 
+    @property
+    def choice(self) -> int | None:
+        """The preferred item: the chosen one, the one ranked first; ``None`` for "about equal"."""
+        if isinstance(self.answer, tuple):
+            return self.answer[0]
+        return None if self.answer_type == WeakComparison.name and self.answer == ABOUT_EQUAL else self.answer
+
     def as_json(self) -> dict[str, Any]:
-        """A JSON-ready dict (timestamps in ISO 8601, UTC)."""
+        """A JSON-ready dict (timestamps in ISO 8601, UTC); ``answer`` in the response model's encoding."""
         return {
             "answer_id": self.answer_id,
             "session": self.session,
@@ -329,6 +364,8 @@ class AnswerLogRow:
             "position": self.position,
             "step": self.step,
             "items": list(self.items),
+            "answer_type": self.answer_type,
+            "answer": list(self.answer) if isinstance(self.answer, tuple) else self.answer,
             "choice": self.choice,
             "annotator": self.annotator,
             "shown_at": self.shown_at.isoformat(),
@@ -503,8 +540,9 @@ class Store:
         learner_seed: int,
         n_samples: int,
         learner_fingerprint: str,
+        feedback: ResponseModel | None = None,
     ) -> SessionRecord:
-        """Store a new session; its name must be new."""
+        """Store a new session; its name must be new. ``feedback``: its response model (default :class:`Choice`)."""
         record = SessionRecord(
             name=name,
             domain=domain,
@@ -514,6 +552,7 @@ class Store:
             learner_seed=learner_seed,
             n_samples=n_samples,
             learner_fingerprint=learner_fingerprint,
+            feedback=(feedback or Choice()).config(),
         )
         try:
             with self._sessions.begin() as session:
@@ -673,12 +712,13 @@ class Store:
             session.add(query)
         return query
 
-    def record_answer(self, session_id: int, annotator_id: int, query_id: int, choice: int) -> AnswerRecord:
-        """Store an answer to the query the session shows now.
+    def record_answer(self, session_id: int, annotator_id: int, query_id: int, answer: Answer) -> AnswerRecord:
+        """Store an answer to the query the session shows now, in the encoding of the session's response model.
 
         Raises:
             StaleQueryError: the query was answered already or withdrawn by an undo.
-            InvalidInputError: ``choice`` is not an item of the query.
+            InvalidInputError: ``answer`` is not an answer of the session's model to the query (for a
+                choice: the item is not in the query).
         """
         with self._sessions.begin() as session:
             self._lock(session, session_id)
@@ -686,11 +726,10 @@ class Store:
             if latest is None or latest[0].id != query_id or latest[1]:
                 raise StaleQueryError(f"query {query_id} is not waiting for an answer")
             query = latest[0]
-            if choice not in query.items:
-                raise InvalidInputError("choice", f"item {choice} is not in the shown query {list(query.items)}")
-            answer = AnswerRecord(query=query, annotator_id=annotator_id, choice=choice)
-            session.add(answer)
-        return answer
+            settings = session.get_one(SessionRecord, session_id)
+            record = AnswerRecord(query=query, annotator_id=annotator_id, **answer_columns(settings, query, answer))
+            session.add(record)
+        return record
 
     def record_undo(self, session_id: int, annotator_id: int, answer_id: int) -> QueryRecord:
         """Withdraw answer ``answer_id``, the session's last answer in force and this annotator's; show its query again.
@@ -786,7 +825,8 @@ class Store:
                 position=answer.query.position,
                 step=answer.query.step,
                 items=answer.query.items,
-                choice=answer.choice,
+                answer_type=answer.answer_type,
+                answer=answer.answer,
                 annotator=annotator,
                 shown_at=answer.query.shown_at,
                 answered_at=answer.answered_at,
@@ -794,6 +834,24 @@ class Store:
             )
             for answer, session_name, annotator in rows
         ]
+
+
+def answer_columns(session: SessionRecord, query: QueryRecord, answer: Answer) -> dict[str, Any]:
+    """The ``answer_type``, ``choice`` and ``ranking`` columns of ``answer`` to ``query``, checked by the session's model.
+
+    Raises:
+        InvalidInputError: ``answer`` is not an answer of the session's response model to ``query``.
+    """
+    model = session.response_model
+    if isinstance(model, Choice):  # today's check and message, unchanged
+        if isinstance(answer, bool) or not isinstance(answer, int) or answer not in query.items:
+            raise InvalidInputError("choice", f"item {answer!r} is not in the shown query {list(query.items)}")
+        return {"answer_type": model.name, "choice": answer, "ranking": None}
+    index = model.answer_index(query.items, answer, "answer")
+    encoded = model.answer(query.items, index)
+    if isinstance(encoded, tuple):
+        return {"answer_type": model.name, "choice": encoded[0], "ranking": encoded}
+    return {"answer_type": model.name, "choice": encoded, "ranking": None}
 
 
 def items_json(items: Sequence[int]) -> str:
