@@ -157,7 +157,7 @@ def test_an_upgraded_database_has_the_schema_of_a_new_one(tmp_path: Path, dialec
 
 
 @pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
-def test_the_first_revision_makes_exactly_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
+def test_the_first_revision_makes_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
     url = empty_database(dialect, tmp_path)
     load_dump(url, dialect, "2")
     before = schema(url)

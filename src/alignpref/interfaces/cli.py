@@ -63,7 +63,7 @@ def _explicit(context: click.Context, parameter: str) -> bool:
 
 
 def _check_resume(
-    context: click.Context, session: SessionRecord, domain: str, policy: str, stored: dict[str, int]
+    context: click.Context, session: SessionRecord, domain: str, policy: str, stored: dict[str, object]
 ) -> None:
     """Refuse to resume a session with settings other than its own."""
     if domain != session.domain:
@@ -105,6 +105,20 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
 @click.option(
     "--samples", type=click.IntRange(2, MAX_SAMPLES), default=500, show_default=True, help="Posterior samples."
 )
+@click.option(
+    "--feedback",
+    type=click.Choice(["choice", "weak", "ranking"]),
+    default="choice",
+    show_default=True,
+    help="What a person answers: the best option (choice), the better of two or 'about equal' (weak), a ranking.",
+)
+@click.option(
+    "--delta",
+    type=click.FloatRange(min=0.0),
+    default=0.1,
+    show_default=True,
+    help="The 'about equal' threshold of --feedback weak.",
+)
 @click.option("--annotator", default="terminal", show_default=True, help="Your name in the session's records.")
 @click.option("--image-dir", type=click.Path(file_okay=False, path_type=Path), help="Where trajectory plots are saved.")
 @_database_option
@@ -118,6 +132,8 @@ def label(
     seed: int,
     learner_seed: int | None,
     samples: int,
+    feedback: str,
+    delta: float,
     annotator: str,
     image_dir: Path | None,
     database: str,
@@ -125,7 +141,9 @@ def label(
     """Answer the queries of DOMAIN in the terminal: a built-in domain or MODULE:FUNCTION.
 
     Built-in domains: synthetic, feeding, shp (configured by $ALIGNPREF_SHP_CONFIG). Keys: the option's number
-    chooses it, u undoes the last answer, q quits. Every answer is saved at once; run the same command again to resume.
+    chooses it, u undoes the last answer, q quits; with --feedback weak, e answers "about equal"; with --feedback
+    ranking, the options' numbers are pressed best first. Every answer is saved at once; run the same command again
+    to resume.
     """
     _require_web_extra()
     from alignpref.interfaces.session import Labeling, check_name
@@ -138,15 +156,25 @@ def label(
         labeling = Labeling(store)
         name = session_name or f"{domain}-{policy_name}-seed{seed}"
         session = store.session_by_name(name)
+        spec = {"model": feedback, "delta": delta} if feedback == "weak" else feedback
         if session is None:
             session = labeling.create_session(
-                name, domain, policy_name, budget, seed=seed, learner_seed=learner_seed, n_samples=samples
+                name,
+                domain,
+                policy_name,
+                budget,
+                seed=seed,
+                learner_seed=learner_seed,
+                n_samples=samples,
+                feedback=spec,
             )
             click.echo(
                 f"New session {session.name!r} ({session.policy}, {session.budget} answers) in {store.display_url}"
             )
         else:
-            stored = {
+            stored: dict[str, object] = {
+                "feedback": session.response_model.name,
+                "delta": session.feedback.get("delta", delta),
                 "budget": session.budget,
                 "seed": session.problem_seed,
                 "learner_seed": session.learner_seed,

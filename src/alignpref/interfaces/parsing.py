@@ -1,4 +1,4 @@
-"""Strict reading of the whole numbers that arrive as text: form fields, URL segments, key presses.
+"""Strict reading of the numbers that arrive as text: form fields, URL segments, key presses.
 
 Every number a person or a browser sends goes through :func:`parse_whole_number`. It accepts
 ASCII digits only: ``str.isdigit()`` also accepts ``'²'`` and ``'①'`` (which ``int()``
@@ -19,6 +19,7 @@ MAX_ID = 2**63 - 1
 """The largest row id any supported database can hold (SQLite's and PostgreSQL's 64-bit integers)."""
 
 _ASCII_DIGITS = re.compile(r"[0-9]+")
+_ASCII_DECIMAL = re.compile(r"[0-9]{1,12}(?:\.[0-9]{1,12})?")
 _BLANKS = " \t"
 _SHOWN_CHARACTERS = 24
 _SHOWN_DIGITS = 40
@@ -54,3 +55,19 @@ def parse_whole_number(text: str, argument: str, *, minimum: int = 0, maximum: i
     if len(significant) > len(str(maximum)) or not minimum <= int(significant) <= maximum:
         raise InvalidInputError(argument, f"{expected}, got {shown_value(text)}")
     return int(significant)
+
+
+def parse_decimal(text: str, argument: str) -> float:
+    """``text`` (ASCII digits with an optional fraction, ``0.25``; blanks around it ignored) as a float >= 0.
+
+    ``float()`` would also take ``'nan'``, ``'1e999'``, ``'1_0'`` and Unicode digits.
+
+    Raises:
+        InvalidInputError: naming ``argument``, when ``text`` is anything else.
+    """
+    expected = "expected a decimal number >= 0 such as 0.1"
+    if not isinstance(text, str):
+        raise InvalidInputError(argument, f"{expected}, got {text!r}")
+    if not _ASCII_DECIMAL.fullmatch(text.strip(_BLANKS)):
+        raise InvalidInputError(argument, f"{expected}, got {shown_value(text)}")
+    return float(text.strip(_BLANKS))

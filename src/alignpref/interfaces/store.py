@@ -355,6 +355,13 @@ class AnswerLogRow:
             return self.answer[0]
         return None if self.answer_type == WeakComparison.name and self.answer == ABOUT_EQUAL else self.answer
 
+    @property
+    def answer_text(self) -> str:
+        """The answer for people: the item, ``about equal``, or the ranking as ``3 > 1 > 2``."""
+        if isinstance(self.answer, tuple):
+            return " > ".join(map(str, self.answer))
+        return "about equal" if self.choice is None else str(self.answer)
+
     def as_json(self) -> dict[str, Any]:
         """A JSON-ready dict (timestamps in ISO 8601, UTC); ``answer`` in the response model's encoding."""
         return {
@@ -837,7 +844,7 @@ class Store:
 
 
 def answer_columns(session: SessionRecord, query: QueryRecord, answer: Answer) -> dict[str, Any]:
-    """The ``answer_type``, ``choice`` and ``ranking`` columns of ``answer`` to ``query``, checked by the session's model.
+    """The ``answer_type``, ``choice`` and ``ranking`` columns of ``answer`` to ``query``, checked by its model.
 
     Raises:
         InvalidInputError: ``answer`` is not an answer of the session's response model to ``query``.

@@ -2,6 +2,10 @@
 
 Keys: the option's number chooses it, ``u`` withdraws the last answer (its query is
 shown again), ``q`` (or Ctrl-D) quits; once the budget is used up the labeler ends. In a
+session of weak comparisons ``e`` answers "about equal"; in a session of rankings the
+options' numbers are pressed best first, and the ranking is sent once one option is left
+(it is ranked last); ``u`` then withdraws the last number pressed of a ranking in progress,
+and a number pressed twice is refused. In a
 terminal a key press is enough (keys pressed before a query is shown are discarded, so no
 query is answered unseen); from a pipe, each line is one key. Every answer is committed to
 the database before the next query is computed, so quitting, Ctrl-C or a crash loses
@@ -20,6 +24,7 @@ import os
 import shutil
 import termios
 import tty
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
@@ -32,9 +37,11 @@ from alignpref.interfaces.parsing import parse_whole_number
 from alignpref.interfaces.render import query_terminal, trajectory_png
 from alignpref.interfaces.session import Labeling, Progress
 from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, StaleQueryError
+from alignpref.response import ABOUT_EQUAL, Answer, Ranking, ResponseModel, WeakComparison
 
 UNDO_KEY = "u"
 QUIT_KEY = "q"
+ABOUT_EQUAL_KEY = "e"
 
 
 def _save_animations(problem: Problem, items: tuple[int, ...], image_dir: Path, stem: str, notices: set[str]) -> None:
@@ -79,10 +86,57 @@ def _option_number(key: str, n_options: int) -> int | None:
         return None
 
 
-def _prompt(progress: Progress) -> str:
-    keys = [] if progress.query is None else [str(n) for n in range(1, len(progress.query.items) + 1)]
-    choose = f"{'/'.join(keys)} choose, " if keys else ""
-    return f"{choose}{UNDO_KEY} undo, {QUIT_KEY} quit > "
+@dataclass
+class _Keys:
+    """Turns the key presses of one query into an answer of the session's response model.
+
+    Attributes:
+        model: the session's response model.
+        items: the query's items, in the order shown.
+        ranked: the option numbers (1-based) of a ranking in progress, best first.
+    """
+
+    model: ResponseModel
+    items: tuple[int, ...]
+    ranked: list[int] = field(default_factory=list)
+
+    @property
+    def ranking(self) -> bool:
+        return isinstance(self.model, Ranking)
+
+    def prompt(self) -> str:
+        numbers = "/".join(str(n) for n in range(1, len(self.items) + 1))
+        if self.ranking:
+            so_far = f" (so far: {', '.join(map(str, self.ranked))})" if self.ranked else ""
+            return f"{numbers} rank best first{so_far}, {UNDO_KEY} undo, {QUIT_KEY} quit > "
+        equal = f", {ABOUT_EQUAL_KEY} about equal" if isinstance(self.model, WeakComparison) else ""
+        return f"{numbers} choose{equal}, {UNDO_KEY} undo, {QUIT_KEY} quit > "
+
+    def press(self, key: str) -> tuple[Answer | None, str | None]:
+        """The answer ``key`` completes (or ``None``), and what to tell the person (or ``None``)."""
+        if key == ABOUT_EQUAL_KEY and isinstance(self.model, WeakComparison):
+            return ABOUT_EQUAL, None
+        number = _option_number(key, len(self.items))
+        if number is None:
+            return None, f"Unknown key {key!r}."
+        if not self.ranking:
+            return self.items[number - 1], None
+        if number in self.ranked:
+            return None, f"Option {number} is ranked already; press another, or {UNDO_KEY} to take back the last."
+        self.ranked.append(number)
+        if len(self.ranked) < len(self.items) - 1:
+            return None, None
+        last = [n for n in range(1, len(self.items) + 1) if n not in self.ranked]
+        order = self.ranked + last
+        self.ranked = []
+        return tuple(self.items[n - 1] for n in order), f"Ranking sent: {' > '.join(map(str, order))}."
+
+    def take_back(self) -> bool:
+        """Withdraw the last number of a ranking in progress; ``False`` when there is none."""
+        if not self.ranked:
+            return False
+        self.ranked.pop()
+        return True
 
 
 _END_OF_INPUT = ("", "\x04")  # end of file, or Ctrl-D read without line editing
@@ -125,10 +179,14 @@ def run_terminal(
     image_dir.mkdir(parents=True, exist_ok=True)
     progress = labeling.progress(session.id)
     notices: set[str] = set()  # why animations cannot be drawn, once known
+    model = session.response_model
     _discard_typed_ahead(stdin)
     _show(progress, problem, image_dir, width, notices)
+    keys = _Keys(model, progress.query.items if progress.query is not None else ())
     while (query := progress.query) is not None:
-        click.echo(_prompt(progress), nl=False)
+        if keys.items != query.items:
+            keys = _Keys(model, query.items)
+        click.echo(keys.prompt(), nl=False)
         key = _read_key(stdin)
         if key is None:
             click.echo("")
@@ -136,6 +194,9 @@ def run_terminal(
         if key == QUIT_KEY:
             return progress
         if not key:
+            continue
+        if key == UNDO_KEY and keys.take_back():
+            click.echo("Last number of the ranking taken back.")
             continue
         if key == UNDO_KEY:
             if progress.last_answer is None:
@@ -147,15 +208,18 @@ def run_terminal(
                 click.echo(f"Nothing undone: {error}.")
                 continue
             click.echo("Last answer withdrawn; its query again:")
-        elif (number := _option_number(key, len(query.items))) is not None:
+        else:
+            answer, message = keys.press(key)
+            if message is not None:
+                click.echo(message)
+            if answer is None:
+                continue
             try:
-                progress = labeling.answer(session.id, annotator.id, query.id, query.items[number - 1])
+                progress = labeling.answer(session.id, annotator.id, query.id, answer)
             except StaleQueryError:
                 progress = labeling.progress(session.id)
                 click.echo("Someone else answered this query meanwhile; here is the current one:")
-        else:
-            click.echo(f"Unknown key {key!r}.")
-            continue
+        keys = _Keys(model, progress.query.items if progress.query is not None else ())
         _discard_typed_ahead(stdin)
         _show(progress, problem, image_dir, width, notices)
     return progress

@@ -6,6 +6,6 @@ document.addEventListener("keydown", (event) => {
 });
 document.addEventListener("submit", (event) => {
   if (event.target.closest("form.choose, form.undo")) {
-    document.querySelectorAll("form.choose button, form.undo button").forEach((b) => { b.disabled = true; });
+    document.querySelectorAll("form.choose button, form.undo button, button.rank").forEach((b) => { b.disabled = true; });
   }
 });

@@ -4,7 +4,12 @@ Every route looks up the annotator by the link's token first: an unknown token, 
 of another session, gets the bare 403 page. An answer names its query and an undo the answer
 it withdraws, so a duplicated or retried request changes nothing more (409). The page shows
 the query waiting for an answer and the progress; an answer is a click or a number key, an
-undo the key ``u``.
+undo the key ``u``. A session of weak comparisons adds an "About equal" button (key ``e``); in a
+session of rankings the options are clicked (or their number keys pressed) best first, the
+last one left is ranked last, and Enter sends the ranking (``static/ranking.js``; the order's
+entries can also be dragged). An answer's form carries exactly one of ``choice`` (an item),
+``equal=1`` or ``ranking`` (the items best first, comma-separated); anything else, or an answer
+the session's response model does not accept, is a 400 and stores nothing.
 
 A robot's trajectories (a display with a :class:`~alignpref.domains.base.RobotMotion`) play
 as animations side by side, started together by ``static/animation.js`` and replayed with
@@ -28,17 +33,30 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from flask import Blueprint, Flask, Response, abort, make_response, redirect, render_template, send_file, url_for
+from flask import (
+    Blueprint,
+    Flask,
+    Response,
+    abort,
+    make_response,
+    redirect,
+    render_template,
+    request,
+    send_file,
+    url_for,
+)
 from werkzeug.wrappers.response import Response as BaseResponse
 
 from alignpref.domains.base import FeatureDisplay, TextDisplay, TrajectoryDisplay
 from alignpref.errors import AlignprefError, InvalidInputError, StateError
 from alignpref.interfaces.animation import item_animation_file
+from alignpref.interfaces.parsing import parse_whole_number
 from alignpref.interfaces.render import feature_rows, option_color, text_query, trajectory_png
 from alignpref.interfaces.session import Labeling, Progress
 from alignpref.interfaces.store import AnnotatorRecord, QueryRecord, SessionRecord, StaleQueryError
 from alignpref.interfaces.web.shared import app_state, form_number, keep_state
 from alignpref.interfaces.web.tokens import token_hash
+from alignpref.response import ABOUT_EQUAL, Answer, Choice, Ranking
 
 _IMAGE_CACHE_SIZE = 64
 _ANIMATION_WORKERS = 2
@@ -166,6 +184,7 @@ def _query_context(token: str, annotator: AnnotatorRecord, progress: Progress) -
         "progress": progress,
         "can_undo": progress.last_answer is not None and progress.last_answer.annotator_id == annotator.id,
         "kind": None,
+        "feedback": progress.session.response_model.name,
     }
     if progress.query is None:
         return context
@@ -203,24 +222,48 @@ def home(token: str) -> tuple[str, int]:
     return _page(token, _annotator_for(token))
 
 
+_ANSWER_FIELDS = ("choice", "equal", "ranking")
+
+
+def _form_answer() -> Answer | None:
+    """The answer the form carries, in the response models' encoding; ``None`` when it carries no well-formed one."""
+    given = [key for key in _ANSWER_FIELDS if key in request.form]
+    if len(given) != 1:
+        return None
+    if given[0] == "choice":
+        return form_number("choice")
+    if given[0] == "equal":
+        return ABOUT_EQUAL if request.form["equal"] == "1" else None
+    parts = request.form["ranking"].split(",")
+    if len(parts) > Ranking.max_items:
+        return None
+    try:
+        return tuple(parse_whole_number(part, "ranking") for part in parts)
+    except InvalidInputError:
+        return None
+
+
 @blueprint.post("/<token>/answer")
 def answer(token: str) -> BaseResponse | tuple[str, int]:
     """Record the answer to the query the form names, then show the next query."""
     annotator = _annotator_for(token)
     query_id = form_number("query_id")
-    choice = form_number("choice")
-    if query_id is None or choice is None:
+    given = _form_answer()
+    if query_id is None or given is None:
         return _page(token, annotator, "The answer was not understood; choose again.", 400)
     labeling = app_state(_Annotating).labeling
     query = labeling.store.query(query_id)
     if query is None or query.session_id != annotator.session_id:
         abort(403)
     try:
-        labeling.answer(annotator.session_id, annotator.id, query_id, choice)
+        labeling.answer(annotator.session_id, annotator.id, query_id, given)
     except StaleQueryError:
         return _page(token, annotator, "That query was already answered; here is the current one.", 409)
-    except InvalidInputError:
-        return _page(token, annotator, f"Item {choice} is not one of the options shown; choose again.", 400)
+    except InvalidInputError as error:
+        session = labeling.store.session(annotator.session_id)
+        if session is not None and isinstance(session.response_model, Choice) and given != ABOUT_EQUAL:
+            return _page(token, annotator, f"Item {given} is not one of the options shown; choose again.", 400)
+        return _page(token, annotator, f"That answer was refused ({error}); choose again.", 400)
     return redirect(url_for(".home", token=token), code=303)
 
 

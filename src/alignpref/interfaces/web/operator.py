@@ -9,7 +9,11 @@ the WSGI server must be told so, e.g. waitress' ``url_scheme``). Every page but 
 logout needs that login (else the bare 403 page).
 
 The pages: the sessions, a form to create one with annotator links, each session's answers
-and current estimate, CSV and JSON-lines exports. In the CSV, a text cell that starts with
+and current estimate, CSV and JSON-lines exports. A session's feedback (choice, weak comparison
+with its ``delta``, ranking) is chosen when it is created; each exported answer carries its
+``answer_type``, the ``answer`` in the response model's encoding (an item, ``-1`` for "about
+equal", a ranking as a JSON list, best first) and ``choice``, the preferred item (the one ranked
+first; empty for "about equal"). In the CSV, a text cell that starts with
 ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a leading ``'`` so that no
 spreadsheet runs it as a formula; the JSON lines keep every value as it is.
 """
@@ -31,7 +35,7 @@ from werkzeug.wrappers.response import Response as BaseResponse
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.errors import AlignprefError, InvalidInputError
 from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_SAMPLES, MAX_SEED
-from alignpref.interfaces.parsing import parse_whole_number
+from alignpref.interfaces.parsing import parse_decimal, parse_whole_number, shown_value
 from alignpref.interfaces.render import parameter_ranges
 from alignpref.interfaces.session import Estimate, Labeling, check_name
 from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, items_json
@@ -44,6 +48,7 @@ from alignpref.interfaces.web.tokens import (
     start_operator_session,
     token_hash,
 )
+from alignpref.response import RESPONSE_MODELS, FeedbackSpec, WeakComparison
 
 Params = ParamSpec("Params")
 Result = TypeVar("Result")
@@ -141,6 +146,20 @@ def spreadsheet_safe(value: object) -> object:
     return value
 
 
+DEFAULT_DELTA = 0.1
+"""The "about equal" threshold the create form proposes (APReL's default)."""
+
+
+def form_feedback(name: str, delta: str) -> FeedbackSpec:
+    """The response model of a create form's ``feedback`` and ``delta`` fields (``delta`` only for weak comparisons)."""
+    if name not in RESPONSE_MODELS:
+        choices = ", ".join(RESPONSE_MODELS)
+        raise InvalidInputError("feedback", f"unknown feedback {shown_value(name)}; choose one of {choices}")
+    if name != WeakComparison.name:
+        return name
+    return {"model": name, "delta": parse_decimal(delta, "delta") if delta.strip() else DEFAULT_DELTA}
+
+
 def _logged_in(view: Callable[Params, Result]) -> Callable[Params, Result]:
     """``view`` for a logged-in operator only: without a valid login cookie, the bare 403 page."""
 
@@ -179,6 +198,8 @@ def _sessions_page(error: str | None = None, status: int = 200, form: dict[str, 
         summaries=operating.labeling.store.summaries(),
         domains=operating.domains,
         policies=POLICY_NAMES,
+        feedbacks=tuple(RESPONSE_MODELS),
+        default_delta=DEFAULT_DELTA,
         error=error,
         form=form or {},
     )
@@ -244,7 +265,7 @@ def create_session() -> tuple[str, int]:
     """Create a session with its annotators; show their links."""
     form = {
         key: request.form.get(key, "")
-        for key in ("name", "domain", "policy", "budget", "seed", "samples", "annotators")
+        for key in ("name", "domain", "policy", "feedback", "delta", "budget", "seed", "samples", "annotators")
     }
     try:
         names = annotator_names(form["annotators"])
@@ -255,6 +276,7 @@ def create_session() -> tuple[str, int]:
             parse_whole_number(form["budget"], "budget", minimum=1, maximum=MAX_BUDGET),
             seed=parse_whole_number(form["seed"] or "0", "seed", maximum=MAX_SEED),
             n_samples=parse_whole_number(form["samples"] or "500", "samples", minimum=2, maximum=MAX_SAMPLES),
+            feedback=form_feedback(form["feedback"] or "choice", form["delta"]),
         )
     except AlignprefError as error:
         return _sessions_page(str(error), 400, form)
@@ -305,6 +327,8 @@ _CSV_FIELDS = (
     "position",
     "step",
     "items",
+    "answer_type",
+    "answer",
     "choice",
     "annotator",
     "shown_at",
@@ -325,6 +349,8 @@ def export_csv(session_id: int) -> Response:
     for row in app_state(_Operating).labeling.store.answer_log(session_id):
         record = row.as_json()
         record["items"] = items_json(row.items)
+        if isinstance(row.answer, tuple):
+            record["answer"] = items_json(row.answer)
         writer.writerow([spreadsheet_safe(record[field]) for field in _CSV_FIELDS])
     return _download(buffer.getvalue(), f"{_file_stem(session)}-answers.csv", "text/csv")
 

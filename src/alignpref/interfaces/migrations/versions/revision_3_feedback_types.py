@@ -49,6 +49,4 @@ def downgrade() -> None:
     op.drop_column("answers", "ranking")
     op.drop_column("answers", "answer_type")
     op.drop_column("sessions", "feedback")
-    op.execute(
-        sa.text("UPDATE store_info SET value = :old WHERE key = 'schema_version'").bindparams(old=down_revision)
-    )
+    op.execute(sa.text("UPDATE store_info SET value = :old WHERE key = 'schema_version'").bindparams(old=down_revision))
