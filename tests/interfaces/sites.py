@@ -5,9 +5,10 @@ from __future__ import annotations
 from flask.testing import FlaskClient
 from werkzeug.test import TestResponse
 
-from alignpref.interfaces.session import Labeling
+from alignpref.interfaces.session import Labeling, LearnerFactory, session_learner
 from alignpref.interfaces.store import QueryRecord, Store
 from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
+from alignpref.response import FeedbackSpec
 
 TEXT = "tiny_problems:text_problem"
 FEATURES = "tiny_problems:feature_problem"
@@ -16,18 +17,27 @@ OPERATOR_TOKEN = "operator-token-for-tests"
 
 
 class Site:
-    """An app over a fresh database, with one session per tiny domain and a link per annotator."""
+    """An app over a fresh database, with one session per tiny domain and a link per annotator.
 
-    def __init__(self, database: str, budget: int = 3) -> None:
+    ``feedback`` is the sessions' response model, ``learners`` builds their learners.
+    """
+
+    def __init__(
+        self,
+        database: str,
+        budget: int = 3,
+        feedback: FeedbackSpec = "choice",
+        learners: LearnerFactory = session_learner,
+    ) -> None:
         self.store = Store(database)
         self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
-        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES))
+        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES), learners=learners)
         self.app = create_app(self.labeling, (TEXT, FEATURES, TRAJECTORIES))
         self.tokens: dict[str, str] = {}
         self.sessions: dict[str, int] = {}
         for domain, people in ((TEXT, ["ann", "ben"]), (FEATURES, ["cat"]), (TRAJECTORIES, ["dan"])):
             session = self.labeling.create_session(
-                domain, domain, "mutual_information", budget, learner_seed=1, n_samples=100
+                domain, domain, "mutual_information", budget, learner_seed=1, n_samples=100, feedback=feedback
             )
             self.sessions[domain] = session.id
             for person in people:

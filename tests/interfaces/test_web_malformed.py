@@ -16,11 +16,13 @@ from pathlib import Path
 from urllib.parse import quote, urlencode
 
 import pytest
+from feedback_learners import StandInLearners
 from flask.testing import FlaskClient
 from sites import OPERATOR_TOKEN, TRAJECTORIES, Site, answer
 from werkzeug.routing import Rule
 
 import alignpref.interfaces
+from alignpref.response import FeedbackSpec, Ranking, WeakComparison
 
 TEMPLATES = Path(alignpref.interfaces.__file__).parent / "templates"
 
@@ -77,9 +79,16 @@ class Walk:
         }
         self.state = {
             "query_id": str(progress.query.id) if progress.query else "1",
-            "choice": str(progress.query.items[0]) if progress.query else "0",
             "answer_id": str(progress.last_answer.id) if progress.last_answer else "1",
         }
+        items = progress.query.items if progress.query else (0, 1)
+        model = progress.session.response_model
+        if isinstance(model, WeakComparison):  # one answer field, the model's, so that valid answers get through
+            self.state["equal"] = "1"
+        elif isinstance(model, Ranking):
+            self.state["ranking"] = ",".join(map(str, reversed(items)))
+        else:
+            self.state["choice"] = str(items[0])
 
     def form(self) -> dict[str, str]:
         """Valid values of every field; names are new each time, so a create form gets past the name check."""
@@ -144,6 +153,22 @@ def walk(site: Site, report: Callable[[str, str, str, str, int], None]) -> int:
 @pytest.fixture
 def big_site(database: str) -> Site:
     return Site(database, budget=1000)
+
+
+@pytest.mark.parametrize("feedback", [{"model": "weak", "delta": 0.1}, "ranking"])
+def test_no_route_answers_a_malformed_request_with_a_server_error_in_sessions_of_other_feedback(
+    sqlite_database: str, feedback: FeedbackSpec
+) -> None:
+    site = Site(sqlite_database, budget=1000, feedback=feedback, learners=StandInLearners())
+    failures: list[tuple[str, str, str, str, int]] = []
+    sent = walk(site, lambda *failure: failures.append(failure))
+    shown = [(mode, route, what, value[:30], status) for mode, route, what, value, status in failures]
+    assert not failures, f"{len(failures)} of {sent} requests got a 5xx, first ones: {shown[:10]}"
+    log = site.store.answer_log(site.sessions[TRAJECTORIES])
+    assert log, "the walk never reached a successful answer, so it did not test the deep paths"
+    assert {row.answer_type for row in log} == {
+        site.labeling.store.session(site.sessions[TRAJECTORIES]).response_model.name
+    }
 
 
 def test_no_route_answers_a_malformed_request_with_a_server_error(big_site: Site) -> None:

@@ -5,6 +5,8 @@ Each is a function of the seed, as a labeling domain must be.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from alignpref import BoxPrior, GoalDistanceReward, LinearReward, TargetDomain, UnitSpherePrior
@@ -57,6 +59,13 @@ def text_problem(seed: int) -> Problem:
         metrics=("loglikelihood", "rho"),
         display=TextDisplay(tuple(text for _, text in COMMENTS), tuple(POSTS[post] for post, _ in COMMENTS)),
     )
+
+
+def ranked_text_problem(seed: int) -> Problem:
+    """The comments of :func:`text_problem` in threes of one post (queries to rank)."""
+    pairs = text_problem(seed)
+    groups = np.array([post for post, _ in COMMENTS])
+    return dataclasses.replace(pairs, domain="tiny-ranked-text", candidates=grouped_queries(groups, k=3))
 
 
 def feature_problem(seed: int) -> Problem:
