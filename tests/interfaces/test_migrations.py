@@ -29,8 +29,9 @@ from test_startup_race import open_at_once
 from alignpref.errors import StateError
 from alignpref.interfaces import migrations
 from alignpref.interfaces.session import Labeling
-from alignpref.interfaces.store import SCHEMA_VERSION, Store, metadata, snapshots, store_info
+from alignpref.interfaces.store import SCHEMA_VERSION, Store, answers, metadata, snapshots, store_info, undos
 from alignpref.problems import learner_for
+from alignpref.response import ABOUT_EQUAL, Choice, WeakComparison
 
 LEGACY = [(dialect, version) for dialect in ("sqlite", "postgresql") for version in ("1", "2")]
 
@@ -277,3 +278,69 @@ def test_the_first_revision_downgrades_to_an_empty_database_and_upgrades_again(d
         command.upgrade(migrations.config(connection), "head")
         assert _tables(connection) == {*metadata.tables, "alembic_version"}
     assert store.get_setting("schema_version") == SCHEMA_VERSION
+
+
+@pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
+def test_revision_3_upgrades_a_database_at_revision_2_and_reads_every_answer_as_a_choice(
+    tmp_path: Path, dialect: str
+) -> None:
+    url = empty_database(dialect, tmp_path)
+    expected = load_dump(url, dialect, "2")
+    engine = create_engine(url, poolclass=NullPool)
+    with engine.begin() as connection:  # the database as the alignpref of revision 2 leaves it once opened
+        command.stamp(migrations.config(connection), "2")
+    engine.dispose()
+    assert revision_of(url) == "2"
+
+    store = Store(url)
+    assert revision_of(url) == "3"
+    assert describe(store) == as_upgraded(expected)
+    n_answers = 0
+    for name in SESSION_NAMES:
+        session = store.session_by_name(name)
+        assert session is not None
+        assert session.feedback == {"model": "choice"}
+        assert session.response_model == Choice()
+        for answer in store.state(session.id).answers:
+            assert (answer.answer_type, answer.ranking, answer.answer) == ("choice", None, answer.choice)
+            n_answers += 1
+    assert n_answers == sum(len(session["answers"]) for session in expected["sessions"].values()) > 0
+    store.close()
+
+
+def test_revision_3_downgrades_only_a_database_of_choices(database: str) -> None:
+    store = Store(database)
+    weak = store.create_session(
+        name="weak",
+        domain="tiny",
+        policy="random",
+        budget=3,
+        problem_seed=0,
+        learner_seed=1,
+        n_samples=10,
+        learner_fingerprint="f" * 64,
+        feedback=WeakComparison(0.2),
+    )
+    alice = store.add_annotator(weak.id, "alice", None)
+    query = store.record_query(weak.id, 0, step=0, items=[0, 1])
+    store.record_answer(weak.id, alice.id, query.id, ABOUT_EQUAL)
+    with pytest.raises(StateError, match="holds 1 answers other than choices"), store.engine.begin() as connection:
+        command.downgrade(migrations.config(connection), "2")
+    assert store.get_setting("schema_version") == "3"  # left as it was
+    assert [answer.answer for answer in store.state(weak.id).answers] == [ABOUT_EQUAL]
+
+    with store.engine.begin() as connection:
+        connection.execute(delete(undos))
+        connection.execute(delete(snapshots))
+        connection.execute(delete(answers))
+        command.downgrade(migrations.config(connection), "2")
+        assert "feedback" not in {column["name"] for column in inspect(connection).get_columns("sessions")}
+        assert {column["name"] for column in inspect(connection).get_columns("answers")} == {
+            "id",
+            "query_id",
+            "annotator_id",
+            "choice",
+            "answered_at",
+        }
+    assert store.get_setting("schema_version") == "2"
+    store.close()
