@@ -29,8 +29,9 @@ from test_startup_race import open_at_once
 from alignpref.errors import StateError
 from alignpref.interfaces import migrations
 from alignpref.interfaces.session import Labeling
-from alignpref.interfaces.store import SCHEMA_VERSION, Store, metadata, snapshots, store_info
+from alignpref.interfaces.store import SCHEMA_VERSION, Store, answers, metadata, snapshots, store_info, undos
 from alignpref.problems import learner_for
+from alignpref.response import ABOUT_EQUAL, Choice, WeakComparison
 
 LEGACY = [(dialect, version) for dialect in ("sqlite", "postgresql") for version in ("1", "2")]
 
@@ -110,9 +111,16 @@ def revision_of(url: str) -> str | None:
 
 
 def as_upgraded(expected: dict[str, Any]) -> dict[str, Any]:
-    """What the old store read, with the schema version the upgrade records."""
+    """What the old store read, with the schema version the upgrade records and each exported answer's type.
+
+    Every answer of an old database is a choice (schema version 3 added the other types): its exported
+    ``answer`` is the chosen item.
+    """
     upgraded = json.loads(json.dumps(expected))
     upgraded["settings"]["schema_version"] = SCHEMA_VERSION
+    for session in upgraded["sessions"].values():
+        for row in session["log"]:
+            row.update(answer_type="choice", answer=row["choice"])
     return upgraded
 
 
@@ -150,12 +158,16 @@ def test_an_upgraded_database_has_the_schema_of_a_new_one(tmp_path: Path, dialec
 
 
 @pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
-def test_a_new_database_has_exactly_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
+def test_the_first_revision_makes_the_schema_the_store_made_before_alembic(tmp_path: Path, dialect: str) -> None:
     url = empty_database(dialect, tmp_path)
     load_dump(url, dialect, "2")
     before = schema(url)
+    (tmp_path / "new").mkdir()
     url = empty_database(dialect, tmp_path / "new")
-    Store(url).close()
+    engine = create_engine(url, poolclass=NullPool)
+    with engine.begin() as connection:
+        command.upgrade(migrations.config(connection), "2")
+    engine.dispose()
     assert schema(url) == before
 
 
@@ -232,12 +244,13 @@ def test_serve_upgrades_an_old_database_and_its_annotators_go_on(tmp_path: Path)
 
 
 def test_a_database_of_a_newer_alignpref_is_refused(database: str) -> None:
+    newer = str(int(SCHEMA_VERSION) + 1)
     Store(database).close()
     engine = create_engine(database, poolclass=NullPool)
     with engine.begin() as connection:
-        connection.execute(text("UPDATE alembic_version SET version_num = '3'"))
+        connection.execute(text(f"UPDATE alembic_version SET version_num = '{newer}'"))
     engine.dispose()
-    with pytest.raises(StateError, match="schema version 3, newer than this alignpref knows"):
+    with pytest.raises(StateError, match=f"schema version {newer}, newer than this alignpref knows"):
         Store(database)
 
 
@@ -248,7 +261,7 @@ def test_an_unknown_version_from_before_alembic_is_refused(tmp_path: Path) -> No
     with engine.begin() as connection:
         connection.execute(update(store_info).where(store_info.c.key == "schema_version").values(value="0"))
     engine.dispose()
-    with pytest.raises(StateError, match="schema version 0, this alignpref needs 2"):
+    with pytest.raises(StateError, match=f"schema version 0, this alignpref needs {SCHEMA_VERSION}"):
         Store(url)
     assert revision_of(url) is None  # left as it was
 
@@ -265,3 +278,69 @@ def test_the_first_revision_downgrades_to_an_empty_database_and_upgrades_again(d
         command.upgrade(migrations.config(connection), "head")
         assert _tables(connection) == {*metadata.tables, "alembic_version"}
     assert store.get_setting("schema_version") == SCHEMA_VERSION
+
+
+@pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
+def test_revision_3_upgrades_a_database_at_revision_2_and_reads_every_answer_as_a_choice(
+    tmp_path: Path, dialect: str
+) -> None:
+    url = empty_database(dialect, tmp_path)
+    expected = load_dump(url, dialect, "2")
+    engine = create_engine(url, poolclass=NullPool)
+    with engine.begin() as connection:  # the database as the alignpref of revision 2 leaves it once opened
+        command.stamp(migrations.config(connection), "2")
+    engine.dispose()
+    assert revision_of(url) == "2"
+
+    store = Store(url)
+    assert revision_of(url) == "3"
+    assert describe(store) == as_upgraded(expected)
+    n_answers = 0
+    for name in SESSION_NAMES:
+        session = store.session_by_name(name)
+        assert session is not None
+        assert session.feedback == {"model": "choice"}
+        assert session.response_model == Choice()
+        for answer in store.state(session.id).answers:
+            assert (answer.answer_type, answer.ranking, answer.answer) == ("choice", None, answer.choice)
+            n_answers += 1
+    assert n_answers == sum(len(session["answers"]) for session in expected["sessions"].values()) > 0
+    store.close()
+
+
+def test_revision_3_downgrades_only_a_database_of_choices(database: str) -> None:
+    store = Store(database)
+    weak = store.create_session(
+        name="weak",
+        domain="tiny",
+        policy="random",
+        budget=3,
+        problem_seed=0,
+        learner_seed=1,
+        n_samples=10,
+        learner_fingerprint="f" * 64,
+        feedback=WeakComparison(0.2),
+    )
+    alice = store.add_annotator(weak.id, "alice", None)
+    query = store.record_query(weak.id, 0, step=0, items=[0, 1])
+    store.record_answer(weak.id, alice.id, query.id, ABOUT_EQUAL)
+    with pytest.raises(StateError, match="holds 1 answers other than choices"), store.engine.begin() as connection:
+        command.downgrade(migrations.config(connection), "2")
+    assert store.get_setting("schema_version") == "3"  # left as it was
+    assert [answer.answer for answer in store.state(weak.id).answers] == [ABOUT_EQUAL]
+
+    with store.engine.begin() as connection:
+        connection.execute(delete(undos))
+        connection.execute(delete(snapshots))
+        connection.execute(delete(answers))
+        command.downgrade(migrations.config(connection), "2")
+        assert "feedback" not in {column["name"] for column in inspect(connection).get_columns("sessions")}
+        assert {column["name"] for column in inspect(connection).get_columns("answers")} == {
+            "id",
+            "query_id",
+            "annotator_id",
+            "choice",
+            "answered_at",
+        }
+    assert store.get_setting("schema_version") == "2"
+    store.close()
