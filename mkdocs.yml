@@ -1,0 +1,92 @@
+site_name: alignpref
+site_description: Active preference-based reward learning that targets the alignment you care about
+docs_dir: docs
+site_dir: site
+# Every warning fails `mkdocs build --strict` (.ci/run): a link to a missing page or anchor, a missing
+# snippet, a docstring that mkdocstrings cannot parse, an API page naming a module that does not exist.
+strict: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+
+# Not pages: the screenshot script. Pages outside the nav: each run's summary.md (included by the results pages).
+exclude_docs: |
+  *.py
+not_in_nav: |
+  results/*/summary.md
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      # Paths in `--8<--` lines are relative to the repository root (where mkdocs runs); a missing file is an error.
+      base_path: ["."]
+      check_paths: true
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            # The docstrings' Sphinx roles (:class:`X`) as links; see the extension's docstring.
+            extensions:
+              - docs/griffe_sphinx_roles.py:SphinxRoles
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_submodules: false
+            members_order: source
+            filters: ["!^_"]
+            show_signature_annotations: true
+            separate_signature: true
+            merge_init_into_class: true
+            heading_level: 1
+
+nav:
+  - Home: index.md
+  - Running experiments: experiments.md
+  - Results:
+      - results/index.md
+      - Synthetic domain shift: results/synthetic.md
+  - Performance: performance.md
+  - Design and numerics: design.md
+  - Labeling with people: labeling.md
+  - Data:
+      - Provenance and licences: data/index.md
+      - Stack Exchange in SHP format: data/stackexchange.md
+      - TweetEval classifiers: data/tweeteval.md
+      - Robot test fixtures: data/assistive.md
+  - The NLP domain: shp.md
+  - Dependencies:
+      - NLP domain: shp-dependencies.md
+      - Feeding domain: feeding-dependencies.md
+  - Study protocol: study-protocol.md
+  - API reference:
+      - alignpref: api/index.md
+      - alignpref.acquisition: api/acquisition.md
+      - alignpref.metrics: api/metrics.md
+      - alignpref.posterior: api/posterior.md
+      - alignpref.priors: api/priors.md
+      - alignpref.rewards: api/rewards.md
+      - alignpref.response: api/response.md
+      - alignpref.queries: api/queries.md
+      - alignpref.learner: api/learner.md
+      - alignpref.domains: api/domains.md
+      - alignpref.experiments: api/experiments.md
+      - alignpref.interfaces: api/interfaces.md
