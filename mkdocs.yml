@@ -4,6 +4,8 @@ docs_dir: docs
 site_dir: site
 # Every warning fails `mkdocs build --strict` (.ci/run): a link to a missing page or anchor, a missing
 # snippet, a docstring that mkdocstrings cannot parse, an API page naming a module that does not exist.
+# A page under docs/ cannot link a file outside it (it is not part of the site): name the file in code, or
+# include it with a snippet (docs/data/ does so for the attribution files).
 strict: true
 validation:
   omitted_files: warn
@@ -61,6 +63,7 @@ plugins:
 nav:
   - Home: index.md
   - Running experiments: experiments.md
+  - Grids and shift knobs: grids.md
   - Results:
       - results/index.md
       - Synthetic domain shift: results/synthetic.md

@@ -255,7 +255,8 @@ def run_grid(
         Cell name -> the cell's combined tidy metrics table.
 
     Raises:
-        As :func:`~alignpref.experiments.sweep.run_sweep_folders`; ``SweepInterrupted`` counts every cell's runs.
+        SweepInterrupted: after Ctrl-C, counting every cell's runs; other errors as
+            :func:`~alignpref.experiments.sweep.run_sweep_folders`.
     """
     root = ResultStore(results_dir)
     folders = [SweepFolder(cell.spec, ResultStore(root.root / cell.name), cell.name) for cell in grid.cells]

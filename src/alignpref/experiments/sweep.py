@@ -440,7 +440,9 @@ def run_sweep_folders(
     Args:
         folders: the sweeps and their results folders (distinct folders).
         root: a folder holding the group (the grid's) and the settings it stores; locked and checked first.
-        workers, scheduler, progress: as for :func:`run_sweep`.
+        workers: as for :func:`run_sweep`.
+        scheduler: as for :func:`run_sweep`.
+        progress: as for :func:`run_sweep`.
         on_run_finished: called with (index of the sweep, seed, policy) after each run is stored.
 
     Returns:
