@@ -13,7 +13,7 @@ from click.testing import CliRunner, Result
 from alignpref.cli import main
 from alignpref.errors import InvalidInputError
 from alignpref.experiments.grid import build_grid, is_grid_folder, load_grid, run_grid
-from alignpref.experiments.registry import get_experiment
+from alignpref.domains.registry import domain_spec
 from alignpref.experiments.results import ResultStore, load_metrics
 from alignpref.experiments.sweep import SweepFolder, build_spec, run_sweep, run_sweep_folders
 
@@ -33,7 +33,7 @@ def _names(grid) -> list[str]:
 
 
 def test_settings_that_do_not_apply_are_stored_at_their_defaults():
-    experiment = get_experiment("synthetic")
+    experiment = domain_spec("synthetic")
     assert experiment.resolved_settings({"shift": "none", "target_scale": 4})["target_scale"] == 1.0
     assert experiment.resolved_settings({"shift": "scale", "target_scale": 4})["target_scale"] == 4.0
     assert experiment.resolved_settings({"shift": "none", "mixture_std": 0.5})["mixture_std"] == 0.01

@@ -9,7 +9,7 @@ efficiency: the queries saved, ``K - K'`` where ``K'`` is the number of queries
 at which the policy's mean curve reaches pi^MI's mean at ``K``, with a 95%
 percentile bootstrap interval over seeds (:mod:`alignpref.experiments.statistics`).
 
-The experiment's :class:`~alignpref.experiments.registry.Claim` s get a table of
+The experiment's :class:`~alignpref.domains.registry.Claim` s get a table of
 their own, one row per claim and ``K``. A claim *holds* at ``K`` when the gain is
 positive and the Holm-corrected test rejects at alpha = 0.05. The Holm family
 (docs/study-protocol.md): for one sweep, all its claims x ``K``; for a grid,
@@ -32,10 +32,9 @@ import numpy as np
 import pandas as pd
 
 from alignpref.errors import InvalidInputError
+from alignpref.domains.registry import Claim, domain_spec
 from alignpref.experiments.grid import GridCell, GridResults, format_value
-from alignpref.experiments.metric_info import metric_info
 from alignpref.experiments.plotting import PANEL_ORDER, POLICY_ORDER
-from alignpref.experiments.registry import Claim, get_experiment
 from alignpref.experiments.statistics import (
     N_RESAMPLES,
     QueriesSaved,
@@ -44,6 +43,7 @@ from alignpref.experiments.statistics import (
     queries_saved,
     relative_gain,
 )
+from alignpref.metrics.registry import larger_is_better as metric_larger_is_better
 
 BASELINE = "mutual_information"
 #: Family-wise error rate of the claims.
@@ -97,7 +97,7 @@ def compare(metrics: pd.DataFrame, metric: str, n_queries: int, baseline: str = 
     if rows.empty:
         raise InvalidInputError("n_queries", f"no results for metric {metric!r} after {n_queries} queries")
     by_seed = rows.pivot_table(index="seed", columns="policy", values="value")
-    larger_is_better = metric_info(metric).larger_is_better
+    larger_is_better = metric_larger_is_better(metric)
     curves = _curves(metrics, metric) if baseline in by_seed.columns else None
     out = {}
     for policy in by_seed.columns:
@@ -135,8 +135,7 @@ def summary_markdown(
     )
     sections = [preamble]
     for metric in [m for m in PANEL_ORDER if m in present] + sorted(present - set(PANEL_ORDER)):
-        info = metric_info(metric)
-        direction = "higher is better" if info.larger_is_better else "lower is better"
+        direction = "higher is better" if metric_larger_is_better(metric) else "lower is better"
         header = "| policy | " + " | ".join(f"K = {k}" for k in counts) + " |"
         lines = [f"### {metric} ({direction})", "", header, "|---|" + "---|" * len(counts)]
         tables = {k: compare(metrics, metric, k, baseline) for k in counts}
@@ -178,7 +177,7 @@ def _claim_rows(metrics: pd.DataFrame, claim: Claim, query_counts: Sequence[int]
     present = set(metrics["policy"])
     if claim.metric not in set(metrics["metric"]) or not {claim.policy, claim.baseline} <= present:
         return []
-    larger_is_better = metric_info(claim.metric).larger_is_better
+    larger_is_better = metric_larger_is_better(claim.metric)
     ours, theirs, counts, seeds = _paired(_curves(metrics, claim.metric), claim.policy, claim.baseline)
     sign = 1.0 if larger_is_better else -1.0
     rows = []
@@ -277,7 +276,7 @@ def grid_table(
         shift_adds`` (the last six empty where the cell has no control).
     """
     grid = results.grid
-    experiment = get_experiment(grid.experiment)
+    experiment = domain_spec(grid.experiment)
     claims = experiment.claims if claims is None else claims
     counts = list(query_counts or _fractions_of(grid.first.n_queries))
     axes = list(grid.axes)

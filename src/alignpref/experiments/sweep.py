@@ -45,16 +45,14 @@ from threadpoolctl import threadpool_limits
 from alignpref._validation import positive_int
 from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
+from alignpref.domains.registry import domain_spec
 from alignpref.errors import AlignprefError, InvalidInputError, ResourceUnavailableError
-from alignpref.experiments.registry import get_experiment
 from alignpref.experiments.results import ResultStore
-from alignpref.metrics.target import METRIC_NAMES
+from alignpref.problems import learner_for
 from alignpref.response import SimulatedHuman
 
 #: Spawn keys of the per-seed random streams (the problem itself uses the first children of the seed).
 HUMAN_STREAM, LEARNER_STREAM = 1001, 1002
-#: A belief summary reported next to the alignment metrics: distance of the posterior mean to the truth.
-MEAN_DISTANCE = "mean_distance"
 #: More seeds than any sweep needs: a bound that turns a typo (``--seeds 5000000000``) into an error, not a hang.
 MAX_SEEDS = 100_000
 #: The keys of a ``--config`` file (those :meth:`SweepSpec.to_toml_dict` writes).
@@ -91,10 +89,10 @@ class SweepSpec:
         """Hash of everything a single run depends on besides its seed and policy.
 
         Settings the experiment added later are left out at the value that makes the problems of before
-        (:attr:`~alignpref.experiments.registry.Experiment.settings_added`), so older folders keep their
+        (:attr:`~alignpref.domains.registry.DomainSpec.settings_added`), so older folders keep their
         fingerprint.
         """
-        added = get_experiment(self.experiment).settings_added
+        added = domain_spec(self.experiment).settings_added
         settings = {name: value for name, value in self.settings.items() if name not in added or added[name] != value}
         payload = {
             "experiment": self.experiment,
@@ -130,7 +128,7 @@ def build_spec(
     settings: Mapping[str, Any] | None = None,
 ) -> SweepSpec:
     """Combine the experiment's defaults, ``--quick``, a config file and explicit options (later wins)."""
-    experiment = get_experiment(experiment_name)
+    experiment = domain_spec(experiment_name)
     config = _checked_config(config)
     if GRID_KEY in config:
         raise InvalidInputError("config", f"has a [{GRID_KEY}] table: it describes a grid, not one sweep (build_grid)")
@@ -172,7 +170,7 @@ def domain_overrides(
 ) -> dict[str, Any]:
     """The domain settings :func:`build_spec` sets over the defaults: ``--quick``'s, the config's, ``settings``
     and ``pool_size`` (later wins), as given (not yet parsed nor checked)."""
-    experiment = get_experiment(experiment_name)
+    experiment = domain_spec(experiment_name)
     config = _checked_config(config)
     if config.get("experiment", experiment_name) != experiment_name:
         raise InvalidInputError("config", f"is for experiment {config['experiment']!r}, not {experiment_name!r}")
@@ -228,10 +226,7 @@ def _first_given(*values: Any) -> Any:
 
 
 def _evaluate(learner: Any, problem: Problem, n_queries: int, seed: int, policy: str) -> list[dict[str, Any]]:
-    alignment = [m for m in problem.metrics if m in METRIC_NAMES]
-    values = learner.evaluate(problem.true_params, alignment)
-    if MEAN_DISTANCE in problem.metrics:
-        values[MEAN_DISTANCE] = float(np.linalg.norm(learner.belief().mean() - problem.true_params))
+    values = learner.evaluate(problem.true_params, problem.metrics)
     return [
         {"seed": seed, "policy": policy, "n_queries": n_queries, "metric": name, "value": value}
         for name, value in values.items()
@@ -252,11 +247,14 @@ def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) ->
         The metric rows (after 0, 1, ..., K answers) and the query rows.
     """
     with threadpool_limits(limits=1):
-        experiment = get_experiment(spec.experiment)
+        experiment = domain_spec(spec.experiment)
         problem = experiment.make_problem(seed, experiment.settings(spec.settings), prepared)
         human = simulated_person(problem, seed)
-        learner = problem.learner(
-            policy, n_samples=spec.n_samples, random_state=np.random.SeedSequence(seed, spawn_key=(LEARNER_STREAM,))
+        learner = learner_for(
+            problem,
+            policy,
+            n_samples=spec.n_samples,
+            random_state=np.random.SeedSequence(seed, spawn_key=(LEARNER_STREAM,)),
         )
         rows = _evaluate(learner, problem, 0, seed, policy)
         asked = []
@@ -536,14 +534,14 @@ def _run_holding_the_folders(
 
 def _prepare(spec: SweepSpec) -> Any:
     """The data every run of ``spec`` shares (``None`` for most experiments)."""
-    experiment = get_experiment(spec.experiment)
+    experiment = domain_spec(spec.experiment)
     return experiment.prepare(experiment.settings(spec.settings))
 
 
 def _outcome(function: Callable[..., Any], *args: Any) -> Any:
     try:
         return function(*args)
-    except Exception as error:  # noqa: BLE001 - a failing run is reported with its seed and policy, the sweep goes on
+    except Exception as error:  # a failing run is reported with its seed and policy, the sweep goes on
         return error
 
 
@@ -623,7 +621,7 @@ def _run_on_processes(jobs: Sequence[Job], workers: int, record: Callable, ctrl_
         pool.shutdown()
 
 
-def _end_pool(pool: ProcessPoolExecutor, processes: list[multiprocessing.process.BaseProcess]) -> None:
+def _end_pool(pool: ProcessPoolExecutor, processes: Sequence[multiprocessing.process.BaseProcess]) -> None:
     """End the workers at once (their runs are redone on resume), then let the pool fail what is left and close."""
     for process in processes:
         process.terminate()

@@ -10,11 +10,11 @@ from typing import TYPE_CHECKING
 
 import click
 
-from alignpref.acquisition import canonical_policy_name
+from alignpref.acquisition import POLICY_NAMES, canonical_policy_name
 from alignpref.cache import cache_dir
+from alignpref.domains.registry import DOMAINS, problem_builder
 from alignpref.errors import AlignprefError
 from alignpref.interfaces.limits import MAX_BUDGET, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
-from alignpref.interfaces.problems import BUILTIN_DOMAINS, domain_builder
 
 if TYPE_CHECKING:
     from alignpref.interfaces.store import SessionRecord, Store
@@ -41,7 +41,7 @@ def _require_web_extra() -> None:
     except ImportError as error:
         raise click.ClickException(
             f"labeling needs the web extra ({error.name} is missing): pip install 'alignpref[web]'"
-        )
+        ) from error
 
 
 def _open_store(database: str) -> Store:
@@ -92,7 +92,10 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
 @click.argument("domain")
 @click.option("--session", "session_name", help="Session to create or resume [default: DOMAIN-POLICY-seedSEED].")
 @click.option(
-    "--policy", default="mutual_information", show_default=True, help="Query policy (mi, ll, rho, epic, ...)."
+    "--policy",
+    default="mutual_information",
+    show_default=True,
+    help=f"Query policy: {', '.join(POLICY_NAMES)} (or an alias: mi, ll, ...).",
 )
 @click.option("--budget", type=click.IntRange(1, MAX_BUDGET), default=20, show_default=True, help="Answers to collect.")
 @click.option(
@@ -130,7 +133,7 @@ def label(
 
     try:
         policy_name = canonical_policy_name(policy)
-        domain_builder(domain)
+        problem_builder(domain)
         store = _open_store(database)
         labeling = Labeling(store)
         name = session_name or f"{domain}-{policy_name}-seed{seed}"
@@ -182,7 +185,7 @@ def label(
     "domains",
     multiple=True,
     help="A domain the operator may create sessions with (repeat; built-in or MODULE:FUNCTION) "
-    f"[default: {', '.join(BUILTIN_DOMAINS)}].",
+    f"[default: {', '.join(DOMAINS)}].",
 )
 @click.option("--threads", type=click.IntRange(min=1), default=4, show_default=True, help="Request threads.")
 @click.option("--new-operator-token", is_flag=True, help="Replace the operator token with a new one (printed).")
@@ -196,15 +199,15 @@ def serve(
     printed once (only its hash is stored).
     """
     _require_web_extra()
-    from waitress import create_server
+    from waitress.server import MultiSocketServer, create_server
 
     from alignpref.interfaces.session import Labeling
     from alignpref.interfaces.web import create_app, create_operator_token, new_token, set_operator_token
 
     try:
-        allowed = domains or tuple(BUILTIN_DOMAINS)
+        allowed = domains or tuple(DOMAINS)
         for domain in allowed:
-            domain_builder(domain)
+            problem_builder(domain)
         store = _open_store(database)
         app = create_app(Labeling(store, allowed_domains=allowed), allowed)
     except AlignprefError as error:
@@ -214,7 +217,9 @@ def serve(
         server = create_server(app, host=host, port=port, threads=threads, max_request_body_size=MAX_REQUEST_BYTES + 1)
     except OSError as error:
         raise click.ClickException(f"cannot listen on {host}:{port}: {error.strerror or error}") from error
-    base = f"http://{host}:{server.effective_port}"  # type: ignore[union-attr]
+    # One server per address the host name resolves to, or a single one.
+    bound = server.effective_listen[0][1] if isinstance(server, MultiSocketServer) else server.getsockname()[1]
+    base = f"http://{host}:{bound}"
     given = os.environ.get(OPERATOR_TOKEN_ENV_VAR)
     created = None
     if given:
