@@ -67,7 +67,9 @@ nav:
   - Results:
       - results/index.md
       - Synthetic domain shift: results/synthetic.md
+      - NLP (SHP): results/shp.md
   - Performance: performance.md
+  - Architecture: architecture.md
   - Design and numerics: design.md
   - Labeling with people: labeling.md
   - Data:
@@ -90,6 +92,7 @@ nav:
       - alignpref.response: api/response.md
       - alignpref.queries: api/queries.md
       - alignpref.learner: api/learner.md
+      - alignpref.problems: api/problems.md
       - alignpref.domains: api/domains.md
       - alignpref.experiments: api/experiments.md
       - alignpref.interfaces: api/interfaces.md
