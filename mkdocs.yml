@@ -67,6 +67,7 @@ nav:
   - Results:
       - results/index.md
       - Synthetic domain shift: results/synthetic.md
+      - Assistive feeding: results/feeding.md
       - NLP (SHP): results/shp.md
   - Performance: performance.md
   - Architecture: architecture.md

@@ -30,7 +30,7 @@ SCHEME = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*:")
 
 
 def tracked_files(root: Path) -> set[str] | None:
-    """Paths (POSIX, relative to ``root``) of the files git tracks there, or None unless ``root`` is a checkout's top."""
+    """Paths (POSIX, relative to ``root``) of the files git tracks there; None unless ``root`` is a checkout's top."""
     try:
         top = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True, check=True, timeout=60

@@ -11,7 +11,8 @@ pytest.importorskip("griffe", reason="the docs extra (pip install -e '.[docs]') 
 
 _PATH = Path(__file__).resolve().parents[1] / "docs" / "griffe_sphinx_roles.py"
 _SPEC = importlib.util.spec_from_file_location("griffe_sphinx_roles", _PATH)
-assert _SPEC is not None and _SPEC.loader is not None
+assert _SPEC is not None
+assert _SPEC.loader is not None
 roles = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(roles)
 
@@ -43,5 +44,6 @@ def test_the_extension_resolves_names_in_the_scope_of_the_docstring():
     package = griffe.load("alignpref.acquisition", search_paths=[str(Path(__file__).resolve().parents[1] / "src")])
     roles.SphinxRoles().on_package(pkg=package)
     text = package.docstring.value
-    assert ":func:" not in text and ":class:" not in text
+    assert ":func:" not in text
+    assert ":class:" not in text
     assert '<autoref identifier="alignpref.acquisition.mutual_information" optional>' in text
