@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from alignpref.metrics.target import TargetDomain
 from alignpref.priors import Prior
+from alignpref.response import Choice, ResponseModel
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -72,6 +73,20 @@ ItemDisplay = FeatureDisplay | TextDisplay | TrajectoryDisplay
 
 
 @dataclass(frozen=True)
+class DataAnswers:
+    """Answers that come from the data instead of a simulated person (:mod:`alignpref.domains.answers`).
+
+    Attributes:
+        source_scores: ``(n_source,)`` scores of the source items, which answer the learner's queries.
+        target_answers: ``(n_target_queries,)`` index of the answer the target data gives to each query of
+            ``Problem.target.queries`` (under ``Problem.feedback``), which the results are measured on.
+    """
+
+    source_scores: FloatArray
+    target_answers: IndexArray
+
+
+@dataclass(frozen=True)
 class Problem:
     """One instance of a domain.
 
@@ -88,6 +103,9 @@ class Problem:
         metrics: metric names reported for this domain (see :data:`alignpref.metrics.METRICS`).
         display: how a person sees the source items.
         metric_options: options of the metrics on ``target``, per metric (``{"rho": {"beta": 1.0}}``).
+        feedback: the response model of the answers (default :class:`~alignpref.response.Choice`):
+            ``candidates`` and the target's queries are queries it answers, and ``beta`` is calibrated for it.
+        data_answers: answers from the data (then ``true_params`` is ``None`` and nobody is simulated), or ``None``.
     """
 
     domain: str
@@ -102,6 +120,8 @@ class Problem:
     metrics: tuple[str, ...]
     display: ItemDisplay
     metric_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    feedback: ResponseModel = field(default_factory=Choice)
+    data_answers: DataAnswers | None = None
 
     def true_item_rewards(self) -> FloatArray:
         """``(n_items,)`` rewards of the source items under the true parameters."""
