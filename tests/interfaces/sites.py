@@ -5,7 +5,7 @@ from __future__ import annotations
 from flask.testing import FlaskClient
 from werkzeug.test import TestResponse
 
-from alignpref.interfaces.session import Labeling, LearnerFactory, session_learner
+from alignpref.interfaces.session import Labeling
 from alignpref.interfaces.store import QueryRecord, Store
 from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
 from alignpref.response import FeedbackSpec
@@ -19,7 +19,7 @@ OPERATOR_TOKEN = "operator-token-for-tests"
 class Site:
     """An app over a fresh database, with one session per tiny domain and a link per annotator.
 
-    ``feedback`` is the sessions' response model, ``learners`` builds their learners.
+    ``feedback`` is the sessions' response model.
     """
 
     def __init__(
@@ -27,11 +27,10 @@ class Site:
         database: str,
         budget: int = 3,
         feedback: FeedbackSpec = "choice",
-        learners: LearnerFactory = session_learner,
     ) -> None:
         self.store = Store(database)
         self.store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
-        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES), learners=learners)
+        self.labeling = Labeling(self.store, allowed_domains=(TEXT, FEATURES, TRAJECTORIES))
         self.app = create_app(self.labeling, (TEXT, FEATURES, TRAJECTORIES))
         self.tokens: dict[str, str] = {}
         self.sessions: dict[str, int] = {}

@@ -1,20 +1,14 @@
 """In a real browser: "about equal" by its button and its key, a ranking by number keys and by clicks in order.
 
-The server is ``feedback_server.py`` (the labeling app with the stand-in learners of
-``feedback_learners.py``) in a subprocess, driving Debian's Chromium as ``test_browser.py`` does.
+The server is ``alignpref serve`` in a subprocess, with the learner of each session's response
+model, driving Debian's Chromium as ``test_browser.py`` does.
 """
 
 from __future__ import annotations
 
-import re
-import subprocess
-import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-from feedback_learners import StandInLearners
-from labeling_helpers import HERE, subprocess_env
+from labeling_helpers import running_server
 from playwright.sync_api import Page, expect, sync_playwright
 from test_browser import CHROMIUM_FLAGS
 
@@ -27,33 +21,13 @@ PAIRS = "tiny_problems:text_problem"
 THREES = "tiny_problems:ranked_text_problem"
 
 
-@contextmanager
-def feedback_server(database: Path) -> Iterator[str]:
-    """``feedback_server.py`` on a free port: its base URL."""
-    with (database.parent / "server.log").open("a") as log:
-        process = subprocess.Popen(
-            [sys.executable, str(HERE / "feedback_server.py"), str(database), PAIRS, THREES],
-            env=subprocess_env(),
-            stdout=subprocess.PIPE,
-            stderr=log,
-            text=True,
-        )
-    try:
-        assert process.stdout is not None
-        line = process.stdout.readline()
-        found = re.search(r"on (http://127\.0\.0\.1:\d+) from", line)
-        assert found, f"server did not start: {line!r}; see {database.parent / 'server.log'}"
-        yield found.group(1)
-    finally:
-        process.kill()
-        process.wait(30)
-
-
 def new_session(database: Path, name: str, domain: str, feedback: object, budget: int) -> tuple[int, str]:
     """A session with annotator ``eve``: its id and eve's token."""
     store = Store(database)
-    labeling = Labeling(store, learners=StandInLearners())
-    session = labeling.create_session(name, domain, "random", budget, learner_seed=4, n_samples=30, feedback=feedback)
+    labeling = Labeling(store)
+    session = labeling.create_session(
+        name, domain, "mutual_information", budget, learner_seed=4, n_samples=30, feedback=feedback
+    )
     token = new_token()
     store.add_annotator(session.id, "eve", token_hash(token))
     store.close()
@@ -79,7 +53,7 @@ def test_about_equal_by_button_and_key_and_rankings_by_keys_and_clicks(tmp_path:
         browser = playwright.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
         page = browser.new_page()
         page.set_default_timeout(30_000)
-        with feedback_server(database) as base:
+        with running_server(database, "--domain", PAIRS, "--domain", THREES) as (_, base):
             page.goto(f"{base}/label/{weak_token}")
             expect(page.locator(".progress")).to_contain_text("Query 1 of 3")
             page.click("text=About equal")  # the button

@@ -1,29 +1,37 @@
 """Feedback the way people give it, on the labeling side: "about equal" and rankings stored, replayed, exported.
 
-Sessions of weak comparisons and rankings run with the stand-in learner of ``feedback_learners.py``
-(today's learner models choices only; ``session_learner`` refuses them, which is tested here too).
+Sessions of weak comparisons and rankings run with the real learner of their response model: the
+posterior after the stored answers is checked against the model's formulas written out here, against
+a :class:`~alignpref.Learner` told the same answers directly, and against a replay without snapshots.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
+import itertools
 import json
+import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
-from feedback_learners import StandInLearners
+import tiny_problems
 from labeling_helpers import alignpref_executable, subprocess_env
 from sites import OPERATOR_TOKEN
 from sqlalchemy import delete
 
+from alignpref import Learner, TargetDomain
+from alignpref.domains.base import Problem
 from alignpref.errors import InvalidInputError
 from alignpref.interfaces.parsing import parse_decimal
-from alignpref.interfaces.session import Labeling
-from alignpref.interfaces.store import Store, snapshots
+from alignpref.interfaces.session import Labeling, session_learner
+from alignpref.interfaces.store import SessionRecord, Store, snapshots
 from alignpref.interfaces.terminal import run_terminal
 from alignpref.interfaces.web import OPERATOR_TOKEN_SETTING, create_app, new_token, token_hash
-from alignpref.response import ABOUT_EQUAL, Choice, Ranking, ResponseModel, WeakComparison
+from alignpref.queries import all_queries
+from alignpref.response import ABOUT_EQUAL, Answer, Choice, Ranking, ResponseModel, WeakComparison
 
 PAIRS = "tiny_problems:text_problem"
 THREES = "tiny_problems:ranked_text_problem"
@@ -117,30 +125,93 @@ def test_an_answer_the_sessions_model_does_not_give_is_refused_and_nothing_is_st
     store.close()
 
 
-def test_todays_learner_refuses_sessions_of_other_feedback_by_name(sqlite_database: str) -> None:
+def test_sessions_of_every_model_get_a_learner_of_that_model(sqlite_database: str) -> None:
     labeling = Labeling(Store(sqlite_database))
-    for feedback in ("ranking", {"model": "weak", "delta": 0.3}, WeakComparison(0.0)):
-        with pytest.raises(InvalidInputError, match=r"^feedback: '(weak|ranking)' answers need a learner"):
-            labeling.create_session(f"s-{feedback}", PAIRS, "random", 3, feedback=feedback)
+    for name, domain, feedback, model in [
+        ("c", PAIRS, "choice", Choice()),
+        ("w-config", PAIRS, {"model": "weak", "delta": 0.3}, WeakComparison(0.3)),
+        ("w-model", PAIRS, WeakComparison(0.0), WeakComparison(0.0)),
+        ("r-pairs", PAIRS, "ranking", Ranking()),
+        ("r-threes", THREES, Ranking(), Ranking()),
+    ]:
+        session = labeling.create_session(name, domain, "mutual_information", 3, n_samples=20, feedback=feedback)
+        assert session.response_model == model
+        assert labeling.fresh_learner(session).feedback_ == model
     with pytest.raises(InvalidInputError, match="feedback: unknown response model 'stars'"):
         labeling.create_session("stars", PAIRS, "random", 3, feedback="stars")
-    assert labeling.store.summaries() == []
-    session = labeling.create_session("c", PAIRS, "random", 3, feedback="choice")
-    assert session.response_model == Choice()
 
 
-def test_a_model_that_cannot_answer_the_domains_queries_is_refused(sqlite_database: str) -> None:
-    labeling = Labeling(Store(sqlite_database), learners=StandInLearners())
+def test_a_model_that_cannot_answer_the_domains_queries_is_refused_at_creation(sqlite_database: str) -> None:
+    labeling = Labeling(Store(sqlite_database))
     with pytest.raises(
-        InvalidInputError, match=r"feedback: weak comparisons answer pairs of items \(k = 2\), got k = 3"
+        InvalidInputError,
+        match=r"^feedback: domain 'tiny-ranked-text' asks queries of 3 items: weak comparisons answer pairs "
+        r"of items \(k = 2\), got k = 3$",
     ):
         labeling.create_session("w", THREES, "random", 3, feedback={"model": "weak", "delta": 0.1})
+    assert labeling.store.summaries() == []
+
+    pairs = tiny_problems.text_problem(0)
+    fives = dataclasses.replace(pairs, candidates=all_queries(7, 5))
+    with pytest.raises(InvalidInputError, match=r"^feedback: domain 'tiny-text' asks queries of 5 items: rankings"):
+        session_learner(fives, "random", Ranking(), 20, 0)
+    threes_target = dataclasses.replace(pairs, target=TargetDomain(items=pairs.source_items, queries=all_queries(7, 3)))
+    with pytest.raises(
+        InvalidInputError, match=r"^feedback: domain 'tiny-text' measures f\^LL on target queries of 3 items: weak"
+    ):
+        session_learner(threes_target, "random", WeakComparison(0.1), 20, 0)
 
 
-def test_replay_tells_each_stored_answer_exactly_as_it_was_given(database: str) -> None:
-    learners = StandInLearners()
+def test_the_learner_models_the_sessions_feedback_whatever_model_the_domain_built_its_problem_with() -> None:
+    problem = dataclasses.replace(tiny_problems.text_problem(0), feedback=WeakComparison(0.5))
+    assert session_learner(problem, "random", Choice(), 20, 0).reset().feedback_ == Choice()
+    assert session_learner(problem, "random", Ranking(), 20, 0).reset().feedback_ == Ranking()
+
+
+def log_sigmoid(x: np.ndarray) -> np.ndarray:
+    return -np.logaddexp(0.0, -x)
+
+
+def log_likelihood_by_hand(
+    problem: Problem, feedback: ResponseModel, answered: list[tuple[tuple[int, ...], Answer]], samples: np.ndarray
+) -> np.ndarray:
+    """``(M,)`` log-probability of the answers under each sample, from the models' formulas (issue 15), not the code's.
+
+    Weak comparisons: ``P(first) = 1 / (1 + exp(delta - m))``, ``P(second) = 1 / (1 + exp(delta + m))``,
+    ``P(equal) = 1 - P(first) - P(second)`` with ``m = beta (R_1 - R_2)``. Rankings: Plackett-Luce, the
+    product over positions of the softmax of ``beta R`` among the items not ranked yet.
+    """
+    rewards = samples @ np.asarray(problem.source_items).T  # (M, n_items), a linear reward
+    total = np.zeros(samples.shape[0])
+    for items, answer in answered:
+        if isinstance(feedback, WeakComparison):
+            margin = problem.beta * (rewards[:, items[0]] - rewards[:, items[1]])
+            first = np.exp(log_sigmoid(margin - feedback.delta))
+            second = np.exp(log_sigmoid(-margin - feedback.delta))
+            probability = {items[0]: first, items[1]: second, ABOUT_EQUAL: 1.0 - first - second}[answer]  # type: ignore[index]
+            total += np.log(probability)
+        else:
+            assert isinstance(answer, tuple)
+            for position in range(len(answer)):
+                remaining = problem.beta * rewards[:, list(answer[position:])]
+                total += remaining[:, 0] - np.logaddexp.reduce(remaining, axis=1)
+    return total
+
+
+def session_belief(labeling: Labeling, session: SessionRecord) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples, weights and log densities of the session's posterior, from the snapshot of its last answer."""
+    labeling.estimate(session.id)  # brings the learner, and so the snapshots, up to the last answer
+    answers = labeling.store.state(session.id).answers
+    snapshot = labeling.store.latest_snapshot([answer.id for answer in answers])
+    assert snapshot is not None
+    assert snapshot[0] == len(answers) - 1
+    belief = labeling.fresh_learner(session).from_bytes(snapshot[1]).belief()
+    return belief.samples, belief.weights, belief.log_density
+
+
+def test_weak_and_ranking_answers_move_the_posterior_as_the_model_says_and_replay_is_exact(database: str) -> None:
     store = Store(database)
-    labeling = Labeling(store, learners=learners)
+    labeling = Labeling(store)
     weak = labeling.create_session("w", PAIRS, "mutual_information", 6, learner_seed=3, n_samples=50, feedback=WEAK)
     ranked = labeling.create_session(
         "r", THREES, "mutual_information", 4, learner_seed=3, n_samples=50, feedback="ranking"
@@ -151,52 +222,87 @@ def test_replay_tells_each_stored_answer_exactly_as_it_was_given(database: str) 
         query = labeling.progress(weak.id).query
         assert query is not None
         labeling.answer(weak.id, alice.id, query.id, ABOUT_EQUAL if position % 2 == 0 else query.items[1])
-    progress = labeling.undo(weak.id, alice.id, labeling.progress(weak.id).last_answer.id)  # type: ignore[union-attr]
+    labeling.undo(weak.id, alice.id, labeling.progress(weak.id).last_answer.id)  # type: ignore[union-attr]
     for turn in range(3):
         query = labeling.progress(ranked.id).query
         assert query is not None
         order = [query.items[(turn + shift) % 3] for shift in range(3)]
         labeling.answer(ranked.id, bob.id, query.id, tuple(reversed(order)) if turn == 1 else tuple(order))
 
-    given = {
-        session_id: [(answer.query.items, answer.answer) for answer in store.state(session_id).answers]
-        for session_id in (weak.id, ranked.id)
-    }
-    assert [answer for _, answer in given[weak.id]] == [
-        ABOUT_EQUAL if position % 2 == 0 else items[1] for position, (items, _) in enumerate(given[weak.id])
-    ]
-    assert len(given[weak.id]) == 4  # the fifth was withdrawn
-    assert [answer for _, answer in given[ranked.id]] == [
-        (items[0], items[1], items[2])
-        if turn == 0
-        else (items[0], items[2], items[1])
-        if turn == 1
-        else (items[2], items[0], items[1])
-        for turn, (items, _) in enumerate(given[ranked.id])
-    ]
-    pending = {session_id: labeling.progress(session_id).query for session_id in (weak.id, ranked.id)}
-    assert pending[weak.id] == progress.query
+    sessions = {"w": weak, "r": ranked}
+    pending, estimates, beliefs = {}, {}, {}
+    for key, session in sessions.items():
+        answered = [(answer.query.items, answer.answer) for answer in store.state(session.id).answers]
+        assert len(answered) == (4 if key == "w" else 3)  # the fifth weak answer was withdrawn
+        problem = labeling.problem(session)
+        samples, weights, log_density = beliefs[key] = session_belief(labeling, session)
+        np.testing.assert_allclose(
+            log_density - problem.prior.log_density(samples),
+            log_likelihood_by_hand(problem, session.response_model, answered, samples),
+            rtol=1e-10,
+            atol=1e-12,
+        )
+        direct = Learner(
+            problem.reward,
+            problem.source_items,
+            prior=problem.prior,
+            beta=problem.beta,
+            feedback=session.response_model,
+            acquisition="mutual_information",
+            target=problem.target,
+            candidates=problem.candidates,
+            n_samples=50,
+            random_state=3,
+        )
+        for items, answer in answered:
+            assert tuple(int(item) for item in direct.ask()) == items
+            direct.tell(list(items), answer)
+        np.testing.assert_array_equal(direct.belief().samples, samples)
+        np.testing.assert_array_equal(direct.belief().weights, weights)
+        pending[key] = labeling.progress(session.id).query
+        assert pending[key] is not None
+        assert tuple(int(item) for item in direct.ask()) == pending[key].items  # type: ignore[union-attr]
+        estimates[key] = labeling.estimate(session.id)
+        np.testing.assert_array_equal(estimates[key].mean, weights @ samples)
 
     with store.engine.begin() as connection:  # no snapshots: a full replay from the stored answers alone
         connection.execute(delete(snapshots))
     store.close()
-    replayed = StandInLearners()
-    resumed = Labeling(Store(database), learners=replayed)
-    for session_id in (weak.id, ranked.id):
-        shown = resumed.progress(session_id).query
-        assert shown is not None
-        assert pending[session_id] is not None
-        assert shown.items == pending[session_id].items  # type: ignore[union-attr]
-        assert resumed.estimate(session_id).n_answers == len(given[session_id])  # replays, asking each stored query
-        assert replayed.built[-1].told_ == given[session_id]
+    resumed = Labeling(Store(database))
+    for key, session in sessions.items():
+        assert resumed.progress(session.id).query == pending[key]
+        estimate = resumed.estimate(session.id)
+        np.testing.assert_array_equal(estimate.mean, estimates[key].mean)
+        np.testing.assert_array_equal(estimate.std, estimates[key].std)
+        for replayed, original in zip(session_belief(resumed, session), beliefs[key], strict=True):
+            np.testing.assert_array_equal(replayed, original)
     resumed.store.close()
 
 
+def test_every_ranking_of_a_query_is_told_as_given(sqlite_database: str) -> None:
+    labeling = Labeling(Store(sqlite_database))
+    session = labeling.create_session("r", THREES, "random", 6, learner_seed=5, n_samples=20, feedback="ranking")
+    bob = labeling.store.add_annotator(session.id, "bob", None)
+    for permutation in itertools.permutations(range(3)):
+        query = labeling.progress(session.id).query
+        assert query is not None
+        labeling.answer(session.id, bob.id, query.id, tuple(query.items[n] for n in permutation))
+    answered = [(answer.query.items, answer.answer) for answer in labeling.store.state(session.id).answers]
+    samples, _, log_density = session_belief(labeling, session)
+    problem = labeling.problem(session)
+    np.testing.assert_allclose(
+        log_density - problem.prior.log_density(samples),
+        log_likelihood_by_hand(problem, Ranking(), answered, samples),
+        rtol=1e-10,
+        atol=1e-12,
+    )
+
+
 def feedback_site(database: str, budget: int = 4) -> tuple[Labeling, object, dict[str, tuple[int, str]]]:
-    """An app with a weak session of pairs and a ranking session of threes (stand-in learners); its links."""
+    """An app with a weak session of pairs and a ranking session of threes; its links."""
     store = Store(database)
     store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
-    labeling = Labeling(store, allowed_domains=DOMAINS, learners=StandInLearners())
+    labeling = Labeling(store, allowed_domains=DOMAINS)
     app = create_app(labeling, DOMAINS)
     links = {}
     for name, domain, feedback in (("weak", PAIRS, {"model": "weak", "delta": 0.25}), ("ranking", THREES, "ranking")):
@@ -320,7 +426,9 @@ def test_malformed_weak_or_ranking_answers_are_a_400_and_store_nothing(sqlite_da
     assert labeling.store.answer_log(rank_id) == []
 
 
-def test_the_operator_form_refuses_other_feedback_with_todays_learner(sqlite_database: str) -> None:
+def test_the_operator_form_creates_weak_and_ranking_sessions_and_refuses_a_model_the_domain_cannot_ask(
+    sqlite_database: str,
+) -> None:
     store = Store(sqlite_database)
     store.set_setting(OPERATOR_TOKEN_SETTING, token_hash(OPERATOR_TOKEN))
     app = create_app(Labeling(store, allowed_domains=DOMAINS), DOMAINS)
@@ -329,15 +437,21 @@ def test_the_operator_form_refuses_other_feedback_with_todays_learner(sqlite_dat
     form = {
         "name": "x",
         "domain": PAIRS,
-        "policy": "random",
+        "policy": "mutual_information",
         "budget": "3",
         "seed": "0",
         "samples": "50",
         "annotators": "eve",
     }
     for fields, message in [
-        ({"feedback": "weak", "delta": "0.2"}, "feedback: &#39;weak&#39; answers need a learner that models them"),
-        ({"feedback": "ranking"}, "feedback: &#39;ranking&#39; answers need a learner"),
+        (
+            {"domain": THREES, "feedback": "weak", "delta": "0.2"},
+            "feedback: domain &#39;tiny-ranked-text&#39; asks queries of 3 items: weak comparisons answer pairs",
+        ),
+        (
+            {"policy": "max_regret", "feedback": "weak", "delta": "0.2"},
+            "feedback: max regret is defined for pairwise choices (Choice()), not for answers of WeakComparison",
+        ),
         ({"feedback": "stars"}, "feedback: unknown feedback &#39;stars&#39;; choose one of choice, weak, ranking"),
         (
             {"feedback": "weak", "delta": "nan"},
@@ -349,9 +463,14 @@ def test_the_operator_form_refuses_other_feedback_with_todays_learner(sqlite_dat
         assert response.status_code == 400, fields
         assert message in response.get_data(as_text=True), fields
     assert store.summaries() == []
-    assert operator.post("/operator/sessions", data=form | {"feedback": "choice"}).status_code == 201
-    (summary,) = store.summaries()
-    assert summary.session.response_model == Choice()
+    for fields in (
+        {"name": "c", "feedback": "choice"},
+        {"name": "w", "feedback": "weak", "delta": "0.2"},
+        {"name": "r", "domain": THREES, "feedback": "ranking"},
+    ):
+        assert operator.post("/operator/sessions", data=form | fields).status_code == 201, fields
+    models = {summary.session.name: summary.session.response_model for summary in store.summaries()}
+    assert models == {"c": Choice(), "w": WeakComparison(0.2), "r": Ranking()}
 
 
 @pytest.mark.parametrize(("text", "value"), [("0", 0.0), ("0.25", 0.25), (" 1.5 ", 1.5), ("12", 12.0)])
@@ -377,7 +496,7 @@ def run_keys(labeling: Labeling, session_id: int, keys: list[str], tmp_path: Pat
 def test_the_terminal_takes_about_equal_with_its_key(
     sqlite_database: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    labeling = Labeling(Store(sqlite_database), learners=StandInLearners())
+    labeling = Labeling(Store(sqlite_database))
     session = labeling.create_session("w", PAIRS, "random", 4, learner_seed=2, n_samples=30, feedback=WEAK)
     first = labeling.progress(session.id).query
     assert first is not None
@@ -395,7 +514,7 @@ def test_the_terminal_takes_about_equal_with_its_key(
 def test_the_terminal_takes_a_ranking_as_number_keys_in_order(
     sqlite_database: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    labeling = Labeling(Store(sqlite_database), learners=StandInLearners())
+    labeling = Labeling(Store(sqlite_database))
     session = labeling.create_session("r", THREES, "random", 3, learner_seed=2, n_samples=30, feedback="ranking")
     # 2 twice (refused), e (no key of rankings), u takes the 2 back, then 3 1: the ranking 3 > 1 > 2;
     # then 1 3 (1 > 3 > 2); then 4 (no such option), 2 1 (2 > 1 > 3), the budget is used up.
@@ -417,36 +536,39 @@ def test_the_terminal_takes_a_ranking_as_number_keys_in_order(
     assert labeling.progress(session.id).complete
 
 
-def test_alignpref_label_refuses_other_feedback_in_one_line_and_checks_it_on_resume(tmp_path: Path) -> None:
-    import subprocess
+def label(*arguments: str, keys: str = "q\n") -> subprocess.CompletedProcess[str]:
+    """``alignpref label ARGUMENTS`` given ``keys`` on its input."""
+    return subprocess.run(
+        [alignpref_executable(), "label", *arguments],
+        check=False,
+        input=keys,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
+
+def test_alignpref_label_takes_weak_comparisons_and_refuses_a_model_the_domain_cannot_ask(tmp_path: Path) -> None:
     database = tmp_path / "labels.sqlite"
-    command = [alignpref_executable(), "label", PAIRS, "--db", str(database), "--session", "mine"]
-    refused = subprocess.run(
-        [*command, "--feedback", "weak"],
-        check=False,
-        input="q\n",
-        env=subprocess_env(),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    weak = label(PAIRS, "--db", str(database), "--session", "mine", "--feedback", "weak", keys="e\n2\nq\n")
+    assert weak.returncode == 0, weak.stderr
+    assert "1/2 choose, e about equal, u undo, q quit > " in weak.stdout
+    store = Store(f"sqlite:///{database}")
+    session = store.session_by_name("mine")
+    assert session is not None
+    assert session.response_model == WeakComparison(0.1)
+    answers = store.state(session.id).answers
+    assert [answer.answer for answer in answers] == [ABOUT_EQUAL, answers[1].query.items[1]]
+    store.close()
+
+    refused = label(THREES, "--db", str(database), "--session", "threes", "--feedback", "weak")
     assert refused.returncode == 1
-    assert "Error: feedback: 'weak' answers need a learner that models them" in refused.stderr
-    assert "Traceback" not in refused.stderr
-    first = subprocess.run(
-        command, check=False, input="q\n", env=subprocess_env(), capture_output=True, text=True, timeout=60
-    )
-    assert first.returncode == 0, first.stderr
-    assert "1/2 choose, u undo, q quit > " in first.stdout
-    resumed = subprocess.run(
-        [*command, "--feedback", "ranking"],
-        check=False,
-        input="q\n",
-        env=subprocess_env(),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    message = "domain 'tiny-ranked-text' asks queries of 3 items: weak comparisons answer pairs of items (k = 2)"
+    assert refused.stderr.strip().splitlines() == [f"Error: feedback: {message}, got k = 3"]
+    ranked = label(THREES, "--db", str(database), "--session", "threes", "--feedback", "ranking", keys="3\n1\nq\n")
+    assert ranked.returncode == 0, ranked.stderr
+    assert "Ranking sent: 3 > 1 > 2." in ranked.stdout
+    resumed = label(PAIRS, "--db", str(database), "--session", "mine", "--feedback", "ranking")
     assert resumed.returncode == 2
-    assert "was created with --feedback choice, not ranking" in resumed.stderr
+    assert "was created with --feedback weak, not ranking" in resumed.stderr

@@ -16,7 +16,6 @@ from pathlib import Path
 from urllib.parse import quote, urlencode
 
 import pytest
-from feedback_learners import StandInLearners
 from flask.testing import FlaskClient
 from sites import OPERATOR_TOKEN, TRAJECTORIES, Site, answer
 from werkzeug.routing import Rule
@@ -159,7 +158,7 @@ def big_site(database: str) -> Site:
 def test_no_route_answers_a_malformed_request_with_a_server_error_in_sessions_of_other_feedback(
     sqlite_database: str, feedback: FeedbackSpec
 ) -> None:
-    site = Site(sqlite_database, budget=1000, feedback=feedback, learners=StandInLearners())
+    site = Site(sqlite_database, budget=1000, feedback=feedback)
     failures: list[tuple[str, str, str, str, int]] = []
     sent = walk(site, lambda *failure: failures.append(failure))
     shown = [(mode, route, what, value[:30], status) for mode, route, what, value, status in failures]

@@ -11,15 +11,15 @@ A session's response model (``feedback``: :class:`~alignpref.response.Choice`, t
 :class:`~alignpref.response.WeakComparison` or :class:`~alignpref.response.Ranking`) is one of its
 settings. Answers arrive and are stored in the model's encoding (an item, ``ABOUT_EQUAL``, a
 ranking) and replay tells each one back as it was stored. The learner is built in one place,
-:func:`session_learner`: today's :class:`~alignpref.learner.Learner` takes choices only, so it
-refuses a session of another model (the operator form and ``alignpref label`` show its message).
+:func:`session_learner`, which gives it the session's model: its posterior and its queries follow
+that model's likelihood.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import secrets
 import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +36,7 @@ from alignpref.interfaces.render import parameter_names
 from alignpref.interfaces.store import AnswerRecord, ConflictError, QueryRecord, SessionRecord, SessionState, Store
 from alignpref.learner import Learner
 from alignpref.problems import learner_for
-from alignpref.response import Answer, Choice, FeedbackSpec, ResponseModel, response_model
+from alignpref.response import Answer, FeedbackSpec, ResponseModel, response_model
 
 _MAX_POLICY_LENGTH = 64
 _MAX_ATTEMPTS = 20
@@ -74,28 +74,44 @@ class Estimate:
     n_answers: int
 
 
-LearnerFactory = Callable[[Problem, str, ResponseModel, int, int], Learner]
-"""Builds a session's learner from ``(problem, policy, feedback, n_samples, learner_seed)``."""
-
-
 def session_learner(
     problem: Problem, policy: str, feedback: ResponseModel, n_samples: int, learner_seed: int
 ) -> Learner:
     """The learner of a session: the one place where the session's response model meets the learner.
 
-    Its answers are told as stored, in ``feedback``'s encoding (:meth:`Labeling.answer`). Today's
-    :class:`~alignpref.learner.Learner` models choices only, so a session of another model is refused.
+    It is :func:`~alignpref.problems.learner_for` on ``problem`` with its response model replaced by
+    ``feedback`` (whatever model the domain built the problem with), so its posterior, its acquisition
+    and its ``tell`` follow ``feedback``; answers are told as stored, in ``feedback``'s encoding
+    (:meth:`Labeling.answer`). Its beta is ``problem.beta`` unchanged, calibrated for the problem's own
+    model: the built-in domains' labeling problems are of choices between pairs, so their weak and
+    ranking sessions use the beta calibrated for choices (nothing is recalibrated for ``feedback``).
 
     Raises:
-        InvalidInputError: ``feedback`` is not :class:`~alignpref.response.Choice` (naming ``feedback``).
+        InvalidInputError: ``feedback`` does not answer the problem's candidate queries or its target
+            queries (weak comparisons of threes, rankings of more than four items), naming ``feedback``.
     """
-    if not isinstance(feedback, Choice):
-        raise InvalidInputError(
-            "feedback",
-            f"{feedback.name!r} answers need a learner that models them, and this alignpref's learner models "
-            "choices only; use feedback 'choice'",
-        )
-    return learner_for(problem, policy, n_samples=n_samples, random_state=learner_seed)
+    check_feedback(problem, feedback)
+    return learner_for(
+        dataclasses.replace(problem, feedback=feedback), policy, n_samples=n_samples, random_state=learner_seed
+    )
+
+
+def check_feedback(problem: Problem, feedback: ResponseModel) -> None:
+    """Refuse, naming ``feedback``, a response model that cannot answer the queries of ``problem``.
+
+    The queries are the candidates ``(N, k)`` a person is asked and the target's ``(n_queries, k)``
+    query set of f^LL (when it has one), which the pi^f policies answer under the same model.
+    """
+    query_sets = [("asks queries", problem.candidates)]
+    if problem.target.queries is not None:
+        query_sets.append(("measures f^LL on target queries", problem.target.queries))
+    for what, queries in query_sets:
+        k = int(np.shape(queries)[1])
+        try:
+            feedback.check_k(k, "feedback")
+        except InvalidInputError as error:
+            reason = str(error).removeprefix("feedback: ")
+            raise InvalidInputError("feedback", f"domain {problem.domain!r} {what} of {k} items: {reason}") from None
 
 
 @dataclass
@@ -131,15 +147,11 @@ class Labeling:
     Args:
         store: the database.
         allowed_domains: the domains new sessions may use (``None``: any, including ``MODULE:FUNCTION``).
-        learners: builds each session's learner (default :func:`session_learner`).
     """
 
-    def __init__(
-        self, store: Store, allowed_domains: tuple[str, ...] | None = None, learners: LearnerFactory = session_learner
-    ) -> None:
+    def __init__(self, store: Store, allowed_domains: tuple[str, ...] | None = None) -> None:
         self.store = store
         self.allowed_domains = allowed_domains
-        self.learners = learners
         self._problems: dict[tuple[str, int], Problem] = {}
         self._learners: dict[int, _CachedLearner] = {}
         self._locks: dict[int, threading.Lock] = {}
@@ -198,9 +210,7 @@ class Labeling:
         model = response_model(feedback)
         if self.store.session_by_name(name) is not None:
             raise InvalidInputError("name", f"a session named {name!r} already exists")
-        problem = self._problem(domain, seed)
-        model.check_k(int(problem.candidates.shape[1]), "feedback")
-        learner = self.learners(problem, policy, model, n_samples, learner_seed)
+        learner = session_learner(self._problem(domain, seed), policy, model, n_samples, learner_seed)
         return self.store.create_session(
             name=name,
             domain=domain,
@@ -255,7 +265,7 @@ class Labeling:
     # ------------------------------------------------------------------ replay
     def fresh_learner(self, session: SessionRecord) -> Learner:
         """A learner with the session's settings and no answers, checked against the stored fingerprint."""
-        learner = self.learners(
+        learner = session_learner(
             self.problem(session), session.policy, session.response_model, session.n_samples, session.learner_seed
         )
         if learner.state_dict()["fingerprint"] != session.learner_fingerprint:
