@@ -19,8 +19,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from alignpref._validation import RandomState, as_float_array, as_index_array, as_queries, positive_scalar
+from alignpref._validation import (
+    RandomState,
+    as_float_array,
+    as_index_array,
+    as_queries,
+    positive_int,
+    positive_scalar,
+)
 from alignpref.acquisition import AcquisitionFunction, ExpectedAlignment, QueryContext, make_acquisition
+from alignpref.acquisition.batch import BatchStrategy, make_batch_strategy
 from alignpref.errors import InvalidInputError, StateError
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.metrics.registry import MetricOptions, build_metric, check_metric_options, metric_spec
@@ -157,7 +165,7 @@ class Learner:
         ).initialize()
         self.queries_ = np.empty((0, self.candidates_.shape[1]), dtype=np.intp)
         self.answers_ = np.empty(0, dtype=np.intp)
-        self._pending: IndexArray | None = None
+        self._pending: IndexArray = np.empty((0, self.candidates_.shape[1]), dtype=np.intp)
         self._metrics: dict[str, AlignmentMetric] = {}
         if isinstance(self.acquisition, str) and isinstance(self.acquisition_, ExpectedAlignment):
             # The pi^f policy's metric is the one evaluate() reports under that name: build it once.
@@ -169,36 +177,62 @@ class Learner:
             self.reset()
 
     # -------------------------------------------------------------- ask/tell
-    def acquisition_scores(self) -> FloatArray:
-        """Scores ``(N,)`` of every candidate under the current belief (larger is better)."""
-        self._ensure_started()
+    def _context(self) -> QueryContext:
         belief = self.posterior_.belief()
-        context = QueryContext(
+        return QueryContext(
             queries=self.candidates_,
             item_rewards=self.reward(belief.samples, self.items_),
             belief=belief,
             beta=self.beta_,
             rng=self.rng_,
         )
-        scores = np.asarray(self.acquisition_(context), dtype=np.float64)
+
+    def acquisition_scores(self) -> FloatArray:
+        """Scores ``(N,)`` of every candidate under the current belief (larger is better)."""
+        self._ensure_started()
+        scores = np.asarray(self.acquisition_(self._context()), dtype=np.float64)
         if scores.shape != (self.candidates_.shape[0],) or np.isnan(scores).any():
             raise StateError(f"acquisition {self.acquisition_.name!r} returned invalid scores of shape {scores.shape}")
         return scores
 
-    def ask(self) -> IndexArray:
-        """The next query: ``(k,)`` item indices. Asking again before :meth:`tell` returns the same query."""
+    def ask(self, n: int | None = None, *, strategy: str | BatchStrategy = "greedy") -> IndexArray:
+        """The next query ``(k,)``, or with ``n`` a batch of ``n`` distinct queries ``(n, k)`` chosen jointly.
+
+        Asked queries stay pending until told, and asking again returns them: ``ask()`` the oldest
+        pending query, ``ask(n)`` the ``n`` oldest, topped up with new queries that ``strategy``
+        (:data:`alignpref.acquisition.batch.BATCH_STRATEGIES`) chooses given the pending ones.
+        ``ask(1)[0]`` is the query ``ask()`` would return.
+        """
         self._ensure_started()
-        if self._pending is None:
-            scores = self.acquisition_scores()
-            best = np.flatnonzero(scores == scores.max())
-            choice = best[0] if best.shape[0] == 1 else self.rng_.choice(best)
-            self._pending = self.candidates_[choice].copy()
+        if n is None:
+            if not len(self._pending):
+                scores = self.acquisition_scores()
+                best = np.flatnonzero(scores == scores.max())
+                choice = best[0] if best.shape[0] == 1 else self.rng_.choice(best)
+                self._pending = self.candidates_[choice][None, :].copy()
+            query: IndexArray = self._pending[0].copy()
+            return query
+        count = positive_int(n, "n")
+        if count > len(self._pending):
+            rows = make_batch_strategy(strategy).select(
+                self.acquisition_, self._context(), count - len(self._pending), self._pending
+            )
+            self._pending = np.concatenate([self._pending, self.candidates_[rows]])
+        batch: IndexArray = self._pending[:count].copy()
+        return batch
+
+    @property
+    def pending_(self) -> IndexArray:
+        """``(P, k)`` queries asked and not yet told, oldest first."""
+        self._ensure_started()
         return self._pending.copy()
 
     def tell(self, query: Any, answer: Any) -> Learner:
         """Record that ``answer`` (an item index) was chosen in ``query`` and update the posterior.
 
-        Any valid query may be told, not only the one :meth:`ask` returned.
+        Any valid query may be told, not only one that :meth:`ask` returned, and the answers of a
+        batch in any order: telling a pending query (in any item order) takes it off the pending
+        ones, and the other pending queries stay pending.
         """
         self._ensure_started()
         checked = as_queries(
@@ -216,7 +250,9 @@ class Learner:
             raise InvalidInputError("answer", f"item {int(answer)} is not in the query {checked[0].tolist()}")
         self.queries_ = np.concatenate([self.queries_, checked])
         self.answers_ = np.append(self.answers_, int(answer)).astype(np.intp)
-        self._pending = None
+        matches = np.flatnonzero((np.sort(self._pending, axis=1) == np.sort(checked[0])).all(axis=1))
+        if matches.shape[0]:
+            self._pending = np.delete(self._pending, matches[0], axis=0)
         self.posterior_.update(self._likelihood())
         return self
 
@@ -278,7 +314,7 @@ class Learner:
             "fingerprint": self._fingerprint(),
             "queries": self.queries_.copy(),
             "answers": self.answers_.copy(),
-            "pending": None if self._pending is None else self._pending.copy(),
+            "pending": _pending_state(self._pending),
             "rng_state": self.rng_.bit_generator.state,
             "posterior": self.posterior_.state_dict(),
         }
@@ -303,8 +339,7 @@ class Learner:
             n_items = len(self.items_)
             self.queries_ = as_index_array(state["queries"], "state['queries']", n_items=n_items, ndim=2)
             self.answers_ = as_index_array(state["answers"], "state['answers']", n_items=n_items, ndim=1)
-            pending = state.get("pending")
-            self._pending = None if pending is None else as_index_array(pending, "state['pending']", ndim=1)
+            self._pending = _pending_from_state(state.get("pending"), self.candidates_.shape[1], n_items)
             self.rng_.bit_generator.state = state["rng_state"]
             likelihood = self._likelihood() if len(self.answers_) else None
             self.posterior_.load_state_dict(dict(state["posterior"]), likelihood)
@@ -357,6 +392,24 @@ class Learner:
         settings = (self.beta_, self.n_samples, self.prior.dimension, _fingerprint_name(self.acquisition_))
         digest.update(repr(settings).encode())
         return digest.hexdigest()
+
+
+def _pending_state(pending: IndexArray) -> IndexArray | None:
+    """The state's ``pending``: ``None``, one query ``(k,)`` (the format before batches), or ``(P, k)`` queries."""
+    if not len(pending):
+        return None
+    return pending[0].copy() if len(pending) == 1 else pending.copy()
+
+
+def _pending_from_state(pending: Any, n_columns: int, n_items: int) -> IndexArray:
+    """``(P, k)`` pending queries from a state's ``pending`` (see :func:`_pending_state`)."""
+    if pending is None:
+        return np.empty((0, n_columns), dtype=np.intp)
+    one_query = np.ndim(pending) == 1
+    checked = as_index_array(pending, "state['pending']", n_items=n_items, ndim=1 if one_query else 2)
+    if checked.shape[-1] != n_columns:
+        raise InvalidInputError("state['pending']", f"expected queries of {n_columns} items, got shape {checked.shape}")
+    return checked[None, :] if one_query else checked
 
 
 def _fingerprint_name(acquisition: AcquisitionFunction) -> str:

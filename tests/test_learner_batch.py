@@ -1,0 +1,107 @@
+"""Learner.ask(n): batches of distinct queries, answers told in any order, pending queries kept and saved."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import alignpref as ap
+from alignpref.acquisition.batch import BATCH_STRATEGIES
+from alignpref.errors import InvalidInputError
+from alignpref.metrics import TargetDomain
+
+D = 3
+
+
+@pytest.fixture
+def problem(rng):
+    source = rng.standard_normal((12, D))
+    target = TargetDomain(items=rng.standard_normal((10, D)), queries=ap.all_queries(10)[::3])
+    truth = ap.UnitSpherePrior(D).sample(1, rng)[0]
+    beta = ap.calibrate_beta(source @ truth, ap.all_queries(12))
+    return source, target, truth, beta
+
+
+def _learner(problem, acquisition="mutual_information", seed=0):
+    source, target, _, beta = problem
+    return ap.Learner(
+        ap.LinearReward(),
+        source,
+        prior=ap.UnitSpherePrior(D),
+        beta=beta,
+        acquisition=acquisition,
+        target=target,
+        n_samples=120,
+        random_state=seed,
+    )
+
+
+def _keys(queries):
+    return [tuple(sorted(query)) for query in np.asarray(queries).tolist()]
+
+
+@pytest.mark.parametrize("policy", ["mutual_information", "rho", "random"])
+def test_ask_of_one_is_ask(problem, policy):
+    single, batched = _learner(problem, policy, seed=4), _learner(problem, policy, seed=4)
+    human = ap.SimulatedHuman(problem[0] @ problem[2], problem[3], random_state=1)
+    for _ in range(4):
+        query = single.ask()
+        np.testing.assert_array_equal(batched.ask(1), query[None, :])
+        answer = human.answer(query)
+        single.tell(query, answer)
+        batched.tell(query, answer)
+    np.testing.assert_array_equal(batched.belief().samples, single.belief().samples)
+
+
+@pytest.mark.parametrize("strategy", sorted(set(BATCH_STRATEGIES) - {"exhaustive"}))
+def test_a_batch_is_distinct_and_asking_again_returns_it(problem, strategy):
+    learner = _learner(problem)
+    batch = learner.ask(5, strategy=strategy)
+    assert batch.shape == (5, 2)
+    assert len(set(_keys(batch))) == 5
+    np.testing.assert_array_equal(learner.ask(5, strategy=strategy), batch)
+    np.testing.assert_array_equal(learner.ask(3), batch[:3])
+    np.testing.assert_array_equal(learner.ask(), batch[0])
+
+
+def test_answers_come_back_in_any_order_and_the_rest_stays_pending(problem):
+    learner = _learner(problem)
+    human = ap.SimulatedHuman(problem[0] @ problem[2], problem[3], random_state=2)
+    batch = learner.ask(4)
+    for index in (2, 0):  # a subset, out of order, one told with its items reversed
+        query = batch[index] if index else batch[index][::-1]
+        learner.tell(query, human.answer(query))
+    np.testing.assert_array_equal(learner.pending_, batch[[1, 3]])
+    np.testing.assert_array_equal(learner.ask(2), batch[[1, 3]])
+    topped = learner.ask(4)  # two new queries, chosen given the two still out
+    np.testing.assert_array_equal(topped[:2], batch[[1, 3]])
+    assert len(set(_keys(topped))) == 4
+    assert not set(_keys(topped[2:])) & set(_keys(batch))  # none repeats a query of the batch, answered or not
+    assert learner.answers_.shape == (2,)
+
+
+def test_a_query_that_is_not_pending_leaves_the_pending_ones(problem):
+    learner = _learner(problem)
+    batch = learner.ask(3)
+    other = next(query for query in ap.all_queries(12) if tuple(query) not in _keys(batch))
+    learner.tell(other, int(other[0]))
+    np.testing.assert_array_equal(learner.pending_, batch)
+
+
+def test_pending_batches_survive_a_restore(problem, tmp_path):
+    original = _learner(problem, seed=7)
+    batch = original.ask(3)
+    original.tell(batch[1], int(batch[1][0]))
+    restored = _learner(problem, seed=7).restore(original.save(tmp_path / "learner.npz"))
+    np.testing.assert_array_equal(restored.pending_, batch[[0, 2]])
+    np.testing.assert_array_equal(restored.ask(4), original.ask(4))  # the same top-up: the generator came along
+
+
+def test_bad_batch_requests_are_named(problem):
+    learner = _learner(problem)
+    with pytest.raises(InvalidInputError, match="^n: "):
+        learner.ask(0)
+    with pytest.raises(InvalidInputError, match="only 66 candidates"):
+        learner.ask(67)
+    with pytest.raises(InvalidInputError, match="strategy"):
+        learner.ask(2, strategy="kmeans")
