@@ -99,7 +99,7 @@ def test_pending_batches_survive_a_restore(problem, tmp_path):
 
 def test_bad_batch_requests_are_named(problem):
     learner = _learner(problem)
-    with pytest.raises(InvalidInputError, match="^n: "):
+    with pytest.raises(InvalidInputError, match=r"^n: "):
         learner.ask(0)
     with pytest.raises(InvalidInputError, match="only 66 candidates"):
         learner.ask(67)
