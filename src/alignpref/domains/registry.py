@@ -15,7 +15,14 @@ A settings type may have a method ``inactive_settings() -> frozenset[str]`` nami
 that do not change the problem given the others (the synthetic domain's ``target_scale`` unless
 ``shift = "scale"``). Sweeps store those at their defaults (:meth:`DomainSpec.resolved_settings`),
 so two settings that make the same problem are one sweep, and a grid's cells that only differ in
-them are one cell. Each domain also lists the :class:`Claim` s of the paper that
+them are one cell.
+
+Besides its own settings, every domain accepts the settings of the learner loop,
+:data:`LOOP_SETTINGS`: ``batch_size`` (queries asked at once and answered as a batch; the
+answer count ``K`` still counts answers) and ``batch_strategy`` (how a batch is chosen, a name
+of :data:`alignpref.acquisition.batch.BATCH_STRATEGIES`; inactive when ``batch_size = 1``).
+They reach the problem builders never; the experiments' loop reads them from the stored
+settings. Each domain also lists the :class:`Claim` s of the paper that
 ``alignpref summarize`` tests on its results.
 """
 
@@ -29,10 +36,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from alignpref._validation import positive_int
+from alignpref.acquisition.batch import BATCH_STRATEGIES
 from alignpref.domains.base import Problem
 from alignpref.errors import InvalidInputError, ResourceUnavailableError
 
 ProblemBuilder = Callable[[int], Problem]
+
+#: Settings of the learner loop that every domain accepts (``--set batch_size=5``), with their defaults.
+LOOP_SETTINGS: Mapping[str, Any] = {"batch_size": 1, "batch_strategy": "greedy"}
 
 #: The baselines every experiment runs after pi^MI and its pi^f policies.
 ALL_BASELINES = ("random", "volume_removal", "max_regret")
@@ -141,27 +152,40 @@ class DomainSpec:
         settings_type: type = self._resolve(self.settings_path)
         return settings_type
 
+    @property
+    def setting_names(self) -> tuple[str, ...]:
+        """The domain's settings in field order, then :data:`LOOP_SETTINGS`."""
+        return (*(f.name for f in dataclasses.fields(self.settings_type)), *LOOP_SETTINGS)
+
     def coerce_setting(self, name: str, value: Any) -> Any:
         """``value`` as the type of setting ``name`` (command-line strings parsed, integers for floats made floats).
 
         Raises:
             InvalidInputError: the domain has no setting ``name``, or ``value`` does not parse.
         """
+        if name in LOOP_SETTINGS:
+            return _loop_setting(name, value)
         known = {f.name: f for f in dataclasses.fields(self.settings_type)}
         if name not in known:
-            raise InvalidInputError("settings", f"{self.name} has no setting {name!r}; known: {', '.join(known)}")
+            names = ", ".join(self.setting_names)
+            raise InvalidInputError("settings", f"{self.name} has no setting {name!r}; known: {names}")
         return _coerce(value, known[name], name)
 
     def settings(self, overrides: Mapping[str, Any] | None = None) -> Any:
-        """The domain settings with ``overrides`` applied (unknown names are an error)."""
+        """The domain settings with ``overrides`` applied (unknown names are an error; loop settings are left out)."""
         values = {key: self.coerce_setting(key, value) for key, value in (overrides or {}).items()}
-        return self.settings_type(**values)
+        return self.settings_type(**{key: value for key, value in values.items() if key not in LOOP_SETTINGS})
+
+    def loop_settings(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """:data:`LOOP_SETTINGS` with ``overrides`` applied (the other names in ``overrides`` are ignored)."""
+        given = {key: value for key, value in (overrides or {}).items() if key in LOOP_SETTINGS}
+        return {**LOOP_SETTINGS, **{key: self.coerce_setting(key, value) for key, value in given.items()}}
 
     def resolved_settings(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Every setting, as a sweep stores it: ``overrides`` applied and checked, the inactive ones at their defaults.
 
         Returns:
-            Field name -> value, in the settings type's field order.
+            Field name -> value, in the settings type's field order, then the loop settings.
         """
         settings = self.settings(overrides)
         resolved = dataclasses.asdict(settings)
@@ -170,14 +194,18 @@ class DomainSpec:
             defaults = dataclasses.asdict(self.settings_type())
             resolved.update({name: defaults[name] for name in inactive})
             self.settings_type(**resolved)  # the defaults fit (checked, so a domain's mistake shows here)
+        loop = self.loop_settings(overrides)
+        resolved.update({name: LOOP_SETTINGS[name] if name in _inactive_loop(loop) else loop[name] for name in loop})
         return resolved
 
     def inactive_settings(self, settings: Any) -> frozenset[str]:
         """The names of the settings that do not change the problem given the others (settings object or mapping)."""
+        loop: frozenset[str] = frozenset()
         if isinstance(settings, Mapping):
-            settings = self.settings_type(**settings)
+            loop = _inactive_loop(self.loop_settings(settings))
+            settings = self.settings_type(**{key: value for key, value in settings.items() if key not in LOOP_SETTINGS})
         method = getattr(settings, "inactive_settings", None)
-        return frozenset(method()) if method is not None else frozenset()
+        return (frozenset(method()) if method is not None else frozenset()) | loop
 
     def prepare(self, settings: Any) -> Any:
         """The data shared by every run (``None`` when the experiment needs none)."""
@@ -192,6 +220,27 @@ class DomainSpec:
         """The problem of ``seed`` for a real person to label."""
         build: ProblemBuilder = self._resolve(self.labeling_path)
         return build(seed)
+
+
+def _loop_setting(name: str, value: Any) -> Any:
+    """A loop setting checked: ``batch_size`` a positive integer, ``batch_strategy`` a strategy's name."""
+    if name == "batch_size":
+        if isinstance(value, str):
+            try:
+                value = int(value)
+            except ValueError:
+                raise InvalidInputError("settings", f"batch_size={value!r} is not an integer") from None
+        return positive_int(value, "batch_size")
+    if value not in BATCH_STRATEGIES:
+        raise InvalidInputError(
+            "settings", f"batch_strategy={value!r} is not a batch strategy; choose one of {', '.join(BATCH_STRATEGIES)}"
+        )
+    return value
+
+
+def _inactive_loop(loop: Mapping[str, Any]) -> frozenset[str]:
+    """The loop settings that change nothing: the strategy of batches of one."""
+    return frozenset({"batch_strategy"}) if loop["batch_size"] == 1 else frozenset()
 
 
 def _coerce(value: Any, spec: dataclasses.Field[Any], key: str) -> Any:
@@ -225,7 +274,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             policies=("mutual_information", "loglikelihood", "rho", *ALL_BASELINES),
             pool_size_setting="n_source",
             n_seeds=50,
-            settings_added={"shift": "mixture", "target_scale": 1.0},
+            settings_added={"shift": "mixture", "target_scale": 1.0, **LOOP_SETTINGS},
             quick={
                 "n_seeds": 3,
                 "n_queries": 8,
@@ -246,6 +295,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             n_seeds=100,
             extra="feeding",
             claims=(*CORE_CLAIMS, Claim("C-EPIC", "epic", "epic")),
+            settings_added=LOOP_SETTINGS,
             quick={
                 "n_seeds": 2,
                 "n_queries": 5,
@@ -268,6 +318,7 @@ DOMAINS: Mapping[str, DomainSpec] = {
             n_seeds=50,
             extra="nlp",
             claims=(*CORE_CLAIMS, Claim("C-LL-vs-rho", "loglikelihood", "rho", baseline="rho")),
+            settings_added=LOOP_SETTINGS,
             quick={"n_seeds": 2, "n_queries": 5, "n_samples": 100, "max_source_posts": 30},
         ),
     )

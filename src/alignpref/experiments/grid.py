@@ -45,7 +45,7 @@ from typing import Any
 
 import pandas as pd
 
-from alignpref.domains.registry import domain_spec
+from alignpref.domains.registry import LOOP_SETTINGS, domain_spec
 from alignpref.errors import InvalidInputError
 from alignpref.experiments.results import METRICS_FILE, SETTINGS_FILE, ResultStore
 from alignpref.experiments.sweep import (
@@ -167,7 +167,7 @@ def build_grid(
         if axis in given:
             raise InvalidInputError("grid", f"{axis!r} is both a grid axis and a setting given on its own (--set)")
     levels_of = {axis: _levels(experiment, axis, levels) for axis, levels in merged.items()}
-    ordered = {f.name: levels_of[f.name] for f in dataclasses.fields(experiment.settings_type) if f.name in levels_of}
+    ordered = {name: levels_of[name] for name in experiment.setting_names if name in levels_of}
     overrides = domain_overrides(experiment_name, config=config, quick=quick, pool_size=pool_size, settings=settings)
     config["settings"] = {k: v for k, v in config.get("settings", {}).items() if k not in ordered}
     distinct: dict[str, tuple[dict[str, Any], dict[str, Any], SweepSpec]] = {}  # fingerprint -> one combination
@@ -194,7 +194,7 @@ def build_grid(
         raise InvalidInputError("grid", f"axis {idle[0]!r} applies in no cell (it does not change these problems)")
     cells = [GridCell(_folder_name(values, levels), values, spec) for values, levels, spec in distinct.values()]
     _check_names(cells)
-    common = dataclasses.asdict(experiment.settings_type())
+    common = {**dataclasses.asdict(experiment.settings_type()), **LOOP_SETTINGS}
     common.update({name: experiment.coerce_setting(name, value) for name, value in overrides.items()})
     common = {name: value for name, value in common.items() if name not in ordered}
     return GridSpec(experiment_name, ordered, common, tuple(cells), len(combinations))

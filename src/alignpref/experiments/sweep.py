@@ -243,6 +243,9 @@ def simulated_person(problem: Problem, seed: int) -> SimulatedHuman:
 def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """One run: ``spec.n_queries`` simulated answers to the queries ``policy`` asks on seed ``seed``.
 
+    Queries are asked in batches of the setting ``batch_size`` (chosen by ``batch_strategy``), each
+    answered in full before the next batch is asked; the metrics are recorded after every answer.
+
     Returns:
         The metric rows (after 0, 1, ..., K answers) and the query rows.
     """
@@ -257,21 +260,25 @@ def run_single(spec: SweepSpec, seed: int, policy: str, prepared: Any = None) ->
             random_state=np.random.SeedSequence(seed, spawn_key=(LEARNER_STREAM,)),
         )
         rows = _evaluate(learner, problem, 0, seed, policy)
-        asked = []
-        for index in range(spec.n_queries):
-            query = learner.ask()
-            answer = human.answer(query)
-            learner.tell(query, answer)
-            asked.append(
-                {
-                    "seed": seed,
-                    "policy": policy,
-                    "index": index,
-                    **{f"item_{i}": int(v) for i, v in enumerate(query)},
-                    "answer": answer,
-                }
-            )
-            rows.extend(_evaluate(learner, problem, index + 1, seed, policy))
+        loop = experiment.loop_settings(spec.settings)
+        asked: list[dict[str, Any]] = []
+        while len(asked) < spec.n_queries:
+            # A batch is asked at once and answered in full before the next one (the last may be smaller).
+            size = min(loop["batch_size"], spec.n_queries - len(asked))
+            batch = learner.ask(size, strategy=loop["batch_strategy"])
+            for query in batch:
+                answer = human.answer(query)
+                learner.tell(query, answer)
+                asked.append(
+                    {
+                        "seed": seed,
+                        "policy": policy,
+                        "index": len(asked),
+                        **{f"item_{i}": int(v) for i, v in enumerate(query)},
+                        "answer": answer,
+                    }
+                )
+                rows.extend(_evaluate(learner, problem, len(asked), seed, policy))
     return pd.DataFrame(rows), pd.DataFrame(asked)
 
 
