@@ -105,3 +105,30 @@ def test_bad_batch_requests_are_named(problem):
         learner.ask(67)
     with pytest.raises(InvalidInputError, match="strategy"):
         learner.ask(2, strategy="kmeans")
+
+
+def test_an_interleaved_log_of_asks_and_tells_replays_exactly(problem):
+    """Asynchronous labeling as a log of events: top-ups of the pending pool and answers as they arrive.
+
+    A learner built the same way and given the same events asks the same queries and ends with the
+    same posterior, so the pool's composition is part of what a replay reproduces.
+    """
+    human = ap.SimulatedHuman(problem[0] @ problem[2], problem[3], random_state=3)
+    live = _learner(problem, "rho", seed=11)
+    log: list[tuple] = []
+    order = np.random.default_rng(0)
+    for _ in range(4):
+        pool = live.ask(3)
+        log.append(("ask", 3, pool.copy()))
+        for index in order.permutation(len(pool))[:2]:  # two of the three come back, in any order
+            answer = human.answer(pool[index])
+            live.tell(pool[index], answer)
+            log.append(("tell", pool[index].copy(), answer))
+    replay = _learner(problem, "rho", seed=11)
+    for event in log:
+        if event[0] == "ask":
+            np.testing.assert_array_equal(replay.ask(event[1]), event[2])
+        else:
+            replay.tell(event[1], event[2])
+    np.testing.assert_array_equal(replay.pending_, live.pending_)
+    np.testing.assert_array_equal(replay.belief().samples, live.belief().samples)
