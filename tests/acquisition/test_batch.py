@@ -139,6 +139,23 @@ def test_a_greedy_step_scores_each_candidate_by_the_joint_objective(rng, policy,
     np.testing.assert_allclose(scores, joint, rtol=1e-9, atol=1e-12)
 
 
+class GenericInformation(MutualInformation):
+    """pi^MI through the generic path of greedy (one acquisition call per joint answer)."""
+
+
+@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("sampled", [False, True])
+def test_greedy_information_in_one_product_equals_one_call_per_joint_answer(rng, k, sampled):
+    context, _ = random_context(rng, n_items=7, n_samples=30, k=k)
+    given_queries = context.queries[[0, 3, 8]]
+    greedy = GreedyBatch(max_answer_combinations=1 if sampled else 32, n_answer_samples=50)
+    fast = greedy.conditional_scores(MutualInformation(), replace(context, rng=np.random.default_rng(1)), given_queries)
+    generic = greedy.conditional_scores(
+        GenericInformation(), replace(context, rng=np.random.default_rng(1)), given_queries
+    )
+    np.testing.assert_allclose(fast, generic, rtol=1e-9, atol=1e-13)
+
+
 def test_sampled_joint_answers_estimate_the_exact_mixture(rng):
     context, _ = random_context(rng, n_items=8, n_samples=30)
     acquisition = ExpectedAlignment(SquaredDistance())

@@ -44,13 +44,15 @@ conditions on them as already selected, and no strategy returns a candidate that
 The queries returned are distinct.
 
 **Cost** (``N`` candidates, ``M`` samples, ``C`` conditioning answers per step, ``k`` answers
-per query). Greedy makes ``sum_{j<n} min(k^j, n_answer_samples)`` acquisition calls (each a full
-score of the ``N`` candidates under one conditional posterior; pi^f's ``F`` is computed once per
-batch, not per call): for ``k = 2`` and the defaults (``max_answer_combinations = 32``,
-``n_answer_samples = 32``), 1, 3, 7, 15, 31 calls for ``n = 1..5`` and 31 more for each further
-query (``n = 10``: 186 calls against the 10 of ten sequential asks). The baselines cost one call
-plus ``O(reduced_size^2 min(M, 256))``. Exhaustive costs ``C(N, n)`` evaluations of ``k^n`` joint
-answers.
+per query). Greedy makes ``sum_{j<n} min(k^j, n_answer_samples)`` acquisition calls at most (each
+a full score of the ``N`` candidates under one conditional posterior; pi^f's ``F`` is computed
+once per batch, not per call): for ``k = 2`` and the defaults (``max_answer_combinations = 32``,
+``n_answer_samples = 32``), 1, 3, 7, 15, 31, 63 calls for ``n = 1..6`` and at most 32 more for
+each further query (``n = 10``: at most 191, against the 10 of ten sequential asks). pi^MI needs
+no call per joint answer: its information is linear in the posterior weights except for the
+entropy of the mean answer, so a greedy step is one ``(N k, M) @ (M, C)`` product over its ``C``
+joint answers. The baselines cost one call plus ``O(reduced_size^2 min(M, 256))``. Exhaustive
+costs ``C(N, n)`` evaluations of ``k^n`` joint answers.
 
 **Accuracy.** With enumeration (``k^(n-1) <= max_answer_combinations``, so ``n <= 6`` pairs by
 default) greedy scores each step exactly. With sampling, each step's mixture carries Monte Carlo
@@ -75,7 +77,7 @@ from numpy.typing import NDArray
 from scipy.special import logsumexp, xlogy
 
 from alignpref._validation import as_float_array, positive_int, positive_scalar
-from alignpref.acquisition.base import AcquisitionFunction, QueryContext
+from alignpref.acquisition.base import DEFAULT_CHUNK_ENTRIES, AcquisitionFunction, QueryContext, row_slices
 from alignpref.acquisition.expected_alignment import ExpectedAlignment
 from alignpref.acquisition.mutual_information import MutualInformation
 from alignpref.errors import InvalidInputError, StateError
@@ -84,6 +86,8 @@ from alignpref.posterior import Belief
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
+
+_FLOAT_MAX = float(np.finfo(np.float64).max)
 
 #: Posterior samples in an answer profile (the distance between queries of the APReL baselines).
 PROFILE_SAMPLES = 256
@@ -323,6 +327,9 @@ class GreedyBatch(BatchStrategy):
         log_likelihoods = joint_log_likelihoods(logs, combinations)
         log_mass, posteriors = _reweighted(_log(belief.weights), log_likelihoods)
         mixture = np.exp(log_mass) if exact else counts / counts.sum()
+        if type(acquisition) is MutualInformation:
+            kept = mixture > 0
+            return _mixed_information(context, posteriors[kept], mixture[kept])
         total = np.zeros(n_candidates)
         for index in np.flatnonzero(mixture > 0):
             conditional = Belief(belief.samples, posteriors[index], belief.log_density + log_likelihoods[index])
@@ -342,6 +349,29 @@ class GreedyBatch(BatchStrategy):
         answers = np.minimum(answers, n_answers - 1).T  # (S, n)
         unique, counts = np.unique(answers, axis=0, return_counts=True)
         return unique.astype(np.intp), counts.astype(np.float64)
+
+
+def _mixed_information(context: QueryContext, posteriors: FloatArray, mixture: FloatArray) -> FloatArray:
+    """pi^MI's ``sum_c mixture_c MI(candidate | posteriors_c)`` for all candidates: ``(N,)``.
+
+    The information is linear in the weights but for the entropy of the mean answer, so every
+    conditional posterior ``posteriors (C, M)`` is one column of a matrix product per chunk of candidates
+    instead of one acquisition call each.
+    """
+    n_candidates, k = context.queries.shape
+    n_samples = posteriors.shape[1]
+    mean_weights = mixture @ posteriors  # (M,): the conditional entropies' weights, averaged
+    scores = np.empty(n_candidates)
+    chunk = max(1, DEFAULT_CHUNK_ENTRIES // (k * max(n_samples, posteriors.shape[0])))
+    for rows in row_slices(slice(0, n_candidates), chunk):
+        logs = context.answer_log_probabilities(rows)  # (n, k, M)
+        probabilities = np.exp(logs)
+        # P log P -> 0 as P -> 0: a log-probability of -inf must not give 0 * -inf.
+        entropies = -(probabilities * np.maximum(logs, -_FLOAT_MAX)).sum(axis=1)  # (n, M)
+        means = np.clip(probabilities @ posteriors.T, 0.0, 1.0)  # (n, k, C) mean answers per conditional posterior
+        marginal = -xlogy(means, means).sum(axis=1) @ mixture  # (n,)
+        scores[rows] = np.maximum(marginal - entropies @ mean_weights, 0.0)
+    return scores
 
 
 class ExhaustiveBatch(BatchStrategy):
