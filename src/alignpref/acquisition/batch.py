@@ -237,7 +237,7 @@ class BatchStrategy(ABC):
         """
 
 
-def _check_room(context: QueryContext, n: int, available: NDArray[np.bool_]) -> None:
+def _check_room(n: int, available: NDArray[np.bool_]) -> None:
     if int(available.sum()) < n:
         raise InvalidInputError(
             "n", f"asks for {n} new queries, but only {int(available.sum())} candidates are distinct and not pending"
@@ -294,7 +294,7 @@ class GreedyBatch(BatchStrategy):
         self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
     ) -> IndexArray:
         available = _available(context, pending)
-        _check_room(context, n, available)
+        _check_room(n, available)
         scorer = _reusing_sample_work(acquisition, context)
         chosen: list[int] = []
         for _ in range(n):
@@ -390,7 +390,7 @@ class ExhaustiveBatch(BatchStrategy):
         self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
     ) -> IndexArray:
         available = _available(context, pending)
-        _check_room(context, n, available)
+        _check_room(n, available)
         rows = np.flatnonzero(available)
         if math.comb(rows.shape[0], n) > self.max_batches:
             raise InvalidInputError(
@@ -414,7 +414,7 @@ class TopScoresBatch(BatchStrategy):
         self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
     ) -> IndexArray:
         available = _available(context, pending)
-        _check_room(context, n, available)
+        _check_room(n, available)
         scores = _checked_scores(acquisition, acquisition(context), context.queries.shape[0])
         return _best_rows(scores, available, n)
 
@@ -477,7 +477,7 @@ class MedoidsBatch(BatchStrategy):
         self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
     ) -> IndexArray:
         available = _available(context, pending)
-        _check_room(context, n, available)
+        _check_room(n, available)
         scores = _checked_scores(acquisition, acquisition(context), context.queries.shape[0])
         reduced = _best_rows(scores, available, max(self.reduced_size, n))
         distances = query_distances(context, context.queries[reduced])
@@ -527,7 +527,7 @@ class DPPBatch(BatchStrategy):
         self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
     ) -> IndexArray:
         available = _available(context, pending)
-        _check_room(context, n, available)
+        _check_room(n, available)
         scores = _checked_scores(acquisition, acquisition(context), context.queries.shape[0])
         reduced = _best_rows(scores, available, max(self.reduced_size, n))
         spread = scores[reduced].std()
