@@ -105,6 +105,9 @@ def test_bad_batch_requests_are_named(problem):
         learner.ask(67)
     with pytest.raises(InvalidInputError, match="strategy"):
         learner.ask(2, strategy="kmeans")
+    learner.ask(3)
+    with pytest.raises(InvalidInputError, match="strategy"):  # named even when no new query is needed
+        learner.ask(2, strategy="kmeans")
 
 
 def test_an_interleaved_log_of_asks_and_tells_replays_exactly(problem):

@@ -213,8 +213,9 @@ class Learner:
             query: IndexArray = self._pending[0].copy()
             return query
         count = positive_int(n, "n")
+        selector = make_batch_strategy(strategy)  # checked even when the pending queries suffice
         if count > len(self._pending):
-            rows = make_batch_strategy(strategy).select(
+            rows = selector.select(
                 self.acquisition_, self._context(), count - len(self._pending), self._pending
             )
             self._pending = np.concatenate([self._pending, self.candidates_[rows]])
