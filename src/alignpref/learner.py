@@ -215,9 +215,7 @@ class Learner:
         count = positive_int(n, "n")
         selector = make_batch_strategy(strategy)  # checked even when the pending queries suffice
         if count > len(self._pending):
-            rows = selector.select(
-                self.acquisition_, self._context(), count - len(self._pending), self._pending
-            )
+            rows = selector.select(self.acquisition_, self._context(), count - len(self._pending), self._pending)
             self._pending = np.concatenate([self._pending, self.candidates_[rows]])
         batch: IndexArray = self._pending[:count].copy()
         return batch
