@@ -166,7 +166,7 @@ def joint_mutual_information(log_probabilities: Any, weights: Any) -> float:
 def query_log_probabilities_of(context: QueryContext, queries: IndexArray) -> FloatArray:
     """``(n, k, M)`` answer log-probabilities of any ``queries`` (item indices) under ``context``'s samples."""
     if queries.shape[0] == 0:
-        return np.zeros((0, queries.shape[1], context.item_rewards.shape[0]))
+        return np.zeros((0, context.feedback.n_answers(queries.shape[1]), context.item_rewards.shape[0]))
     return replace(context, queries=queries).answer_log_probabilities(slice(0, queries.shape[0]))
 
 
@@ -318,7 +318,7 @@ class GreedyBatch(BatchStrategy):
             return _checked_scores(acquisition, acquisition(context), n_candidates)
         belief = context.belief
         logs = query_log_probabilities_of(context, given)
-        n_answers = given.shape[1]
+        n_answers = logs.shape[1]  # answers per query of the response model (k for choices)
         exact = n_answers ** given.shape[0] <= self.max_answer_combinations
         if exact:
             combinations = answer_combinations(given.shape[0], n_answers)
@@ -358,11 +358,11 @@ def _mixed_information(context: QueryContext, posteriors: FloatArray, mixture: F
     conditional posterior ``posteriors (C, M)`` is one column of a matrix product per chunk of candidates
     instead of one acquisition call each.
     """
-    n_candidates, k = context.queries.shape
+    n_candidates, n_answers = context.queries.shape[0], context.n_answers
     n_samples = posteriors.shape[1]
     mean_weights = mixture @ posteriors  # (M,): the conditional entropies' weights, averaged
     scores = np.empty(n_candidates)
-    chunk = max(1, DEFAULT_CHUNK_ENTRIES // (k * max(n_samples, posteriors.shape[0])))
+    chunk = max(1, DEFAULT_CHUNK_ENTRIES // (n_answers * max(n_samples, posteriors.shape[0])))
     for rows in row_slices(slice(0, n_candidates), chunk):
         logs = context.answer_log_probabilities(rows)  # (n, k, M)
         probabilities = np.exp(logs)
@@ -437,8 +437,10 @@ def answer_profiles(context: QueryContext, queries: IndexArray) -> FloatArray:
     weights = context.belief.weights[kept]
     weights = weights / weights.sum() if weights.sum() > 0 else np.full(kept.shape[0], 1.0 / kept.shape[0])
     logs = query_log_probabilities_of(context, queries)[:, :, kept]
-    k = queries.shape[1]
-    profiles: FloatArray = ((np.exp(logs) - 1.0 / k) * np.sqrt(weights)[None, None, :]).reshape(queries.shape[0], -1)
+    n_answers = logs.shape[1]
+    profiles: FloatArray = ((np.exp(logs) - 1.0 / n_answers) * np.sqrt(weights)[None, None, :]).reshape(
+        queries.shape[0], -1
+    )
     return profiles
 
 
@@ -448,8 +450,8 @@ def query_distances(context: QueryContext, queries: IndexArray) -> FloatArray:
     squared = (profiles**2).sum(axis=1)
     gram = profiles @ profiles.T
     same = squared[:, None] + squared[None, :] - 2.0 * gram
-    if queries.shape[1] == 2:
-        # Centred profiles of the reverse pair are the negated ones: the distance to it uses +2 gram.
+    if context.feedback.n_answers(queries.shape[1]) == 2:
+        # Centred profiles of the reverse pair (two answers) are the negated ones: the distance to it uses +2 gram.
         same = np.minimum(same, squared[:, None] + squared[None, :] + 2.0 * gram)
     distances: FloatArray = np.sqrt(np.maximum(same, 0.0))
     np.fill_diagonal(distances, 0.0)
