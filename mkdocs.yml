@@ -65,6 +65,7 @@ nav:
   - Running experiments: experiments.md
   - Grids and shift knobs: grids.md
   - Feedback types: feedback.md
+  - Batches of queries: batch.md
   - Results:
       - results/index.md
       - Synthetic domain shift: results/synthetic.md
@@ -87,6 +88,7 @@ nav:
   - API reference:
       - alignpref: api/index.md
       - alignpref.acquisition: api/acquisition.md
+      - alignpref.acquisition.batch: api/batch.md
       - alignpref.metrics: api/metrics.md
       - alignpref.posterior: api/posterior.md
       - alignpref.priors: api/priors.md
