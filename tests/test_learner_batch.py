@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from random_arrays import random_context
 
 import alignpref as ap
-from alignpref.acquisition.batch import BATCH_STRATEGIES
+from alignpref.acquisition import MutualInformation
+from alignpref.acquisition.batch import BATCH_STRATEGIES, GreedyBatch, batch_objective
 from alignpref.errors import InvalidInputError
 from alignpref.metrics import TargetDomain
+from alignpref.response import ABOUT_EQUAL, WeakComparison
 
 D = 3
 
@@ -135,3 +140,35 @@ def test_an_interleaved_log_of_asks_and_tells_replays_exactly(problem):
             replay.tell(event[1], event[2])
     np.testing.assert_array_equal(replay.pending_, live.pending_)
     np.testing.assert_array_equal(replay.belief().samples, live.belief().samples)
+
+
+def test_a_batch_of_weak_comparisons_is_asked_jointly_and_told_with_about_equal(problem):
+    source, target, _, beta = problem
+    learner = ap.Learner(
+        ap.LinearReward(),
+        source,
+        prior=ap.UnitSpherePrior(D),
+        beta=beta,
+        feedback=WeakComparison(1.0),
+        target=target,
+        n_samples=120,
+        random_state=0,
+    )
+    batch = learner.ask(4)
+    assert len(set(_keys(batch))) == 4
+    learner.tell(batch[2], ABOUT_EQUAL)
+    learner.tell(batch[0], int(batch[0][1]))
+    np.testing.assert_array_equal(learner.pending_, batch[[1, 3]])
+
+
+def test_greedy_scores_weak_comparisons_by_their_three_answer_joint_objective(rng):
+    context, _ = random_context(rng, n_items=6, n_samples=25)
+    context = replace(context, feedback=WeakComparison(0.8))
+    given = context.queries[[0, 4]]
+    scores = GreedyBatch().conditional_scores(MutualInformation(), context, given)
+    joint = [
+        batch_objective(MutualInformation(), context, np.vstack([given, query[None]])) for query in context.queries
+    ]
+    np.testing.assert_allclose(
+        scores, np.array(joint) - batch_objective(MutualInformation(), context, given), rtol=1e-9, atol=1e-12
+    )
