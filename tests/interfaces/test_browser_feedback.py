@@ -87,14 +87,14 @@ def test_about_equal_by_button_and_key_and_rankings_by_keys_and_clicks(tmp_path:
             page.keyboard.press("Enter")
             expect(page.locator(".progress")).to_contain_text("Query 2 of 3")
             second = rank_items(page)
-
-            page.click("button.rank[data-key='1']")  # clicks in order
+            # clicks in order (the buttons come alive with the page's script: a click waits for them)
+            page.click("button.rank[data-key='1']")
             page.click("button.rank[data-key='3']")
             expect(order).to_have_text(["Option 1", "Option 3", "Option 2"])
             page.click("text=Send ranking")
             expect(page.locator(".progress")).to_contain_text("Query 3 of 3")
             third = rank_items(page)
-
+            page.wait_for_load_state()
             page.keyboard.press("1")
             page.keyboard.press("2")
             order.nth(2).drag_to(order.nth(0))  # the entries reorder by dragging

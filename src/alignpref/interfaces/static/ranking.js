@@ -1,5 +1,6 @@
 // Rankings: click the options (or press their number keys) best first; the last one left is ranked last.
 // The order shows in a list whose entries can be dragged to reorder; Backspace starts over, Enter sends.
+// The page renders the ranking buttons disabled: they come alive here, so no click lands before the script does.
 const form = document.querySelector("form.ranking");
 if (form) {
   const size = Number(form.dataset.size);
@@ -47,7 +48,9 @@ if (form) {
     render();
     if (order.length === size) send.focus();
   }));
-  form.querySelector("button.rank-clear").addEventListener("click", () => {
+  const clear = form.querySelector("button.rank-clear");
+  clear.disabled = false;
+  clear.addEventListener("click", () => {
     order = [];
     render();
     options[0].focus();
