@@ -223,7 +223,6 @@ class BatchStrategy(ABC):
 
     name: str = "batch"
 
-    @abstractmethod
     def select(
         self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
     ) -> IndexArray:
@@ -234,7 +233,24 @@ class BatchStrategy(ABC):
             context: candidates, rewards, belief, beta and the generator of the learner.
             n: how many queries to add.
             pending: ``(P, k)`` queries already out whose answers have not come back.
+
+        Raises:
+            InvalidInputError: fewer than ``n`` candidates are distinct and not pending.
         """
+        available = _available(context, pending)
+        _check_room(n, available)
+        return self._choose(acquisition, context, n, pending, available)
+
+    @abstractmethod
+    def _choose(
+        self,
+        acquisition: AcquisitionFunction,
+        context: QueryContext,
+        n: int,
+        pending: IndexArray,
+        available: NDArray[np.bool_],
+    ) -> IndexArray:
+        """:meth:`select` once ``available`` ``(N,)`` (distinct, not pending) is known to hold ``n`` candidates."""
 
 
 def _check_room(n: int, available: NDArray[np.bool_]) -> None:
@@ -290,11 +306,14 @@ class GreedyBatch(BatchStrategy):
         self.max_answer_combinations = positive_int(max_answer_combinations, "max_answer_combinations")
         self.n_answer_samples = positive_int(n_answer_samples, "n_answer_samples")
 
-    def select(
-        self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
+    def _choose(
+        self,
+        acquisition: AcquisitionFunction,
+        context: QueryContext,
+        n: int,
+        pending: IndexArray,
+        available: NDArray[np.bool_],
     ) -> IndexArray:
-        available = _available(context, pending)
-        _check_room(n, available)
         scorer = _reusing_sample_work(acquisition, context)
         chosen: list[int] = []
         for _ in range(n):
@@ -386,11 +405,14 @@ class ExhaustiveBatch(BatchStrategy):
     def __init__(self, max_batches: int = 20_000) -> None:
         self.max_batches = positive_int(max_batches, "max_batches")
 
-    def select(
-        self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
+    def _choose(
+        self,
+        acquisition: AcquisitionFunction,
+        context: QueryContext,
+        n: int,
+        pending: IndexArray,
+        available: NDArray[np.bool_],
     ) -> IndexArray:
-        available = _available(context, pending)
-        _check_room(n, available)
         rows = np.flatnonzero(available)
         if math.comb(rows.shape[0], n) > self.max_batches:
             raise InvalidInputError(
@@ -410,11 +432,14 @@ class TopScoresBatch(BatchStrategy):
 
     name = "top"
 
-    def select(
-        self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
+    def _choose(
+        self,
+        acquisition: AcquisitionFunction,
+        context: QueryContext,
+        n: int,
+        pending: IndexArray,
+        available: NDArray[np.bool_],
     ) -> IndexArray:
-        available = _available(context, pending)
-        _check_room(n, available)
         scores = _checked_scores(acquisition, acquisition(context), context.queries.shape[0])
         return _best_rows(scores, available, n)
 
@@ -475,11 +500,14 @@ class MedoidsBatch(BatchStrategy):
         self.reduced_size = positive_int(reduced_size, "reduced_size")
         self.max_iterations = positive_int(max_iterations, "max_iterations")
 
-    def select(
-        self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
+    def _choose(
+        self,
+        acquisition: AcquisitionFunction,
+        context: QueryContext,
+        n: int,
+        pending: IndexArray,
+        available: NDArray[np.bool_],
     ) -> IndexArray:
-        available = _available(context, pending)
-        _check_room(n, available)
         scores = _checked_scores(acquisition, acquisition(context), context.queries.shape[0])
         reduced = _best_rows(scores, available, max(self.reduced_size, n))
         distances = query_distances(context, context.queries[reduced])
@@ -525,11 +553,14 @@ class DPPBatch(BatchStrategy):
         self.reduced_size = positive_int(reduced_size, "reduced_size")
         self.gamma = float(gamma) if gamma == 0 else positive_scalar(gamma, "gamma")
 
-    def select(
-        self, acquisition: AcquisitionFunction, context: QueryContext, n: int, pending: IndexArray
+    def _choose(
+        self,
+        acquisition: AcquisitionFunction,
+        context: QueryContext,
+        n: int,
+        pending: IndexArray,
+        available: NDArray[np.bool_],
     ) -> IndexArray:
-        available = _available(context, pending)
-        _check_room(n, available)
         scores = _checked_scores(acquisition, acquisition(context), context.queries.shape[0])
         reduced = _best_rows(scores, available, max(self.reduced_size, n))
         spread = scores[reduced].std()
