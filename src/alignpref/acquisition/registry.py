@@ -14,6 +14,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from alignpref._registry import alias_table, find, lookup
 from alignpref.acquisition.base import AcquisitionFunction
 from alignpref.acquisition.baselines import MaxRegret, RandomAcquisition, VolumeRemoval, check_max_regret_feedback
 from alignpref.acquisition.expected_alignment import ExpectedAlignment
@@ -105,18 +106,12 @@ POLICIES: Mapping[str, PolicySpec] = {
 """Every policy by canonical name: pi^MI, the paper's pi^f for each target metric, the extra baselines."""
 
 POLICY_NAMES = tuple(POLICIES)
-_BY_ALIAS = {alias: spec.name for spec in POLICIES.values() for alias in spec.aliases}
+_BY_ALIAS = alias_table(POLICIES.values())
 
 
 def policy_spec(name: str) -> PolicySpec:
     """The policy ``name`` (a canonical name or an alias)."""
-    canonical = _BY_ALIAS.get(name, name) if isinstance(name, str) else name
-    if canonical not in POLICIES:
-        raise InvalidInputError(
-            "policy",
-            f"unknown policy {name!r}; choose one of {', '.join(POLICIES)} (aliases: {', '.join(sorted(_BY_ALIAS))})",
-        )
-    return POLICIES[canonical]
+    return lookup("policy", name, POLICIES, _BY_ALIAS)
 
 
 def canonical_policy_name(name: str) -> str:
@@ -126,7 +121,7 @@ def canonical_policy_name(name: str) -> str:
 
 def policy_label(name: str) -> str:
     """The figure label of ``name``; a policy the registry does not know is shown by name."""
-    spec = POLICIES.get(_BY_ALIAS.get(name, name))
+    spec = find(name, POLICIES, _BY_ALIAS)
     return name if spec is None else spec.label
 
 

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from alignpref._registry import alias_table, find, lookup
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.metrics.cosine import CosineAlignment
@@ -179,18 +180,12 @@ METRICS: Mapping[str, MetricSpec] = {
 """Every metric by canonical name, in the order of the figures' panels."""
 
 METRIC_NAMES = tuple(METRICS)
-_BY_ALIAS = {alias: spec.name for spec in METRICS.values() for alias in spec.aliases}
+_BY_ALIAS = alias_table(METRICS.values())
 
 
 def metric_spec(name: str) -> MetricSpec:
     """The metric ``name`` (a canonical name or an alias)."""
-    canonical = _BY_ALIAS.get(name, name) if isinstance(name, str) else name
-    if canonical not in METRICS:
-        raise InvalidInputError(
-            "metric",
-            f"unknown metric {name!r}; choose one of {', '.join(METRICS)} (aliases: {', '.join(sorted(_BY_ALIAS))})",
-        )
-    return METRICS[canonical]
+    return lookup("metric", name, METRICS, _BY_ALIAS)
 
 
 def canonical_metric_name(name: str) -> str:
@@ -200,13 +195,13 @@ def canonical_metric_name(name: str) -> str:
 
 def metric_label(name: str) -> str:
     """The label of ``name``; a metric the registry does not know (a table of your own) is shown by name."""
-    spec = METRICS.get(_BY_ALIAS.get(name, name))
+    spec = find(name, METRICS, _BY_ALIAS)
     return name if spec is None else spec.label
 
 
 def larger_is_better(name: str) -> bool:
     """Whether larger values of ``name`` are better (``True`` for metrics the registry does not know)."""
-    spec = METRICS.get(_BY_ALIAS.get(name, name))
+    spec = find(name, METRICS, _BY_ALIAS)
     return True if spec is None else spec.larger_is_better
 
 
