@@ -49,8 +49,9 @@ def less_likely(rng: np.random.Generator, weights: np.ndarray, n_rows: int, shar
     offset=st.sampled_from([0.0, 1.0, -50.0]),
     sharpness=st.sampled_from([0.5, 4.0, 30.0]),
     likely=st.booleans(),
+    panel_width=st.sampled_from([2, 3, 160]),
 )
-def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, offset, sharpness, likely):
+def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, offset, sharpness, likely, panel_width):
     rng = np.random.default_rng(seed)
     n_samples = 7
     F = scale * (offset + rng.standard_normal((n_samples, n_samples)))
@@ -59,7 +60,8 @@ def test_the_dense_float32_bound_holds_against_exact_arithmetic(seed, scale, off
     p = less_likely(rng, weights, 12, sharpness)
     if likely:  # the pass may take the more likely answer (the one of higher mean reward): the bound still holds
         p = 1.0 - p
-    scores, bound = float32_pairwise_scores(PairwiseForm32.dense(F, weights), weights, p)
+    form = PairwiseForm32.dense(F, weights, panel_width)  # F is not symmetric: the panels see (F + F^T) / 2
+    scores, bound = float32_pairwise_scores(form, weights, p)
     exact = exact_pairwise_scores(F, weights, p)
     errors = [abs(Fraction(score) - reference) for score, reference in zip(scores, exact, strict=True)]
     # An infinite bound (a mass within 2^-10 of 1) sends the candidate to float64 rescoring.
@@ -92,6 +94,22 @@ def test_the_float32_forms_lose_digits_that_the_bound_covers(rng):
     error = np.abs(rounded - exact)
     assert error.max() > 1e3 * np.finfo(np.float64).eps * np.abs(exact).max()  # far beyond float64 rounding
     assert (error <= bound).all()
+
+
+@pytest.mark.parametrize("panel_width", [1, 2, 5, 160])
+def test_the_dense_panels_give_the_quadratic_form_masses_and_cross_terms(rng, panel_width):
+    n_samples = 11
+    F = rng.standard_normal((n_samples, n_samples)) + 3.0  # not symmetric
+    weights = rng.dirichlet(np.ones(n_samples))
+    form = PairwiseForm32.dense(F, weights, panel_width)
+    assert len(form.panels) == min(16, max(1, round(n_samples / panel_width)))
+    x = rng.random((6, n_samples)) * weights
+    q, s, c = form.products(x.astype(np.float32), np.empty((6, form.n_columns), dtype=np.float32))
+    G = F - form.shift
+    np.testing.assert_allclose(q, np.einsum("ni,ij,nj->n", x, G, x), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(s, x.sum(axis=1), rtol=1e-5)
+    np.testing.assert_allclose(c, x @ (G @ weights + G.T @ weights), rtol=1e-5, atol=1e-6)
+    assert form.total == pytest.approx(weights @ G @ weights, rel=1e-12, abs=1e-12)
 
 
 def test_float64_forms_are_the_quadratic_form(rng):

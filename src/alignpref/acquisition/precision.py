@@ -31,10 +31,11 @@ rounding of at most ``2 u s L_i``, and ``4 eps s L_i`` from the float64 centerin
 **pi^f's pairwise pass** (:class:`PairwiseForm32`). For a pair, ``x = v * P(a)`` for one answer
 ``a`` (the *unlikely* one: the answer of the lower posterior-mean reward) and its score is
 ``h(x) + h(v - x)`` with ``h(y) = y^T F y / sum(y)``: the other answer's term follows from ``x``
-(``(v - x)^T F (v - x) = v^T F v - x . (F + F^T) v + x^T F x``), so one ``(n, M) @ (M, M + 2)``
-float32 product per block gives ``x^T G x``, ``sum x`` and ``x . (G + G^T) v`` at once
-(``G = F - shift``, ``shift`` the mid-range of ``F``, ``spread = max |G|``; the score is that of
-``G`` plus ``shift``). The float32 score differs from the exact one by at most the sum of:
+(``(v - x)^T F (v - x) = v^T F v - x . (F + F^T) v + x^T F x``), so one float32 product of
+the block with ``G``'s symmetric part (in column panels: about half the multiply-adds) gives
+``x^T G x``, ``sum x`` and ``x . (G + G^T) v`` at once (``G = F - shift``, ``shift`` the
+mid-range of ``F``, ``spread = max |G|``; the score is that of ``G`` plus ``shift``).
+The float32 score differs from the exact one by at most the sum of:
 
 1. *Probabilities.* ``x~ = fl32(v32 / fl32(1 + fl32(exp(fl32(S[b] - S[a])))))`` with ``v32`` the
    weights rounded toward zero, so ``0 <= x~ <= v``. Against ``x = v sigmoid(m)``: the sigmoid is
@@ -50,11 +51,17 @@ float32 product per block gives ``x^T G x``, ``sum x`` and ``x . (G + G^T) v`` a
    ``|score(x~) - score(x)| <= 6 spread ||x~ - x||_1 <= 6 spread D``. For ``F <= 0`` (the
    factored form below) the interval is ``[-2 F_max, F_max]`` with ``F_max = max |F|``: ``3 F_max
    D``.
-2. *Product and sums*, for ``x~`` exactly. With ``q = x~^T G x~``, ``s = sum x~``,
+2. *Product and sums*, for ``x~`` exactly. The product sees ``G``'s symmetric part
+   ``(G + G^T) / 2`` (the same quadratic form), formed in float64 with entries off by at most
+   ``delta = 2 eps (spread + |shift|) + (M + 2) eps spread`` (also covering ``w``'s float64 sums);
+   it moves the score by at most ``delta (s + 4 / (1 - s))``. With ``q = x~^T G x~``, ``s = sum x~``,
    ``c = x~ . w`` (``w = (G + G^T) v``, ``|w| <= 2 spread``) and ``T = v^T G v`` (float64, off by
-   ``dT = 1.01 (M + 1) eps spread``): rounding ``G`` and ``w`` and the sums of ``M`` terms give
-   ``|q~ - q| <= gamma_{2M+2} spread s^2``, ``|s~ - s| <= gamma_M s`` and ``|c~ - c| <=
-   gamma_{M+2} 2 spread s``. Then ``|q~/s~ - q/s| <= 1.01 (gamma_{2M+2} + gamma_M) spread s~``
+   ``dT = 1.01 (M + 3) eps spread``): in the column panels (:class:`PairwiseForm32`) each term
+   ``x_i G_ij x_j`` of ``q`` meets the rounding of ``G_ij`` (its doubling is exact), two products,
+   a sum of at most ``M`` terms and a row dot of at most ``M`` (then float64 sums), so rounding
+   ``G`` and ``w`` and the sums give ``|q~ - q| <= gamma_{2M+2} spread s^2``, ``|s~ - s| <=
+   gamma_M s`` and ``|c~ - c| <= gamma_{M+2} 2 spread s``. Then ``|q~/s~ - q/s| <= 1.01
+   (gamma_{2M+2} + gamma_M) spread s~``
    and, with ``|(v - x~)^T G (v - x~)| <= spread (1 - s)^2``, the other answer's term moves by at
    most ``(dT + 3 gamma_{2M+2} spread s) / (1 - s~)``; the float64 arithmetic of the score adds
    ``16 eps (spread / (1 - s~) + |shift|)``. A mass ``s~ >= 1 - 2^-10`` gets an infinite bound
@@ -93,6 +100,7 @@ rescores each chunk's contenders against the best lower bound seen so far.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -218,12 +226,30 @@ class Float32Rewards:
 
 
 # ----------------------------------------------------------------------------- pi^f, pairwise
+#: Target width of the column panels of a dense pairwise form (:meth:`PairwiseForm32.dense`).
+PANEL_WIDTH = 160
+
+
+def panel_edges(n_samples: int, width: int = PANEL_WIDTH) -> tuple[int, ...]:
+    """Column edges ``(0, ..., M)`` of about ``M / width`` panels of equal width (at most 16 panels)."""
+    count = int(min(16, max(1, round(n_samples / width))))
+    return tuple(int(edge) for edge in np.linspace(0, n_samples, count + 1).round())
+
+
 @dataclass(frozen=True)
 class PairwiseForm32:
     """pi^f's pairwise float32 product: rows ``x`` of the unlikely answers to ``(x^T G x, sum x, x . w)``.
 
+    A dense ``G`` enters only through its symmetric part ``(G + G^T) / 2``, cut into column panels
+    at ``edges``: panel ``b`` holds rows ``[0, e_b)`` of columns ``[a_b, e_b)``, the rows above the
+    diagonal block doubled, so ``x^T G x = sum_b x[:, a_b:e_b] . (x[:, :e_b] @ panel_b)`` costs
+    about ``(1/2 + 1/(2K)) M^2`` multiply-adds per row instead of ``M^2`` (``K`` panels); the last
+    panel also carries the columns ``[1 | w]``.
+
     Attributes:
-        matrix: ``[G | 1 | w]`` ``(M, M + 2)`` (dense), or ``[A | B | 1 | w]`` ``(M, 2r + 2)`` (factored), float32.
+        panels: the dense form's panels ``(e_b, e_b - a_b)`` (the last ``(M, M - a_K + 2)``), or
+            ``([A | B | 1 | w],)`` ``(M, 2r + 2)`` (factored), float32.
+        edges: ``(0, a_2, ..., M)``, the panels' column edges (``(0, M)`` for a factored form).
         rank: ``r`` of the factored form; 0 for a dense ``F``.
         shift: the constant ``G = F - shift`` takes out of a dense ``F`` (0 for a factored one).
         spread: ``max |G|`` (dense), or the bound on ``max |F|`` (factored).
@@ -232,7 +258,8 @@ class PairwiseForm32:
         weights32: the weights rounded toward zero.
     """
 
-    matrix: Float32Array
+    panels: tuple[Float32Array, ...]
+    edges: tuple[int, ...]
     rank: int
     shift: float
     spread: float
@@ -241,22 +268,31 @@ class PairwiseForm32:
     weights32: Float32Array
 
     @classmethod
-    def dense(cls, F: FloatArray, weights: FloatArray) -> PairwiseForm32 | None:
-        """The form of a dense ``F (M, M)``; ``None`` when ``F`` is beyond float32 or ``M`` too large."""
+    def dense(cls, F: FloatArray, weights: FloatArray, panel_width: int = PANEL_WIDTH) -> PairwiseForm32 | None:
+        """The form of a dense ``F (M, M)`` in panels of about ``panel_width`` columns; ``None`` beyond float32."""
         n_samples = weights.shape[0]
         high, low = float(F.max()), float(F.min())
         if not float32_fits(n_samples) or max(abs(high), abs(low)) > MAX_FLOAT32_ALIGNMENT:
             return None
         shift, spread = 0.5 * (high + low), 0.5 * (high - low)
-        G = F - shift
-        matrix = np.empty((n_samples, n_samples + 2), dtype=np.float32)
-        matrix[:, :n_samples] = G
-        matrix[:, n_samples] = 1.0
-        matrix[:, n_samples + 1] = G @ weights + G.T @ weights
-        total = float(weights @ G @ weights)
-        return cls(
-            matrix, 0, shift, spread, total, 1.01 * (n_samples + 1) * FLOAT64_EPS * spread, weights_toward_zero(weights)
-        )
+        G = F + F.T  # the quadratic forms see only the symmetric part
+        G *= 0.5
+        G -= shift
+        along = G @ weights
+        edges = panel_edges(n_samples, panel_width)
+        panels = []
+        for start, stop in itertools.pairwise(edges):
+            last = stop == n_samples
+            panel = np.empty((stop, stop - start + 2 * last), dtype=np.float32)
+            panel[:, : stop - start] = G[:stop, start:stop]
+            panel[:start, : stop - start] *= 2.0
+            if last:
+                panel[:, -2] = 1.0
+                panel[:, -1] = 2.0 * along
+            panels.append(panel)
+        total = float(weights @ along)
+        total_error = 1.01 * (n_samples + 3) * FLOAT64_EPS * spread
+        return cls(tuple(panels), edges, 0, shift, spread, total, total_error, weights_toward_zero(weights))
 
     @classmethod
     def factored(cls, A: FloatArray, B: FloatArray, weights: FloatArray) -> PairwiseForm32 | None:
@@ -277,29 +313,36 @@ class PairwiseForm32:
             float(magnitude_a.max() * magnitude_b.sum(axis=1).max()),
         )
         total_error = 1.01 * (2 * n_samples + rank) * FLOAT64_EPS * abs(total)
-        return cls(matrix, rank, 0.0, largest_entry, total, total_error, weights_toward_zero(weights))
+        return cls(
+            (matrix,), (0, n_samples), rank, 0.0, largest_entry, total, total_error, weights_toward_zero(weights)
+        )
 
     #: Rows of :meth:`products`' results.
     n_results = 3
 
     @property
     def n_samples(self) -> int:
-        return int(self.matrix.shape[0])
+        return int(self.panels[-1].shape[0])
 
     @property
     def n_columns(self) -> int:
-        """Columns of the product ``x @ matrix``."""
-        return int(self.matrix.shape[1])
+        """Columns of the buffer :meth:`products` takes: those of the widest panel."""
+        return max(int(panel.shape[1]) for panel in self.panels)
 
     def products(self, x: Float32Array, out: Float32Array) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(q, s, c)`` ``(n,)`` each, in float64, of the rows ``x (n, M)``; ``out (n, n_columns)`` is a buffer."""
-        np.matmul(x, self.matrix, out=out)
+        """``(q, s, c)`` ``(n,)`` each, in float64, of rows ``x (n, M)``; ``out (n, n_columns)`` a C-order buffer."""
         if self.rank:
             rank = self.rank
-            q = 2.0 * np.einsum("ij,ij->i", out[:, :rank], out[:, rank : 2 * rank]).astype(np.float64)
-        else:
-            q = np.einsum("ij,ij->i", out[:, : self.n_samples], x).astype(np.float64)
-        return q, out[:, -2].astype(np.float64), out[:, -1].astype(np.float64)
+            product = np.matmul(x, self.panels[0], out=out)
+            q = 2.0 * np.einsum("ij,ij->i", product[:, :rank], product[:, rank : 2 * rank]).astype(np.float64)
+            return q, product[:, -2].astype(np.float64), product[:, -1].astype(np.float64)
+        n_rows = x.shape[0]
+        buffer = out.reshape(-1)
+        q = np.zeros(n_rows)
+        for start, stop, panel in zip(self.edges[:-1], self.edges[1:], self.panels, strict=True):
+            product = np.matmul(x[:, :stop], panel, out=buffer[: n_rows * panel.shape[1]].reshape(n_rows, -1))
+            q += np.einsum("ij,ij->i", product[:, : stop - start], x[:, start:stop])
+        return q, product[:, -2].astype(np.float64), product[:, -1].astype(np.float64)
 
     def scores(self, q: FloatArray, s: FloatArray, c: FloatArray) -> FloatArray:
         """``q / s + (v^T G v - c + q) / (1 - s) + shift``, the pairwise scores (0 for a term of mass 0)."""
@@ -334,6 +377,8 @@ class PairwiseForm32:
             gamma = float32_gamma(2 * n_samples + 2)
             error = 1.01 * (gamma + gamma_mass) * spread * s
             error += _ratio(self.total_error + 3.03 * gamma * spread * s, likely)
+            forming = FLOAT64_EPS * (2.0 * (spread + abs(self.shift)) + (n_samples + 2) * spread)
+            error += forming * (s + _ratio(np.full_like(s, 4.0), likely))
             perturbation = 6.0 * spread * probability_error
             arithmetic = 16.0 * FLOAT64_EPS * (_ratio(np.full_like(s, spread), likely) + abs(self.shift))
         float64_reference = FLOAT64_EPS * (
