@@ -27,6 +27,7 @@ from alignpref.acquisition import (
     mutual_information,
     volume_removal,
 )
+from alignpref.acquisition.base import SCAN_CHUNK_ENTRIES, scan_probabilities
 from alignpref.errors import InvalidInputError
 from alignpref.metrics import LogLikelihoodAlignment, RhoAlignment
 from alignpref.metrics.base import AlignmentMetric
@@ -295,3 +296,34 @@ def test_acquisitions_match_exact_arithmetic_for_any_finite_rewards(problem):
         assert np.isfinite(values).all(), name
         np.testing.assert_allclose(values, references[name], rtol=0, atol=1e-12, err_msg=name)
         np.testing.assert_allclose(values, definitions[name], rtol=0, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        (np.nan, "contains a non-finite value .*nan.* at index \\(350, 1, 7\\)"),
+        (np.inf, "contains a non-finite value .*inf.* at index \\(350, 1, 7\\)"),
+        (-0.25, "probabilities must lie in \\[0, 1\\], got range \\[-0.25, "),
+        (1.5, "probabilities must lie in \\[0, 1\\], got range \\[.*, 1.5\\]"),
+        (0.75, "answer probabilities of query 350, sample 7 sum to"),
+    ],
+)
+def test_probabilities_are_checked_in_every_chunk(rng, bad, message):
+    p = rng.random((400, 300))
+    P = np.stack([p, 1.0 - p], axis=1)  # 240,000 entries: the bad one lies beyond the first chunks
+    assert P.size > 1.5 * SCAN_CHUNK_ENTRIES
+    P[350, 1, 7] = bad
+    with pytest.raises(InvalidInputError, match=f"^P: {message}"):
+        scan_probabilities(P, np.full(300, 1 / 300))
+    with pytest.raises(InvalidInputError, match=f"^P: {message}"):
+        expected_alignment(P, np.eye(300))
+
+
+def test_the_scan_gives_the_masses_and_the_weighted_deviations(rng):
+    p = rng.random((400, 3, 300))
+    P = p / p.sum(axis=1, keepdims=True)
+    P[:, 0] += 1e-6 * rng.random((400, 300))  # within the tolerance of the sums
+    weights = rng.dirichlet(np.ones(300))
+    masses, deviations = scan_probabilities(P, weights)
+    np.testing.assert_allclose(masses, np.einsum("nai,i->na", P, weights), rtol=1e-13)
+    np.testing.assert_allclose(deviations, np.abs(P.sum(axis=1) - 1.0) @ weights, rtol=1e-9, atol=1e-20)

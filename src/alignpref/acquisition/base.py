@@ -219,30 +219,67 @@ class AnswerAcquisition(AcquisitionFunction):
             yield chunk, views
 
 
+#: Entries of ``(chunk, A, M)`` that :func:`scan_probabilities` checks at once (1 MB of float64, in a core's L2 cache).
+SCAN_CHUNK_ENTRIES = 131_072
+
+
 def check_probabilities(P: Any, name: str = "P") -> FloatArray:
     """Validate a ``(N, k, M)`` array of answer probabilities (each ``[n, :, i]`` sums to 1)."""
-    return checked_probabilities(P, name)[0]
+    array = probability_array(P, name)
+    scan_probabilities(array, np.full(array.shape[2], 1.0 / array.shape[2]), name)
+    return array
 
 
-def checked_probabilities(P: Any, name: str = "P") -> tuple[FloatArray, FloatArray]:
-    """:func:`check_probabilities`, also returning ``|sum_a P[n, a, i] - 1|`` ``(N, M)`` (at most ``1.1e-5``)."""
-    array = as_float_array(P, name, ndim=3)
+def probability_array(P: Any, name: str = "P") -> FloatArray:
+    """``P`` as a float64 ``(N, k, M)`` array with ``N, M >= 1`` and ``k >= 2`` (its values unchecked)."""
+    array = as_float_array(P, name, ndim=3, finite=False)
     if array.shape[0] == 0:
         raise InvalidInputError(name, "the set of candidate queries is empty")
     if array.shape[1] < 2:
         raise InvalidInputError(name, f"a query needs k >= 2 answers, got k = {array.shape[1]}")
     if array.shape[2] == 0:
         raise InvalidInputError(name, "there are no samples (M = 0)")
+    return array
+
+
+def scan_probabilities(array: FloatArray, weights: FloatArray, name: str = "P") -> tuple[FloatArray, FloatArray]:
+    """Check answer probabilities ``(N, k, M)`` in cache-sized chunks; return their masses and deviations.
+
+    Every entry must be finite and in ``[0, 1]``, and each ``[n, :, i]`` must sum to 1 within
+    ``1.1e-5`` (``np.allclose(sums, 1, atol=1e-6)``). One read of ``array``: each chunk's range,
+    sums and weighted sums are taken while it is in cache.
+
+    Returns:
+        ``masses (N, k)``, ``P @ weights``, and ``deviations (N,)``, ``sum_i weights_i |sum_a P[n, a, i] - 1|``.
+    """
+    n_queries, n_answers, n_samples = array.shape
+    masses, deviations = np.empty((n_queries, n_answers)), np.empty(n_queries)
+    chunk_rows = max(1, SCAN_CHUNK_ENTRIES // (n_answers * n_samples))
+    sums = np.empty((min(chunk_rows, n_queries), n_samples))
+    for rows in row_slices(slice(0, n_queries), chunk_rows):
+        chunk, chunk_sums = array[rows], sums[: rows.stop - rows.start]
+        low, high = chunk.min(), chunk.max()
+        np.sum(chunk, axis=1, out=chunk_sums)
+        chunk_sums -= 1.0
+        np.abs(chunk_sums, out=chunk_sums)
+        # A NaN fails both comparisons; an infinity fails one.
+        if not (low >= 0.0 and high <= 1.0 and chunk_sums.max() <= 1e-6 + 1e-5):
+            _refuse_probabilities(array, name)
+        np.matmul(chunk.reshape(-1, n_samples), weights, out=masses[rows].reshape(-1))
+        np.matmul(chunk_sums, weights, out=deviations[rows])
+    return masses, deviations
+
+
+def _refuse_probabilities(array: FloatArray, name: str) -> None:
+    """Raise the error that names the first problem of ``array``: a non-finite entry, the range, or a sum."""
+    as_float_array(array, name, finite=True)
     if array.min() < 0 or array.max() > 1:
         raise InvalidInputError(name, f"probabilities must lie in [0, 1], got range [{array.min()}, {array.max()}]")
-    deviations = np.abs(array.sum(axis=1) - 1.0)
-    if deviations.max() > 1e-6 + 1e-5:  # np.allclose(sums, 1, atol=1e-6) (no NaN here), without its temporaries
-        worst = np.unravel_index(np.argmax(deviations), deviations.shape)
-        sums = array.sum(axis=1)
-        raise InvalidInputError(
-            name, f"answer probabilities of query {worst[0]}, sample {worst[1]} sum to {sums[worst]!r}, not 1"
-        )
-    return array, deviations
+    sums = array.sum(axis=1)
+    worst = np.unravel_index(np.argmax(np.abs(sums - 1.0)), sums.shape)
+    raise InvalidInputError(
+        name, f"answer probabilities of query {worst[0]}, sample {worst[1]} sum to {sums[worst]!r}, not 1"
+    )
 
 
 def check_weights(weights: Any, n_samples: int) -> FloatArray:

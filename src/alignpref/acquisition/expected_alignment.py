@@ -43,8 +43,9 @@ from alignpref.acquisition.base import (
     AnswerAcquisition,
     QueryContext,
     check_weights,
-    checked_probabilities,
+    probability_array,
     row_slices,
+    scan_probabilities,
 )
 from alignpref.acquisition.precision import (
     FLOAT32_ROUNDOFF,
@@ -95,19 +96,20 @@ def expected_alignment(P: Any, F: Any, weights: Any = None, precision: Precision
         ``(N,)`` expected posterior alignment after the answer to each query: the float64
         definition's for the best candidates and their ties, within the documented bounds for the others.
     """
-    probabilities, deviations = checked_probabilities(P)
+    probabilities = probability_array(P)
     n_samples = probabilities.shape[2]
+    w = check_weights(weights, n_samples)
+    masses, deviations = scan_probabilities(probabilities, w)
     matrix = as_float_array(F, "F", ndim=2)
     if matrix.shape != (n_samples, n_samples):
         raise InvalidInputError(
             "F", f"expected shape ({n_samples}, {n_samples}) for M = {n_samples} samples, got {matrix.shape}"
         )
-    w = check_weights(weights, n_samples)
     mixed = _check_precision(precision) == "mixed" and n_samples >= MIXED_MIN_SAMPLES
-    forms = _AnswerForms.of(QuadraticForm.dense(matrix), w, mixed)
-    if forms.rounded is None:
+    forms = _AnswerForms.of(QuadraticForm.dense(matrix), w, mixed, pairs_only=probabilities.shape[1] == 2)
+    if not forms.float32(probabilities.shape[1]):
         return _general_scores(probabilities, w, forms.exact)
-    scores, bound = _float32_answer_scores(probabilities, w, forms, PRODUCT_BLOCK_ENTRIES, deviations @ w)
+    scores, bound = _float32_answer_scores(probabilities, w, forms, PRODUCT_BLOCK_ENTRIES, masses, deviations)
     return rescore_contenders(
         scores, bound, lambda rows: rescore_distinct(probabilities[rows], lambda P: _general_scores(P, w, forms.exact))
     )
@@ -138,31 +140,46 @@ class _AnswerForms:
     pairwise: PairwiseForm32 | None
 
     @classmethod
-    def of(cls, exact: QuadraticForm, weights: FloatArray, mixed: bool) -> _AnswerForms:
-        """The forms of ``exact``: float32 ones too when ``mixed`` (and ``F`` fits float32)."""
+    def of(cls, exact: QuadraticForm, weights: FloatArray, mixed: bool, pairs_only: bool = False) -> _AnswerForms:
+        """The forms of ``exact``: float32 ones too when ``mixed`` (and ``F`` fits float32).
+
+        ``pairs_only``: the candidates all have two answers, so only the pairwise form is built.
+        """
         if not mixed:
             return cls(exact, None, None)
-        rounded = exact.to_float32()
         matrix = cast(FloatArray, exact.matrix)
         if exact.rank:
             pairwise = PairwiseForm32.factored(matrix[:, : exact.rank], matrix[:, exact.rank :], weights)
         else:
             pairwise = PairwiseForm32.dense(matrix, weights)
+        if pairs_only:
+            return cls(exact, None, pairwise)
+        rounded = exact.to_float32()
         return cls(exact, rounded, pairwise) if rounded is not None else cls(exact, None, None)
+
+    def float32(self, n_answers: int) -> bool:
+        """Whether queries of ``n_answers`` answers take a float32 pass."""
+        return (self.pairwise if n_answers == 2 else self.rounded) is not None
 
 
 def _float32_answer_scores(
-    P: FloatArray, weights: FloatArray, forms: _AnswerForms, block_entries: int, deviation: FloatArray | None = None
+    P: FloatArray,
+    weights: FloatArray,
+    forms: _AnswerForms,
+    block_entries: int,
+    mass: FloatArray | None = None,
+    deviation: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Float32 scores and their bounds ``(N,)`` from probabilities ``(N, A, M)`` (``forms.rounded`` set).
+    """Float32 scores and their bounds ``(N,)`` from probabilities ``(N, A, M)`` (``forms.float32(A)``).
 
     Two answers: the pairwise identity on the unlikely answer (the one of smaller mass), with the
     bound widened by ``deviation = sum_i v_i |P_0 + P_1 - 1|`` ``(N,)`` (probabilities need not sum
-    to 1 exactly; computed here when not given).
+    to 1 exactly). ``mass (N, A)`` is ``P @ weights``; both are computed here when not given.
     More answers: every answer's ``x_a = fl32(v P_a)``.
     """
     n_queries, n_answers, n_samples = P.shape
-    mass = np.einsum("nai,i->na", P, weights)
+    if mass is None:
+        mass = np.einsum("nai,i->na", P, weights)
     scores, bound = np.empty(n_queries), np.empty(n_queries)
     block_rows = max(1, block_entries // (n_answers * n_samples))
     pairwise = forms.pairwise if n_answers == 2 else None
@@ -182,10 +199,15 @@ def _float32_answer_scores(
     out = np.empty((x.shape[0], pairwise.n_columns), dtype=np.float32)
     # x <= v32 <= v: the probabilities are at most 1 and the product rounds toward v32 at most.
     probability_error = 3.001 * FLOAT32_ROUNDOFF + n_samples * 2.0**-149
+    chunk_rows = max(1, FLOAT32_CHUNK_ENTRIES // n_samples)
+    chosen = np.empty((min(chunk_rows, n_queries), n_samples))  # a cache-sized gather of the unlikely answers
     for rows in row_slices(slice(0, n_queries), block_rows):
         size = rows.stop - rows.start
-        chosen = flat[2 * np.arange(rows.start, rows.stop) + unlikely[rows]]
-        np.multiply(chosen, pairwise.weights32, out=x[:size], casting="same_kind")
+        for chunk in row_slices(rows, chunk_rows):
+            gathered = chosen[: chunk.stop - chunk.start]
+            np.take(flat, 2 * np.arange(chunk.start, chunk.stop) + unlikely[chunk], axis=0, out=gathered)
+            in_block = slice(chunk.start - rows.start, chunk.stop - rows.start)
+            np.multiply(gathered, pairwise.weights32, out=x[in_block], casting="same_kind")
         q, s, c = pairwise.products(x[:size], out[:size])
         block_deviation = np.abs(P[rows, 0] + P[rows, 1] - 1.0) @ weights if deviation is None else deviation[rows]
         scores[rows] = pairwise.scores(q, s, c)
@@ -384,7 +406,7 @@ class ExpectedAlignment(AnswerAcquisition):
         self, probabilities: FloatArray, log_probabilities: FloatArray, weights: FloatArray, state: Any
     ) -> FloatArray:
         forms = state.forms
-        if forms.rounded is None:
+        if not forms.float32(probabilities.shape[1]):
             return _general_scores(probabilities, weights, forms.exact)
         scores, bound = _float32_answer_scores(probabilities, weights, forms, self.product_block_entries)
         contenders: RunningContenders = state.contenders
