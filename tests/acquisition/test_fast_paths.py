@@ -219,12 +219,17 @@ def test_screening_is_refused_with_an_unknown_setting(rng):
     assert error.value.argument == "screening"
 
 
-@pytest.fixture
-def monkeypatch_screening(monkeypatch):
-    """Screen small problems (the default plan screens only from M = 1000 samples on)."""
+@pytest.fixture(params=[0, 10**6], ids=["float32-survivors", "float64-survivors"])
+def monkeypatch_screening(monkeypatch, request):
+    """Screen small problems (the default plan screens only from M = 1000 samples on).
+
+    With ``max_direct = 0`` the survivors take the full float32 pass first; with 10^6 (more than
+    the candidates) they are scored in float64 directly.
+    """
     monkeypatch.setattr(ScreeningPlan, "min_samples", 1)
     monkeypatch.setattr(ScreeningPlan, "min_queries_per_sample", 1)
-    monkeypatch.setattr(ScreeningPlan, "choose", classmethod(lambda cls, n, m: cls(rank=16, n_top=4)))
+    plan = ScreeningPlan(rank=16, n_top=4, max_direct=request.param)
+    monkeypatch.setattr(ScreeningPlan, "choose", classmethod(lambda cls, n, m: plan))
 
 
 @pytest.mark.parametrize("metric_name", ["rho", "ll"])

@@ -32,6 +32,7 @@ whose upper bound reaches the best are scored in full.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any, Literal, cast
 
 import numpy as np
@@ -426,18 +427,11 @@ class ExpectedAlignment(AnswerAcquisition):
         rewards = (
             Float32Rewards.of(context.item_major_rewards, context.beta, weights) if self._mixed(n_samples) else None
         )
-        form = None
-        if factors is not None:
+        if F is None:
+            assert factors is not None
             exact = _PairwiseTerms.factored(*factors, weights)
-            if rewards is not None:
-                form = PairwiseForm32.factored(*factors, weights)
         else:
-            assert F is not None
             exact = _PairwiseTerms.dense(F, weights)
-            if rewards is not None:
-                form = PairwiseForm32.dense(F, weights)
-        if rewards is None or form is None:
-            return self._pairwise_pass(context, exact)
 
         def rescore(rows: IndexArray) -> FloatArray:
             return rescore_distinct(
@@ -445,14 +439,24 @@ class ExpectedAlignment(AnswerAcquisition):
                 lambda queries: self._pairwise_pass(replace(context, queries=queries), exact),
             )
 
+        if rewards is None:
+            return self._pairwise_pass(context, exact)
         n_threads = default_threads(self.n_threads)
 
         def float32_pass(queries: IndexArray, pass_form: PairwiseForm32 | LowRankForm) -> FloatArray:
             return self._float32_pass(queries, rewards, pass_form, n_threads)
 
         plan = ScreeningPlan.choose(context.queries.shape[0], n_samples) if self.screening == "auto" else None
-        if F is not None and plan is not None:
-            return screen_pairs(F, weights, context.queries, rewards, form, plan, rescore, float32_pass)
+        if F is not None and plan is not None and PairwiseForm32.dense_fits(F):
+            full_form = partial(PairwiseForm32.dense, F, weights)
+            return screen_pairs(F, weights, context.queries, rewards, full_form, plan, rescore, float32_pass)
+        if F is not None:
+            form = PairwiseForm32.dense(F, weights)
+        else:
+            assert factors is not None
+            form = PairwiseForm32.factored(*factors, weights)
+        if form is None:
+            return self._pairwise_pass(context, exact)
         q, s, c = float32_pass(context.queries, form)
         bound = form.bound(q, s, c, rewards.probability_error(weights), float(weights @ rewards.half_ranges))
         return rescore_contenders(form.scores(q, s, c), bound, rescore)

@@ -271,9 +271,9 @@ class PairwiseForm32:
     def dense(cls, F: FloatArray, weights: FloatArray, panel_width: int = PANEL_WIDTH) -> PairwiseForm32 | None:
         """The form of a dense ``F (M, M)`` in panels of about ``panel_width`` columns; ``None`` beyond float32."""
         n_samples = weights.shape[0]
-        high, low = float(F.max()), float(F.min())
-        if not float32_fits(n_samples) or max(abs(high), abs(low)) > MAX_FLOAT32_ALIGNMENT:
+        if not cls.dense_fits(F):
             return None
+        high, low = float(F.max()), float(F.min())
         shift, spread = 0.5 * (high + low), 0.5 * (high - low)
         G = F + F.T  # the quadratic forms see only the symmetric part
         G *= 0.5
@@ -293,6 +293,11 @@ class PairwiseForm32:
         total = float(weights @ along)
         total_error = 1.01 * (n_samples + 3) * FLOAT64_EPS * spread
         return cls(tuple(panels), edges, 0, shift, spread, total, total_error, weights_toward_zero(weights))
+
+    @staticmethod
+    def dense_fits(F: FloatArray) -> bool:
+        """Whether :meth:`dense` takes ``F (M, M)``: ``M`` and the magnitude of ``F`` within float32's bounds."""
+        return float32_fits(F.shape[0]) and max(float(F.max()), -float(F.min())) <= MAX_FLOAT32_ALIGNMENT
 
     @classmethod
     def factored(cls, A: FloatArray, B: FloatArray, weights: FloatArray) -> PairwiseForm32 | None:

@@ -49,6 +49,7 @@ from alignpref.acquisition.precision import (
     PairwiseForm32,
     float32_gamma,
     rescore_contenders,
+    weights_toward_zero,
 )
 
 FloatArray = NDArray[np.float64]
@@ -72,6 +73,8 @@ class ScreeningPlan:
         oversampling: extra columns of the range finder (their Ritz values estimate ``sigma``).
         power_iterations: products with ``G`` after the first.
         n_top: candidates of highest upper bound scored in float64 for the lower bound ``L``.
+        max_direct: up to this many survivors are scored in float64 directly; more take the full
+            float32 pass first (whose form costs about ``M^2`` memory passes to build).
         seed: seed of the range finder's random matrix (the bound holds for any).
     """
 
@@ -79,6 +82,7 @@ class ScreeningPlan:
     oversampling: int = 32
     power_iterations: int = 2
     n_top: int = 32
+    max_direct: int = 256
     seed: int = 0
 
     #: Fewest samples for screening: below, the full product is cheap.
@@ -91,7 +95,7 @@ class ScreeningPlan:
         """The plan for ``N`` pairwise candidates and ``M`` samples, or ``None`` where screening does not pay."""
         if n_samples < cls.min_samples or n_queries < cls.min_queries_per_sample * n_samples:
             return None
-        return cls(rank=int(min(256, max(64, n_samples // 16))))
+        return cls(rank=int(min(128, max(32, n_samples // 64))), max_direct=max(32, n_samples // 16))
 
 
 @dataclass(frozen=True)
@@ -271,7 +275,7 @@ def screen_pairs(
     weights: FloatArray,
     queries: IndexArray,
     rewards: Float32Rewards,
-    form: PairwiseForm32,
+    full_form: Callable[[], PairwiseForm32 | None],
     plan: ScreeningPlan,
     rescore: Callable[[IndexArray], FloatArray],
     float32_pass: Float32Pass,
@@ -283,18 +287,22 @@ def screen_pairs(
         weights: ``(M,)`` sample weights.
         queries: ``(N, 2)`` candidates.
         rewards: their float32 rewards.
-        form: the full float32 form of ``F`` (for the survivors).
+        full_form: builds the full float32 form of ``F`` (for more than ``plan.max_direct`` survivors).
         plan: the screening plan.
         rescore: ``rows -> `` float64 scores of those candidates.
         float32_pass: ``(queries, form) -> (k, n)`` per-row results of a float32 pass with ``form``.
     """
-    approximation = LowRankForm.certify(F, weights, form.weights32, plan)
+    approximation = LowRankForm.certify(F, weights, weights_toward_zero(weights), plan)
     probability_error = rewards.probability_error(weights)
     reference = float(weights @ rewards.half_ranges)
     upper = approximation.upper_bounds(float32_pass(queries, approximation), probability_error, reference)
     top = np.argsort(-upper, kind="stable")[: plan.n_top]
     lower = float(np.max(rescore(top)))
     survivors = np.flatnonzero(upper >= lower)
+    form = full_form() if survivors.shape[0] > plan.max_direct else None
+    if form is None:
+        upper[survivors] = rescore(survivors)
+        return upper
     q, s, c = float32_pass(queries[survivors], form)
     upper[survivors] = rescore_contenders(
         form.scores(q, s, c),
