@@ -548,8 +548,8 @@ def section_large_pools(cases: Sequence[tuple[int, int]], full_limit: float) -> 
     emit(
         "One selection with F given (one run each, cold), 1 BLAS thread (worker threads follow it: one). Screening "
         "(`ExpectedAlignment(metric, screening='auto')`, the default, from M = 1000 samples and 8 candidates "
-        "per sample on) certifies a rank-r approximation of F (r = M/16 within [64, 256]), bounds every "
-        "candidate's score with one `(N, M) @ (M, r + 2)` product, and scores in full only the candidates "
+        "per sample on) certifies a rank-r approximation of F (r = M/64 within [32, 128]), bounds every "
+        "candidate's score with one `(N, M) @ (M, r + 2)` product, and scores exactly only the candidates "
         "whose bound reaches the best (those chosen exactly). 'product' is the float32 `(N, M) @ (M, M)` "
         "product alone (what the unscreened selection needs); 'dense' is the same selection with "
         "screening='off', and 'same best' compares the two sets of maximizers.\n"

@@ -11,8 +11,9 @@ eigenvalue is *certified*: ``y^T E y <= sigma |y|^2`` for every ``y``. So
 and one ``(N, M) @ (M, r + 2)`` product gives an upper bound of every candidate's score (with the
 float32 rounding of the pass and of the margins bounded as in :mod:`~alignpref.acquisition.precision`).
 The best candidates by that bound are scored in float64; their best score ``L`` is a lower bound
-of the best; every candidate whose upper bound reaches ``L`` (the *survivors*) is scored by the
-full mixed-precision pass, and its contenders in float64. The chosen query and its ties are
+of the best; every candidate whose upper bound reaches ``L`` (the *survivors*) is scored in
+float64 (up to :attr:`ScreeningPlan.max_direct` of them; more take the full mixed-precision pass
+first, and its contenders float64). The chosen query and its ties are
 therefore exactly those of the float64 scores; a screened-out candidate's score is its upper
 bound, which is below the best.
 
@@ -31,6 +32,13 @@ f^rho or f^EPIC), at least :attr:`ScreeningPlan.min_samples` samples and
 :attr:`ScreeningPlan.min_queries_per_sample` candidates per sample, where the certification
 (about ``M^3 / 3`` float64 flops) and the rank-``r`` pass cost a fraction of the full
 ``2 N M^2`` product. ``ExpectedAlignment(metric, screening="off")`` turns it off.
+
+**The rank** ``r = M / 64`` within [32, 128] is a measured compromise, not a tightness
+requirement (any ``r`` gives a valid bound): the rank-``r`` pass costs ``N M (c + 2r)`` flops
+(``c``, its elementwise work, is about as large as ``2r`` at ``r = 64``) and every survivor
+``2 M^2`` float64 flops. On f^rho of the synthetic problem (79,800 pairs, M = 4000, 1 BLAS
+thread, CPU time on a 2-core Intel Xeon, family 6 model 167) ranks 250, 128, 64 and 32 took
+5.1, 3.4, 2.5 and 2.6 s per selection with 1, 2, 19 and 304 survivors.
 """
 
 from __future__ import annotations
