@@ -16,6 +16,7 @@ from random_arrays import random_context, random_probabilities, random_weights
 from scipy.special import xlogy
 
 import alignpref as ap
+import alignpref.acquisition.precision as precision
 from alignpref.acquisition import ExpectedAlignment, MutualInformation, QueryContext, expected_alignment
 from alignpref.acquisition.precision import Float32Rewards, MutualInformationBound, weights_toward_zero
 from alignpref.acquisition.screening import ScreeningPlan
@@ -84,8 +85,11 @@ def mixed(acquisition, n_threads: int = 1):
     beta=st.sampled_from([0.5, 3.0, 40.0]),
     metric_name=st.sampled_from(["rho", "ll"]),
     n_threads=st.sampled_from([1, 2]),
+    panel_width=st.sampled_from([9, 160]),
 )
-def test_the_float32_pairwise_selection_keeps_the_float64_best_and_its_ties(seed, beta, metric_name, n_threads):
+def test_the_float32_pairwise_selection_keeps_the_float64_best_and_its_ties(
+    seed, beta, metric_name, n_threads, panel_width
+):
     rng = np.random.default_rng(seed)
     context, items = context_with_duplicates(rng, 14, 70, beta)
     if metric_name == "rho":
@@ -95,7 +99,9 @@ def test_the_float32_pairwise_selection_keeps_the_float64_best_and_its_ties(seed
     acquisition = mixed(ExpectedAlignment(metric), n_threads)
     acquisition.product_block_entries = 40 * 70  # several blocks, shared by the threads
     acquisition.float32_chunk_entries = 7 * 70  # several chunks per block
-    scores = acquisition(context)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(precision, "PANEL_WIDTH", panel_width)  # 9: 8 column panels of the dense product
+        scores = acquisition(context)
     F = metric.matrix(context.belief.samples, context.belief.samples)
     reference = plain_expected_alignment(plain_probabilities(context), F, context.belief.weights)
     best = best_set(scores)
@@ -152,9 +158,11 @@ def test_threads_change_no_chosen_query(rng):
 
 @pytest.mark.parametrize("k", [2, 3])
 @pytest.mark.parametrize("weighted", [False, True])
-def test_the_public_mixed_scores_keep_the_float64_best(rng, k, weighted, monkeypatch):
+@pytest.mark.parametrize("panel_width", [7, 160])
+def test_the_public_mixed_scores_keep_the_float64_best(rng, k, weighted, panel_width, monkeypatch):
     module = importlib.import_module("alignpref.acquisition.expected_alignment")  # the package exports a function
     monkeypatch.setattr(module, "MIXED_MIN_SAMPLES", 1)
+    monkeypatch.setattr(precision, "PANEL_WIDTH", panel_width)
     n_samples = 60
     P = random_probabilities(rng, 80, k, n_samples)
     P = np.concatenate([P, P[:20]])  # duplicated candidates
@@ -229,6 +237,7 @@ def monkeypatch_screening(monkeypatch, request):
     monkeypatch.setattr(ScreeningPlan, "min_samples", 1)
     monkeypatch.setattr(ScreeningPlan, "min_queries_per_sample", 1)
     plan = ScreeningPlan(rank=16, n_top=4, max_direct=request.param)
+    monkeypatch.setattr(precision, "PANEL_WIDTH", 13)  # the survivors' float32 pass in 7 column panels
     monkeypatch.setattr(ScreeningPlan, "choose", classmethod(lambda cls, n, m: plan))
 
 

@@ -268,8 +268,11 @@ class PairwiseForm32:
     weights32: Float32Array
 
     @classmethod
-    def dense(cls, F: FloatArray, weights: FloatArray, panel_width: int = PANEL_WIDTH) -> PairwiseForm32 | None:
-        """The form of a dense ``F (M, M)`` in panels of about ``panel_width`` columns; ``None`` beyond float32."""
+    def dense(cls, F: FloatArray, weights: FloatArray, panel_width: int | None = None) -> PairwiseForm32 | None:
+        """The form of a dense ``F (M, M)`` in panels of about ``panel_width`` columns (default :data:`PANEL_WIDTH`).
+
+        ``None`` when ``F`` or ``M`` is beyond float32's bounds.
+        """
         n_samples = weights.shape[0]
         if not cls.dense_fits(F):
             return None
@@ -279,7 +282,7 @@ class PairwiseForm32:
         G *= 0.5
         G -= shift
         along = G @ weights
-        edges = panel_edges(n_samples, panel_width)
+        edges = panel_edges(n_samples, PANEL_WIDTH if panel_width is None else panel_width)
         panels = []
         for start, stop in itertools.pairwise(edges):
             last = stop == n_samples
