@@ -53,10 +53,10 @@ The float32 score differs from the exact one by at most the sum of:
    D``.
 2. *Product and sums*, for ``x~`` exactly. The product sees ``G``'s symmetric part
    ``(G + G^T) / 2`` (the same quadratic form), formed in float64 with entries off by at most
-   ``delta = 2 eps (spread + |shift|) + (M + 2) eps spread`` (also covering ``w``'s float64 sums);
+   ``delta = (M + 4) eps (spread + |shift|)`` (also covering ``w``'s float64 sums);
    it moves the score by at most ``delta (s + 4 / (1 - s))``. With ``q = x~^T G x~``, ``s = sum x~``,
    ``c = x~ . w`` (``w = (G + G^T) v``, ``|w| <= 2 spread``) and ``T = v^T G v`` (float64, off by
-   ``dT = 1.01 (M + 3) eps spread``): in the column panels (:class:`PairwiseForm32`) each term
+   ``dT = 1.01 (M + 3) eps (spread + |shift|)``): in the column panels (:class:`PairwiseForm32`) each term
    ``x_i G_ij x_j`` of ``q`` meets the rounding of ``G_ij`` (its doubling is exact), two products,
    a sum of at most ``M`` terms and a row dot of at most ``M`` (then float64 sums), so rounding
    ``G`` and ``w`` and the sums give ``|q~ - q| <= gamma_{2M+2} spread s^2``, ``|s~ - s| <=
@@ -274,27 +274,28 @@ class PairwiseForm32:
         ``None`` when ``F`` or ``M`` is beyond float32's bounds.
         """
         n_samples = weights.shape[0]
-        if not cls.dense_fits(F):
-            return None
         high, low = float(F.max()), float(F.min())
+        if not float32_fits(n_samples) or max(high, -low) > MAX_FLOAT32_ALIGNMENT:
+            return None
         shift, spread = 0.5 * (high + low), 0.5 * (high - low)
-        G = F + F.T  # the quadratic forms see only the symmetric part
-        G *= 0.5
-        G -= shift
-        along = G @ weights
+        # G v for the symmetric part G = (F + F^T) / 2 - shift, without forming G.
+        along = 0.5 * (F @ weights + weights @ F) - shift * float(weights.sum())
         edges = panel_edges(n_samples, PANEL_WIDTH if panel_width is None else panel_width)
         panels = []
         for start, stop in itertools.pairwise(edges):
             last = stop == n_samples
             panel = np.empty((stop, stop - start + 2 * last), dtype=np.float32)
-            panel[:, : stop - start] = G[:stop, start:stop]
-            panel[:start, : stop - start] *= 2.0
+            block = F[:stop, start:stop] + F[start:stop, :stop].T  # 2 (G + shift), in cache-sized pieces
+            block[:start] -= 2.0 * shift  # 2 G above the diagonal block
+            block[start:] *= 0.5
+            block[start:] -= shift  # G on it
+            panel[:, : stop - start] = block
             if last:
                 panel[:, -2] = 1.0
                 panel[:, -1] = 2.0 * along
             panels.append(panel)
         total = float(weights @ along)
-        total_error = 1.01 * (n_samples + 3) * FLOAT64_EPS * spread
+        total_error = 1.01 * (n_samples + 3) * FLOAT64_EPS * (spread + abs(shift))
         return cls(tuple(panels), edges, 0, shift, spread, total, total_error, weights_toward_zero(weights))
 
     @staticmethod
@@ -385,7 +386,7 @@ class PairwiseForm32:
             gamma = float32_gamma(2 * n_samples + 2)
             error = 1.01 * (gamma + gamma_mass) * spread * s
             error += _ratio(self.total_error + 3.03 * gamma * spread * s, likely)
-            forming = FLOAT64_EPS * (2.0 * (spread + abs(self.shift)) + (n_samples + 2) * spread)
+            forming = (n_samples + 4) * FLOAT64_EPS * (spread + abs(self.shift))
             error += forming * (s + _ratio(np.full_like(s, 4.0), likely))
             perturbation = 6.0 * spread * probability_error
             arithmetic = 16.0 * FLOAT64_EPS * (_ratio(np.full_like(s, spread), likely) + abs(self.shift))
