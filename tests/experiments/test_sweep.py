@@ -237,6 +237,10 @@ def test_cli_run_plot_summarize(tmp_path):
     assert summary.exit_code == 0
     assert "| rho |" in summary.output
     assert (out / "summary.md").exists()
+    elsewhere = tmp_path / "report" / "tables" / "summary.md"
+    moved = runner.invoke(main, ["summarize", str(out), "--at", "1,2", "--out", str(elsewhere)])
+    assert moved.exit_code == 0, moved.output
+    assert elsewhere.read_text() == (out / "summary.md").read_text()  # a folder that did not exist is made
     again = runner.invoke(
         main, ["run", "--config", str(out / "settings.toml"), "synthetic", "--no-progress", "--out", str(out)]
     )

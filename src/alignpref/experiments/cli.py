@@ -386,6 +386,7 @@ def summarize(results: Path, query_counts: str | None, output: Path | None, seed
         table = claims_table(metrics, claims, counts or default_query_counts(metrics))
     click.echo(text)
     target = output or folder / "summary.md"
+    target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(text)
     click.echo(f"wrote {target}")
     if not table.empty:
