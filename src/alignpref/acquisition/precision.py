@@ -230,7 +230,7 @@ class Float32Rewards:
 PANEL_WIDTH = 160
 
 
-def panel_edges(n_samples: int, width: int = PANEL_WIDTH) -> tuple[int, ...]:
+def panel_edges(n_samples: int, width: int) -> tuple[int, ...]:
     """Column edges ``(0, ..., M)`` of about ``M / width`` panels of equal width (at most 16 panels)."""
     count = int(min(16, max(1, round(n_samples / width))))
     return tuple(int(edge) for edge in np.linspace(0, n_samples, count + 1).round())
