@@ -293,7 +293,7 @@ def test_revision_3_upgrades_a_database_at_revision_2_and_reads_every_answer_as_
     assert revision_of(url) == "2"
 
     store = Store(url)
-    assert revision_of(url) == "3"
+    assert revision_of(url) == SCHEMA_VERSION
     assert describe(store) == as_upgraded(expected)
     n_answers = 0
     for name in SESSION_NAMES:
@@ -326,7 +326,7 @@ def test_revision_3_downgrades_only_a_database_of_choices(database: str) -> None
     store.record_answer(weak.id, alice.id, query.id, ABOUT_EQUAL)
     with pytest.raises(StateError, match="holds 1 answers other than choices"), store.engine.begin() as connection:
         command.downgrade(migrations.config(connection), "2")
-    assert store.get_setting("schema_version") == "3"  # left as it was
+    assert store.get_setting("schema_version") == SCHEMA_VERSION  # left as it was
     assert [answer.answer for answer in store.state(weak.id).answers] == [ABOUT_EQUAL]
 
     with store.engine.begin() as connection:
@@ -343,4 +343,59 @@ def test_revision_3_downgrades_only_a_database_of_choices(database: str) -> None
             "answered_at",
         }
     assert store.get_setting("schema_version") == "2"
+    store.close()
+
+
+@pytest.mark.parametrize("dialect", ["sqlite", "postgresql"])
+def test_revision_4_upgrades_a_database_at_revision_3_whose_sessions_stay_one_at_a_time(
+    tmp_path: Path, dialect: str
+) -> None:
+    url = empty_database(dialect, tmp_path)
+    expected = load_dump(url, dialect, "2")
+    engine = create_engine(url, poolclass=NullPool)
+    with engine.begin() as connection:  # the database as the alignpref of revision 3 leaves it
+        command.stamp(migrations.config(connection), "2")
+        command.upgrade(migrations.config(connection), "3")
+    engine.dispose()
+    assert revision_of(url) == "3"
+
+    store = Store(url)
+    assert revision_of(url) == "4"
+    assert describe(store) == as_upgraded(expected)
+    for name in SESSION_NAMES:
+        session = store.session_by_name(name)
+        assert session is not None
+        assert (session.pool_size, session.redundancy, session.assignment_timeout) == (1, 1, 600)
+        assert not session.is_crowd
+        assert store.crowd_state(session.id).pool_queries == ()
+    store.close()
+
+
+def test_revision_4_downgrades_only_a_database_without_crowd_sessions(database: str) -> None:
+    store = Store(database)
+    settings = {
+        "domain": "tiny",
+        "policy": "random",
+        "budget": 3,
+        "problem_seed": 0,
+        "learner_seed": 1,
+        "n_samples": 10,
+        "learner_fingerprint": "f" * 64,
+    }
+    crowd = store.create_session(name="crowd", pool_size=4, **settings)
+    store.create_session(name="alone", **settings)
+    with pytest.raises(StateError, match="holds 1 crowd sessions"), store.engine.begin() as connection:
+        command.downgrade(migrations.config(connection), "3")
+    assert store.get_setting("schema_version") == "4"  # left as it was
+    assert store.session(crowd.id).pool_size == 4
+
+    with store.engine.begin() as connection:
+        connection.execute(text("DELETE FROM sessions WHERE name = 'crowd'"))
+        command.downgrade(migrations.config(connection), "3")
+        assert {"pool_size", "redundancy", "assignment_timeout"}.isdisjoint(
+            column["name"] for column in inspect(connection).get_columns("sessions")
+        )
+        assert not {"pool_queries", "assignments"} & _tables(connection)
+        assert "revision" not in {column["name"] for column in inspect(connection).get_columns("answers")}
+    assert store.get_setting("schema_version") == "3"
     store.close()

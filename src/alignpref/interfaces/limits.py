@@ -29,3 +29,15 @@ MAX_REQUEST_BYTES = 2**20
 
 OPERATOR_SESSION_LIFETIME = timedelta(hours=12)
 """How long an operator login lasts (then the operator logs in again with the token)."""
+
+MAX_POOL_SIZE = 100
+"""Most queries a crowd session's pool may hold at once (each top-up asks the learner for one more, jointly)."""
+
+MAX_REDUNDANCY = 20
+"""Most labels a crowd session may want per query, from distinct annotators."""
+
+MIN_ASSIGNMENT_TIMEOUT = 10
+"""Shortest assignment (seconds): time enough to read a query before it may go to someone else."""
+
+MAX_ASSIGNMENT_TIMEOUT = 7 * 24 * 3600
+"""Longest assignment (seconds, a week)."""

@@ -13,6 +13,34 @@ settings. Answers arrive and are stored in the model's encoding (an item, ``ABOU
 ranking) and replay tells each one back as it was stored. The learner is built in one place,
 :func:`session_learner`, which gives it the session's model: its posterior and its queries follow
 that model's likelihood.
+
+Crowd sessions (``pool_size`` or ``redundancy`` above 1) keep a pool of pending queries so that
+several annotators label at once; a session with both at 1, every session from before they
+existed included, runs exactly as described above. In a crowd session:
+
+- an annotator who opens the page gets their live assignment, else an assignment of the oldest
+  pool query that still needs labels, that they have not labelled and that fewer people hold
+  than the labels it still needs (so, with ``redundancy`` 1, no query is shown to two people at
+  once); else, when the pool has room, the learner adds a query to it, chosen jointly given the
+  pending ones (``Learner.ask(P + 1)``), and it is assigned; else they wait (the page refreshes).
+  The decision is taken under the session's write lock (:meth:`Store.assign`), so it is atomic
+  across threads and processes;
+- an assignment lapses after ``assignment_timeout`` seconds; its query may then go to someone
+  else. An answer to a lapsed assignment is still taken if its query needs a label and the
+  annotator has not labelled it; otherwise it is refused (409);
+- each answer is a label, told to the learner as one observation, in the order the answers
+  were stored; with ``redundancy`` k a query stays in the pool until k distinct annotators
+  labelled it (the learner is told each of the k labels; its own pending queries lose a query
+  at its first label, so later top-ups are chosen given that label, not given the query as
+  pending). The budget counts labels;
+- replay follows the session's log of top-ups and answers in force, in the order of the
+  session revisions that stored them: a top-up is asked again (``ask(P + 1)``, its last query)
+  and checked against the stored query, an answer is told. So a restarted server rebuilds the
+  same posterior and the same pending pool; snapshots after each answer are the speed-up;
+- undo withdraws the annotator's own last answer while it is the session's last answer in
+  force, as in a one-at-a-time session; the top-ups that came after it (they have no answers)
+  are withdrawn with it, their holders get other queries, and the annotator gets the query
+  again. Once anyone answered after it, it cannot be undone.
 """
 
 from __future__ import annotations
@@ -20,7 +48,9 @@ from __future__ import annotations
 import dataclasses
 import secrets
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,10 +60,29 @@ from alignpref.acquisition import canonical_policy_name
 from alignpref.domains.base import Problem
 from alignpref.domains.registry import load_problem
 from alignpref.errors import InvalidInputError, StateError
-from alignpref.interfaces.limits import MAX_BUDGET, MAX_NAME_LENGTH, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.limits import (
+    MAX_ASSIGNMENT_TIMEOUT,
+    MAX_BUDGET,
+    MAX_NAME_LENGTH,
+    MAX_POOL_SIZE,
+    MAX_REDUNDANCY,
+    MAX_SAMPLES,
+    MAX_SEED,
+    MIN_ASSIGNMENT_TIMEOUT,
+)
 from alignpref.interfaces.parsing import shown_number, shown_value
 from alignpref.interfaces.render import parameter_names
-from alignpref.interfaces.store import AnswerRecord, ConflictError, QueryRecord, SessionRecord, SessionState, Store
+from alignpref.interfaces.store import (
+    DEFAULT_ASSIGNMENT_TIMEOUT,
+    AnswerRecord,
+    ConflictError,
+    CrowdState,
+    PoolQueryRecord,
+    QueryRecord,
+    SessionRecord,
+    SessionState,
+    Store,
+)
 from alignpref.learner import Learner
 from alignpref.problems import learner_for
 from alignpref.response import Answer, FeedbackSpec, ResponseModel, response_model
@@ -48,15 +97,19 @@ class Progress:
 
     Attributes:
         session: its settings.
-        query: the query waiting for an answer (``None`` once the budget is used up).
+        query: the query waiting for an answer (``None`` once the budget is used up); in a crowd
+            session, the annotator's assignment (``None`` too while they wait).
         n_answers: answers in force.
         last_answer: the last answer in force, the one an undo would withdraw.
+        waiting: a crowd session has no query for the annotator now (every pooled query is held or
+            labelled by them, and the pool is full); the page asks again shortly.
     """
 
     session: SessionRecord
     query: QueryRecord | None
     n_answers: int
     last_answer: AnswerRecord | None
+    waiting: bool = False
 
     @property
     def complete(self) -> bool:
@@ -120,6 +173,21 @@ class _CachedLearner:
     learner: Learner
 
 
+@dataclass
+class _CachedCrowdLearner:
+    event_keys: tuple[tuple[str, int], ...]
+    learner: Learner
+
+
+def _utc_now() -> datetime:
+    return datetime.now(UTC)
+
+
+def top_up_query(learner: Learner) -> tuple[int, ...]:
+    """The query a top-up adds to ``learner``'s pending ones: the last of ``ask(P + 1)``, chosen given the ``P``."""
+    return tuple(int(i) for i in learner.ask(len(learner.pending_) + 1)[-1])
+
+
 def check_name(name: str, argument: str = "name") -> str:
     """A session or annotator name: 1 to 200 printable characters, not only blanks."""
     if not isinstance(name, str):
@@ -147,13 +215,21 @@ class Labeling:
     Args:
         store: the database.
         allowed_domains: the domains new sessions may use (``None``: any, including ``MODULE:FUNCTION``).
+        clock: the time now (timezone-aware), for the assignments of crowd sessions (tests pass their own).
     """
 
-    def __init__(self, store: Store, allowed_domains: tuple[str, ...] | None = None) -> None:
+    def __init__(
+        self,
+        store: Store,
+        allowed_domains: tuple[str, ...] | None = None,
+        clock: Callable[[], datetime] | None = None,
+    ) -> None:
         self.store = store
         self.allowed_domains = allowed_domains
+        self.clock = clock or _utc_now
         self._problems: dict[tuple[str, int], Problem] = {}
         self._learners: dict[int, _CachedLearner] = {}
+        self._crowd_learners: dict[int, _CachedCrowdLearner] = {}
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
 
@@ -188,13 +264,24 @@ class Labeling:
         learner_seed: int | None = None,
         n_samples: int = 500,
         feedback: FeedbackSpec = "choice",
+        pool_size: int = 1,
+        redundancy: int = 1,
+        assignment_timeout: int = DEFAULT_ASSIGNMENT_TIMEOUT,
     ) -> SessionRecord:
         """Check the settings by building the problem and the learner, then store a new session.
 
-        ``feedback``: the response model of its answers (a model, its name or its config).
+        ``feedback``: the response model of its answers (a model, its name or its config). ``pool_size``:
+        most pending queries out at once (at most the problem's candidate queries); ``redundancy``: labels
+        wanted per query from distinct annotators; ``assignment_timeout``: seconds before an unanswered
+        assignment lapses. Both at 1 (the defaults): one query at a time, as before crowd sessions.
         """
         name = check_name(name)
         budget = bounded_int(budget, "budget", 1, MAX_BUDGET)
+        pool_size = bounded_int(pool_size, "pool_size", 1, MAX_POOL_SIZE)
+        redundancy = bounded_int(redundancy, "redundancy", 1, MAX_REDUNDANCY)
+        assignment_timeout = bounded_int(
+            assignment_timeout, "assignment_timeout", MIN_ASSIGNMENT_TIMEOUT, MAX_ASSIGNMENT_TIMEOUT
+        )
         seed = bounded_int(seed, "seed", 0, MAX_SEED)
         n_samples = bounded_int(n_samples, "n_samples", 2, MAX_SAMPLES)
         learner_seed = (
@@ -210,7 +297,13 @@ class Labeling:
         model = response_model(feedback)
         if self.store.session_by_name(name) is not None:
             raise InvalidInputError("name", f"a session named {name!r} already exists")
-        learner = session_learner(self._problem(domain, seed), policy, model, n_samples, learner_seed)
+        problem = self._problem(domain, seed)
+        learner = session_learner(problem, policy, model, n_samples, learner_seed)
+        n_candidates = int(np.shape(problem.candidates)[0])
+        if pool_size > n_candidates:
+            raise InvalidInputError(
+                "pool_size", f"must be at most the {n_candidates} candidate queries of the domain, got {pool_size}"
+            )
         return self.store.create_session(
             name=name,
             domain=domain,
@@ -221,7 +314,16 @@ class Labeling:
             n_samples=n_samples,
             learner_fingerprint=learner.state_dict()["fingerprint"],
             feedback=model,
+            pool_size=pool_size,
+            redundancy=redundancy,
+            assignment_timeout=assignment_timeout,
         )
+
+    def _session(self, session_id: int) -> SessionRecord:
+        found = self.store.session(session_id)
+        if found is None:
+            raise InvalidInputError("session", f"no session with id {session_id}")
+        return found
 
     # ----------------------------------------------------------------- queries
     def progress(self, session_id: int) -> Progress:
@@ -240,27 +342,81 @@ class Labeling:
                 continue  # another thread or process changed the session: read it again
         raise StateError(f"session {session_id} kept changing while its next query was computed")
 
+    def progress_for(self, session_id: int, annotator_id: int) -> Progress:
+        """The session's progress as ``annotator_id`` sees it: in a crowd session, with their assignment.
+
+        A one-at-a-time session shows everyone the same query (:meth:`progress`).
+        """
+        if not self._session(session_id).is_crowd:
+            return self.progress(session_id)
+        for _ in range(_MAX_ATTEMPTS):
+            outcome = self.store.assign(session_id, annotator_id, self.clock())
+            if outcome.status == "top-up":
+                with self._session_lock(session_id):
+                    learner = self._crowd_learner(outcome.state)
+                    items = top_up_query(learner)  # the learner now holds it as pending
+                    try:
+                        outcome = self.store.top_up(
+                            session_id, outcome.state.event_keys, items, annotator_id, self.clock()
+                        )
+                    except ConflictError:
+                        del self._crowd_learners[session_id]  # its pending query was not stored
+                        continue  # another annotator changed the log: read it again
+                    self._crowd_learners[session_id] = _CachedCrowdLearner(outcome.state.event_keys, learner)
+            state = outcome.state
+            return Progress(
+                state.session,
+                outcome.query,
+                len(state.answers),
+                state.answers[-1] if state.answers else None,
+                waiting=outcome.status == "wait",
+            )
+        raise StateError(f"session {session_id} kept changing while its pool was topped up")
+
     def answer(self, session_id: int, annotator_id: int, query_id: int, answer: Answer) -> Progress:
         """Record an answer (committed before the next query is computed) and return the new progress.
 
         ``answer`` is in the encoding of the session's response model: the chosen item (choices), the
-        preferred item or ``ABOUT_EQUAL`` (weak comparisons), the items best first (rankings).
+        preferred item or ``ABOUT_EQUAL`` (weak comparisons), the items best first (rankings). In a crowd
+        session ``query_id`` is the annotator's assignment (:meth:`Store.record_label` says which are taken).
         """
+        if self._session(session_id).is_crowd:
+            self.store.record_label(session_id, annotator_id, query_id, answer, self.clock())
+            return self.progress_for(session_id, annotator_id)
         self.store.record_answer(session_id, annotator_id, query_id, answer)
         return self.progress(session_id)
 
     def undo(self, session_id: int, annotator_id: int, answer_id: int) -> Progress:
         """Withdraw answer ``answer_id`` if it is the session's last and the annotator's; its query is shown again."""
+        if self._session(session_id).is_crowd:
+            self.store.record_crowd_undo(session_id, annotator_id, answer_id, self.clock())
+            return self.progress_for(session_id, annotator_id)
         self.store.record_undo(session_id, annotator_id, answer_id)
         return self.progress(session_id)
 
     def estimate(self, session_id: int) -> Estimate:
         """Posterior mean and standard deviation of each reward parameter."""
-        state = self.store.state(session_id)
-        with self._session_lock(session_id):
-            belief = self._learner_for(state).belief()
+        if self._session(session_id).is_crowd:
+            crowd = self.store.crowd_state(session_id)
+            with self._session_lock(session_id):
+                belief = self._crowd_learner(crowd).belief()
+            session, n_answers = crowd.session, len(crowd.answers)
+        else:
+            state = self.store.state(session_id)
+            with self._session_lock(session_id):
+                belief = self._learner_for(state).belief()
+            session, n_answers = state.session, len(state.answers)
         std = np.sqrt(np.clip(np.diag(belief.covariance()), 0.0, None))
-        return Estimate(parameter_names(self.problem(state.session)), belief.mean(), std, len(state.answers))
+        return Estimate(parameter_names(self.problem(session)), belief.mean(), std, n_answers)
+
+    def crowd_learner(self, session_id: int) -> Learner:
+        """A copy of a crowd session's learner, rebuilt from its log: its posterior and its pending pool."""
+        crowd = self.store.crowd_state(session_id)
+        with self._session_lock(session_id):
+            learner = self._crowd_learner(crowd)
+            copy = self.fresh_learner(crowd.session)
+            copy.from_bytes(learner.to_bytes())
+        return copy
 
     # ------------------------------------------------------------------ replay
     def fresh_learner(self, session: SessionRecord) -> Learner:
@@ -300,4 +456,38 @@ class Labeling:
             new_snapshots.append((answer.id, learner.to_bytes()))
         self.store.save_snapshots(new_snapshots)
         self._learners[state.session.id] = _CachedLearner(answer_ids, learner)
+        return learner
+
+    def _crowd_learner(self, state: CrowdState) -> Learner:
+        """A learner given exactly the log in force of a crowd session (call with the session's lock held).
+
+        Each top-up is asked again and checked against the stored query; each answer is told.
+        """
+        events = state.events
+        keys = state.event_keys
+        cached = self._crowd_learners.get(state.session.id)
+        if cached is not None and keys[: len(cached.event_keys)] == cached.event_keys:
+            learner, start = cached.learner, len(cached.event_keys)
+        else:
+            learner, start = self.fresh_learner(state.session), 0
+            answer_ids = [event.id for event in events if isinstance(event, AnswerRecord)]
+            snapshot = self.store.latest_snapshot(answer_ids)
+            if snapshot is not None:
+                index, blob = snapshot
+                learner.from_bytes(blob)
+                start = keys.index(("answer", answer_ids[index])) + 1
+        new_snapshots = []
+        for event in events[start:]:
+            if isinstance(event, PoolQueryRecord):
+                asked = top_up_query(learner)
+                if asked != event.items:
+                    raise StateError(
+                        f"replay of session {state.session.name!r} diverged at pool query {event.position + 1}: the "
+                        f"learner asks {list(asked)}, the stored query is {list(event.items)}"
+                    )
+            else:
+                learner.tell(np.array(event.query.items), event.answer)
+                new_snapshots.append((event.id, learner.to_bytes()))
+        self.store.save_snapshots(new_snapshots)
+        self._crowd_learners[state.session.id] = _CachedCrowdLearner(keys, learner)
         return learner

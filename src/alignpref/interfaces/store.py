@@ -81,6 +81,8 @@ from alignpref.interfaces import migrations
 from alignpref.response import ABOUT_EQUAL, Answer, Choice, Ranking, ResponseModel, WeakComparison, response_model
 
 SCHEMA_VERSION = migrations.head()
+DEFAULT_ASSIGNMENT_TIMEOUT = 600
+"""Seconds an assignment of a crowd session lasts before its query may go to someone else."""
 """The schema version (Alembic revision) this alignpref writes."""
 # Seconds an SQLite connection waits for another one's lock before it gives up.
 _SQLITE_BUSY_TIMEOUT = 30
@@ -163,11 +165,23 @@ class SessionRecord(Base):
     feedback: Mapped[dict[str, Any]] = mapped_column(
         JSON, default_factory=_choice_config, server_default='{"model": "choice"}'
     )
+    # Crowd settings (schema version 4; older sessions have the defaults, today's one-query-at-a-time behaviour):
+    # most pool queries waiting for labels at once, labels wanted per query, seconds an assignment lasts.
+    pool_size: Mapped[int] = mapped_column(default=1, server_default="1")
+    redundancy: Mapped[int] = mapped_column(default=1, server_default="1")
+    assignment_timeout: Mapped[int] = mapped_column(
+        default=DEFAULT_ASSIGNMENT_TIMEOUT, server_default=str(DEFAULT_ASSIGNMENT_TIMEOUT)
+    )
 
     @property
     def response_model(self) -> ResponseModel:
         """The session's response model: which answers its annotators give."""
         return response_model(self.feedback, "feedback")
+
+    @property
+    def is_crowd(self) -> bool:
+        """Whether the session keeps a pool of queries (``pool_size`` or ``redundancy`` above 1)."""
+        return self.pool_size > 1 or self.redundancy > 1
 
 
 class AnnotatorRecord(Base):
@@ -200,6 +214,40 @@ class QueryRecord(Base):
     shown_at: Mapped[datetime] = mapped_column(default_factory=_now)
 
 
+class AssignmentRecord(Base):
+    """In a crowd session, what a shown query is: its pool query, given to one annotator until ``expires_at``."""
+
+    __tablename__ = "assignments"
+
+    query_id: Mapped[int] = mapped_column(ForeignKey("queries.id"), primary_key=True)
+    pool_query_id: Mapped[int] = mapped_column(ForeignKey("pool_queries.id"))
+    annotator_id: Mapped[int] = mapped_column(ForeignKey("annotators.id"))
+    expires_at: Mapped[datetime]
+
+
+class PoolQueryRecord(Base):
+    """A query the learner added to a crowd session's pool (a top-up): it waits for ``redundancy`` labels.
+
+    ``revision`` is the session's revision the top-up made; with the answers' ``revision`` it orders the
+    session's log of top-ups and answers, which replay follows. ``withdrawn_at`` is set when an undo took
+    the top-up back (it came after the withdrawn answer, so replay leaves it out).
+    """
+
+    __tablename__ = "pool_queries"
+    __table_args__ = (UniqueConstraint("session_id", "position", name="one_pool_query_per_position"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, init=False)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"))
+    # Order of the session's top-ups: 0, 1, 2, ... without gaps (withdrawn ones included).
+    position: Mapped[int]
+    revision: Mapped[int]
+    # Number of answers in force when the learner asked it.
+    step: Mapped[int]
+    items: Mapped[tuple[int, ...]] = mapped_column(ItemList)
+    added_at: Mapped[datetime] = mapped_column(default_factory=_now)
+    withdrawn_at: Mapped[datetime | None] = mapped_column(default=None)
+
+
 class AnswerRecord(Base):
     """An answer to a shown query, of the session's response model; ``undo`` the undo that withdrew it, if any.
 
@@ -221,6 +269,8 @@ class AnswerRecord(Base):
     undo: Mapped[UndoRecord | None] = relationship(lazy="joined", default=None)
     answer_type: Mapped[str] = mapped_column(String(16), default=Choice.name, server_default=Choice.name)
     ranking: Mapped[tuple[int, ...] | None] = mapped_column(ItemList, default=None)
+    # The session's revision this answer made (crowd sessions; NULL in the others, ordered by their query).
+    revision: Mapped[int | None] = mapped_column(default=None)
 
     @property
     def answer(self) -> Answer:
@@ -278,6 +328,8 @@ answers = _table(AnswerRecord)
 undos = _table(UndoRecord)
 snapshots = _table(SnapshotRecord)
 operator_sessions = _table(OperatorSessionRecord)
+pool_queries = _table(PoolQueryRecord)
+assignments = _table(AssignmentRecord)
 
 
 class ConflictError(StateError):
@@ -319,6 +371,99 @@ class SessionState:
     def complete(self) -> bool:
         """Whether the budget is used up."""
         return len(self.answers) >= self.session.budget
+
+
+@dataclass(frozen=True)
+class PoolEntry:
+    """A pool query of a crowd session with its labels in force and the assignments live for it.
+
+    Attributes:
+        query: the pool query.
+        labels: its answers in force, oldest first.
+        holders: its live assignments (unanswered, not expired), oldest first.
+    """
+
+    query: PoolQueryRecord
+    labels: tuple[AnswerRecord, ...]
+    holders: tuple[AssignmentRecord, ...]
+
+    def labelled_by(self, annotator_id: int) -> bool:
+        """Whether ``annotator_id`` has a label in force of this query."""
+        return any(label.annotator_id == annotator_id for label in self.labels)
+
+
+@dataclass(frozen=True)
+class CrowdState:
+    """One consistent reading of a crowd session: its log of top-ups and answers in force, and its assignments.
+
+    Attributes:
+        session: the settings.
+        revision: the session's revision at the time of reading.
+        pool_queries: its top-ups in force (not withdrawn by an undo), oldest first.
+        answers: its answers in force, in the order given: with ``pool_queries``, what the learner is told.
+        assignments: every assignment with its shown query and its answer (``None``: unanswered), oldest first.
+    """
+
+    session: SessionRecord
+    revision: int
+    pool_queries: tuple[PoolQueryRecord, ...]
+    answers: tuple[AnswerRecord, ...]
+    assignments: tuple[tuple[AssignmentRecord, QueryRecord, AnswerRecord | None], ...]
+
+    @property
+    def events(self) -> list[PoolQueryRecord | AnswerRecord]:
+        """The log replay follows: top-ups and answers in force, in the order of the revisions that made them."""
+        merged: list[PoolQueryRecord | AnswerRecord] = [*self.pool_queries, *self.answers]
+        return sorted(merged, key=lambda event: event.revision or 0)
+
+    @property
+    def event_keys(self) -> tuple[tuple[str, int], ...]:
+        """The log as ``("top-up", id)`` and ``("answer", id)`` pairs: equal keys, equal learners."""
+        return tuple(("top-up" if isinstance(event, PoolQueryRecord) else "answer", event.id) for event in self.events)
+
+    @property
+    def complete(self) -> bool:
+        """Whether the budget (of answers in force) is used up."""
+        return len(self.answers) >= self.session.budget
+
+    def pool(self, now: datetime) -> list[PoolEntry]:
+        """The pool: the top-ups in force that still need labels, oldest first, with their labels and holders."""
+        labels: dict[int, list[AnswerRecord]] = {query.id: [] for query in self.pool_queries}
+        holders: dict[int, list[AssignmentRecord]] = {query.id: [] for query in self.pool_queries}
+        pool_of = {assignment.query_id: assignment.pool_query_id for assignment, _, _ in self.assignments}
+        for answer in self.answers:
+            labels[pool_of[answer.query.id]].append(answer)
+        for assignment, _, given in self.assignments:  # live: unanswered, not expired, its pool query in force
+            if given is None and assignment.expires_at > now and assignment.pool_query_id in holders:
+                holders[assignment.pool_query_id].append(assignment)
+        return [
+            PoolEntry(query, tuple(labels[query.id]), tuple(holders[query.id]))
+            for query in self.pool_queries
+            if len(labels[query.id]) < self.session.redundancy
+        ]
+
+    def has_room(self, now: datetime) -> bool:
+        """Whether a top-up may join the pool: fewer than ``pool_size`` queries need labels, and the budget allows."""
+        pool = self.pool(now)
+        outstanding = sum(self.session.redundancy - len(entry.labels) for entry in pool)
+        return len(pool) < self.session.pool_size and len(self.answers) + outstanding < self.session.budget
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """What a crowd session gives an annotator who asks for a query.
+
+    Attributes:
+        state: the session as read under its write lock, before the assignment.
+        query: the shown query assigned (new or the annotator's live one); ``None`` otherwise.
+        status: ``"assigned"``, ``"complete"`` (budget used up), ``"top-up"`` (the pool has room: the
+            learner should add a query, :meth:`Store.top_up`) or ``"wait"`` (every pooled query is held or
+            labelled by this annotator, and the pool is full).
+    """
+
+    state: CrowdState
+    query: QueryRecord | None
+    status: str
 
 
 @dataclass(frozen=True)
@@ -548,8 +693,15 @@ class Store:
         n_samples: int,
         learner_fingerprint: str,
         feedback: ResponseModel | None = None,
+        pool_size: int = 1,
+        redundancy: int = 1,
+        assignment_timeout: int = DEFAULT_ASSIGNMENT_TIMEOUT,
     ) -> SessionRecord:
-        """Store a new session; its name must be new. ``feedback``: its response model (default :class:`Choice`)."""
+        """Store a new session; its name must be new. ``feedback``: its response model (default :class:`Choice`).
+
+        ``pool_size``, ``redundancy`` and ``assignment_timeout`` (seconds): the crowd settings (1, 1: one query
+        at a time, as before they existed).
+        """
         record = SessionRecord(
             name=name,
             domain=domain,
@@ -560,6 +712,9 @@ class Store:
             n_samples=n_samples,
             learner_fingerprint=learner_fingerprint,
             feedback=(feedback or Choice()).config(),
+            pool_size=pool_size,
+            redundancy=redundancy,
+            assignment_timeout=assignment_timeout,
         )
         try:
             with self._sessions.begin() as session:
@@ -782,6 +937,240 @@ class Store:
                 shown_at=undo.undone_at,
             )
             session.add(again)
+        return again
+
+    # ------------------------------------------------------------------- crowd
+    def _read_crowd(self, session: Session, session_id: int) -> CrowdState:
+        """A crowd session's state, read in ``session`` (under the write lock, or in one snapshot)."""
+        record = session.get(SessionRecord, session_id, populate_existing=True)
+        if record is None:
+            raise InvalidInputError("session", f"no session with id {session_id}")
+        pool = session.scalars(
+            select(PoolQueryRecord)
+            .where(PoolQueryRecord.session_id == session_id, PoolQueryRecord.withdrawn_at.is_(None))
+            .order_by(PoolQueryRecord.position)
+        ).all()
+        rows = session.execute(
+            select(AssignmentRecord, QueryRecord, AnswerRecord)
+            .join(QueryRecord, QueryRecord.id == AssignmentRecord.query_id)
+            .outerjoin(AnswerRecord, AnswerRecord.query_id == QueryRecord.id)
+            .options(contains_eager(AnswerRecord.query))
+            .where(QueryRecord.session_id == session_id)
+            .order_by(QueryRecord.position)
+        ).all()
+        in_force = sorted(
+            (answer for _, _, answer in rows if answer is not None and answer.undo is None),
+            key=lambda answer: answer.revision or 0,
+        )
+        return CrowdState(
+            record,
+            record.revision,
+            tuple(pool),
+            tuple(in_force),
+            tuple((assignment, query, answer) for assignment, query, answer in rows),
+        )
+
+    def crowd_state(self, session_id: int) -> CrowdState:
+        """A crowd session's state, read in one snapshot (``REPEATABLE READ`` on PostgreSQL)."""
+        with self.engine.connect() as connection:
+            if not self.is_sqlite:
+                connection = connection.execution_options(isolation_level="REPEATABLE READ")
+            with Session(connection, expire_on_commit=False) as session, session.begin():
+                return self._read_crowd(session, session_id)
+
+    def _lock_crowd(self, session: Session, session_id: int) -> tuple[int, CrowdState]:
+        """Take the session's write lock; the new revision and the state under the lock."""
+        self._lock(session, session_id)
+        state = self._read_crowd(session, session_id)
+        return state.revision, state
+
+    @staticmethod
+    def _next_position(session: Session, session_id: int) -> int:
+        last = session.scalar(select(func.max(QueryRecord.position)).where(QueryRecord.session_id == session_id))
+        return 0 if last is None else int(last) + 1
+
+    def _assign(self, session: Session, state: CrowdState, annotator_id: int, now: datetime) -> Assignment:
+        """Give ``annotator_id`` a query of ``state`` (call with the write lock held): see :meth:`assign`."""
+        if state.complete:
+            return Assignment(state, None, "complete")
+        pool = state.pool(now)
+        mine = {
+            entry.query.id: holder
+            for entry in pool
+            for holder in entry.holders
+            if holder.annotator_id == annotator_id and not entry.labelled_by(annotator_id)
+        }
+        for assignment, query, _ in reversed(state.assignments):
+            if mine.get(assignment.pool_query_id) is assignment:
+                return Assignment(state, query, "assigned")
+        redundancy = state.session.redundancy
+        for entry in pool:
+            if entry.labelled_by(annotator_id) or len(entry.labels) + len(entry.holders) >= redundancy:
+                continue
+            shown = QueryRecord(
+                session_id=state.session.id,
+                position=self._next_position(session, state.session.id),
+                step=len(state.answers),
+                items=entry.query.items,
+                shown_at=now,
+            )
+            session.add(shown)
+            session.flush()
+            session.add(
+                AssignmentRecord(
+                    query_id=shown.id,
+                    pool_query_id=entry.query.id,
+                    annotator_id=annotator_id,
+                    expires_at=now + timedelta(seconds=state.session.assignment_timeout),
+                )
+            )
+            return Assignment(state, shown, "assigned")
+        return Assignment(state, None, "top-up" if state.has_room(now) else "wait")
+
+    def assign(self, session_id: int, annotator_id: int, now: datetime | None = None) -> Assignment:
+        """The query a crowd session gives ``annotator_id`` now, decided under the session's write lock.
+
+        In this order: the annotator's live assignment; else a new assignment of the oldest pool query
+        that still needs labels, that the annotator has not labelled, and that fewer annotators hold
+        live than the labels it still needs; else ``"top-up"`` when the pool has room (the caller asks
+        the learner and calls :meth:`top_up`), ``"wait"`` when it has none, ``"complete"`` at the budget.
+        """
+        now = now or _now()
+        with self._sessions.begin() as session:
+            _, state = self._lock_crowd(session, session_id)
+            return self._assign(session, state, annotator_id, now)
+
+    def top_up(
+        self,
+        session_id: int,
+        expected_events: tuple[tuple[str, int], ...],
+        items: Sequence[int],
+        annotator_id: int,
+        now: datetime | None = None,
+    ) -> Assignment:
+        """Add a query the learner asked to the pool, if the session's log is still ``expected_events``; assign.
+
+        The learner asked it given that log, so it is stored only if no top-up, answer or undo came since
+        (assignments may have). Then :meth:`assign` runs for ``annotator_id`` in the same transaction.
+
+        Raises:
+            ConflictError: the log changed, or the pool has no room any more.
+        """
+        now = now or _now()
+        with self._sessions.begin() as session:
+            revision, state = self._lock_crowd(session, session_id)
+            if state.event_keys != expected_events or not state.has_room(now):
+                raise ConflictError(f"session {session_id} changed while its pool was topped up")
+            position = session.scalar(
+                select(func.count(PoolQueryRecord.id)).where(PoolQueryRecord.session_id == session_id)
+            )
+            added = PoolQueryRecord(
+                session_id=session_id,
+                position=int(position or 0),
+                revision=revision,
+                step=len(state.answers),
+                items=tuple(int(i) for i in items),
+                added_at=now,
+            )
+            session.add(added)
+            session.flush()
+            return self._assign(session, self._read_crowd(session, session_id), annotator_id, now)
+
+    def record_label(
+        self, session_id: int, annotator_id: int, query_id: int, answer: Answer, now: datetime | None = None
+    ) -> AnswerRecord:
+        """Store an annotator's answer to their assignment ``query_id`` of a crowd session (a label of its pool query).
+
+        Accepted while the assignment is live, and after it lapsed too if its pool query still needs
+        labels and the annotator has not labelled it.
+
+        Raises:
+            StaleQueryError: the query is not the annotator's assignment, was answered already, was withdrawn
+                by an undo, has all the labels it needs, or the annotator labelled it already; or the
+                session has all its answers.
+            InvalidInputError: ``answer`` is not an answer of the session's model to the query.
+        """
+        now = now or _now()
+        with self._sessions.begin() as session:
+            revision, state = self._lock_crowd(session, session_id)
+            found = next(((a, q, r) for a, q, r in state.assignments if q.id == query_id), None)
+            if found is None or found[0].annotator_id != annotator_id:
+                raise StaleQueryError(f"query {query_id} is not assigned to you")
+            assignment, query, given = found
+            if given is not None:
+                raise StaleQueryError(f"query {query_id} was already answered")
+            if state.complete:
+                raise StaleQueryError("the session has all its answers")
+            entry = next((e for e in state.pool(now) if e.query.id == assignment.pool_query_id), None)
+            if entry is None:
+                withdrawn = assignment.pool_query_id not in {q.id for q in state.pool_queries}
+                reason = "was withdrawn by an undo" if withdrawn else "has all the labels it needs"
+                raise StaleQueryError(f"query {query_id} {reason}")
+            if entry.labelled_by(annotator_id):
+                raise StaleQueryError(f"you already labelled query {query_id}")
+            record = AnswerRecord(
+                query=query,
+                annotator_id=annotator_id,
+                revision=revision,
+                answered_at=now,
+                **answer_columns(state.session, query, answer),
+            )
+            session.add(record)
+        return record
+
+    def record_crowd_undo(
+        self, session_id: int, annotator_id: int, answer_id: int, now: datetime | None = None
+    ) -> QueryRecord:
+        """Withdraw answer ``answer_id`` of a crowd session, its last answer in force and this annotator's.
+
+        The top-ups that came after it are withdrawn with it (none has an answer in force: any would be
+        later), so the log in force is the one before the answer, and the annotator is given its query
+        again (a new assignment, returned).
+
+        Raises:
+            StaleUndoError: ``answer_id`` is not the session's last answer in force.
+            StateError: the last answer is another annotator's.
+        """
+        now = now or _now()
+        with self._sessions.begin() as session:
+            _, state = self._lock_crowd(session, session_id)
+            last = state.answers[-1] if state.answers else None
+            if last is None or last.id != answer_id:
+                withdrawn = session.scalar(select(UndoRecord.id).where(UndoRecord.answer_id == answer_id)) is not None
+                raise StaleUndoError(
+                    f"answer {answer_id} is not the session's last answer in force"
+                    + (" (it was already withdrawn)" if withdrawn else "")
+                )
+            if last.annotator_id != annotator_id:
+                raise StateError("the last answer was given by another annotator; only they can undo it")
+            session.add(UndoRecord(answer_id=last.id, annotator_id=annotator_id, undone_at=now))
+            session.execute(
+                update(pool_queries)
+                .where(
+                    pool_queries.c.session_id == session_id,
+                    pool_queries.c.withdrawn_at.is_(None),
+                    pool_queries.c.revision > (last.revision or 0),
+                )
+                .values(withdrawn_at=now)
+            )
+            pool_query_id = next(a.pool_query_id for a, q, _ in state.assignments if q.id == last.query.id)
+            again = QueryRecord(
+                session_id=session_id,
+                position=self._next_position(session, session_id),
+                step=last.query.step,
+                items=last.query.items,
+                shown_at=now,
+            )
+            session.add(again)
+            session.flush()
+            session.add(
+                AssignmentRecord(
+                    query_id=again.id,
+                    pool_query_id=pool_query_id,
+                    annotator_id=annotator_id,
+                    expires_at=now + timedelta(seconds=state.session.assignment_timeout),
+                )
+            )
         return again
 
     # --------------------------------------------------------------- snapshots

@@ -1,0 +1,340 @@
+"""Crowd sessions: a pool of pending queries, assignments that lapse, k labels per query, exact replay of the log.
+
+The clock is injected (:class:`Clock`): no test sleeps or reads the time. The reference learners are
+:class:`~alignpref.learner.Learner` objects told the same events directly (``ask(P + 1)`` for a top-up).
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+import pytest
+import tiny_problems
+from labeling_helpers import preferred
+from sqlalchemy import delete
+
+from alignpref.errors import InvalidInputError, StateError
+from alignpref.interfaces.session import Labeling, Progress
+from alignpref.interfaces.store import StaleQueryError, StaleUndoError, Store, snapshots
+from alignpref.learner import Learner
+from alignpref.problems import learner_for
+from alignpref.response import ABOUT_EQUAL, FeedbackSpec, WeakComparison
+
+DOMAIN = "tiny_problems:feature_problem"
+WEIGHTS = np.array([0.6, 0.5, -0.4, 0.5])
+SAMPLES = 100
+
+
+class Clock:
+    """A clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.now = datetime(2026, 12, 15, 9, 0, tzinfo=UTC)
+
+    def __call__(self) -> datetime:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += timedelta(seconds=seconds)
+
+
+def crowd(
+    store: Store,
+    people: int,
+    *,
+    pool_size: int = 3,
+    redundancy: int = 1,
+    budget: int = 12,
+    feedback: FeedbackSpec = "choice",
+    timeout: int = 60,
+) -> tuple[Labeling, Clock, int, list[int]]:
+    clock = Clock()
+    labeling = Labeling(store, clock=clock)
+    session = labeling.create_session(
+        "crowd",
+        DOMAIN,
+        "mutual_information",
+        budget,
+        learner_seed=7,
+        n_samples=SAMPLES,
+        feedback=feedback,
+        pool_size=pool_size,
+        redundancy=redundancy,
+        assignment_timeout=timeout,
+    )
+    annotators = [store.add_annotator(session.id, f"person-{n}", None).id for n in range(people)]
+    return labeling, clock, session.id, annotators
+
+
+def reference_learner(feedback: FeedbackSpec = "choice") -> Learner:
+    import dataclasses
+
+    from alignpref.response import response_model
+
+    problem = dataclasses.replace(tiny_problems.feature_problem(0), feedback=response_model(feedback))
+    return learner_for(problem, "mutual_information", n_samples=SAMPLES, random_state=7)
+
+
+def choice(query: tuple[int, ...]) -> int:
+    return preferred(tiny_problems.feature_problem(0), np.array(query), WEIGHTS)
+
+
+def assigned(progress: Progress) -> tuple[int, ...]:
+    assert progress.query is not None, progress
+    return progress.query.items
+
+
+def test_two_annotators_get_different_queries_chosen_jointly(database: str) -> None:
+    labeling, _, session_id, (ann, ben) = crowd(Store(database), 2)
+    first = labeling.progress_for(session_id, ann)
+    second = labeling.progress_for(session_id, ben)
+    assert assigned(first) != assigned(second)
+    assert first.query.id != second.query.id
+    # The same annotator keeps their assignment until they answer it.
+    assert labeling.progress_for(session_id, ann).query == first.query
+    reference = reference_learner()
+    assert tuple(reference.ask(1)[-1]) == assigned(first)
+    assert tuple(reference.ask(2)[-1]) == assigned(second)  # the second chosen given the first as pending
+
+
+def test_answers_are_absorbed_as_they_arrive_in_any_order(sqlite_database: str) -> None:
+    labeling, _, session_id, people = crowd(Store(sqlite_database), 3)
+    shown = {person: assigned(labeling.progress_for(session_id, person)) for person in people}
+    assert len(set(shown.values())) == 3
+    reference = reference_learner()
+    np.testing.assert_array_equal(reference.ask(3), np.array([shown[p] for p in people]))
+    for person in (people[2], people[0]):  # the newest pool query first
+        query = labeling.progress_for(session_id, person).query
+        labeling.store.record_label(session_id, person, query.id, choice(query.items), labeling.clock())
+        reference.tell(np.array(query.items), choice(query.items))
+    estimate = labeling.estimate(session_id)
+    assert estimate.n_answers == 2
+    np.testing.assert_allclose(estimate.mean, reference.belief().mean())
+    # The pool has room for two more: the next annotator's query is a top-up given the one still pending.
+    nxt = labeling.progress_for(session_id, people[0])
+    assert assigned(nxt) == tuple(reference.ask(2)[-1])
+
+
+def test_redundancy_gives_one_query_to_distinct_annotators_never_twice_to_one(database: str) -> None:
+    labeling, _, session_id, (ann, ben, cat) = crowd(Store(database), 3, pool_size=1, redundancy=2)
+    a, b = labeling.progress_for(session_id, ann), labeling.progress_for(session_id, ben)
+    assert assigned(a) == assigned(b)
+    assert a.query.id != b.query.id  # two assignments of one pool query
+    c = labeling.progress_for(session_id, cat)
+    assert c.query is None
+    assert c.waiting
+
+    after = labeling.answer(session_id, ann, a.query.id, assigned(a)[0])
+    assert after.query is None
+    assert after.waiting
+    with pytest.raises(StaleQueryError, match="already answered"):
+        labeling.answer(session_id, ann, a.query.id, assigned(a)[0])
+
+    done = labeling.answer(session_id, ben, b.query.id, assigned(b)[1])
+    reference = reference_learner()
+    first = reference.ask()
+    reference.tell(first, assigned(a)[0])
+    reference.tell(first, assigned(b)[1])  # each label one observation
+    assert assigned(done) == tuple(reference.ask(1)[-1])
+    np.testing.assert_allclose(labeling.estimate(session_id).mean, reference.belief().mean())
+    assert labeling.progress_for(session_id, cat).query.items == assigned(done)
+
+
+def test_an_assignment_lapses_and_its_query_goes_to_someone_else(database: str) -> None:
+    labeling, clock, session_id, (ann, cat, ben) = crowd(Store(database), 3, pool_size=2, timeout=60)
+    held = labeling.progress_for(session_id, ann).query
+    labeling.progress_for(session_id, cat)
+    assert labeling.progress_for(session_id, ben).waiting
+    clock.advance(59)
+    assert labeling.progress_for(session_id, ben).waiting
+    labeling.progress_for(session_id, cat)  # cat comes back and keeps their assignment
+    clock.advance(1)  # ann's and cat's assignments lapse
+    taken = labeling.progress_for(session_id, ben).query
+    assert taken.items == held.items
+    assert taken.id != held.id
+    # ann, back late, answers the lapsed assignment: the query still needs its label, so it is taken...
+    labeling.answer(session_id, ann, held.id, held.items[0])
+    # ...and ben's answer to it is refused.
+    with pytest.raises(StaleQueryError, match="has all the labels it needs"):
+        labeling.answer(session_id, ben, taken.id, taken.items[0])
+    assert [a.annotator_id for a in labeling.store.crowd_state(session_id).answers] == [ann]
+
+
+def test_a_lapsed_answer_is_refused_once_someone_else_answered(sqlite_database: str) -> None:
+    labeling, clock, session_id, (ann, cat, ben) = crowd(Store(sqlite_database), 3, pool_size=2, timeout=60)
+    held = labeling.progress_for(session_id, ann).query
+    labeling.progress_for(session_id, cat)
+    clock.advance(61)
+    taken = labeling.progress_for(session_id, ben).query
+    labeling.answer(session_id, ben, taken.id, taken.items[1])
+    with pytest.raises(StaleQueryError, match="has all the labels it needs"):
+        labeling.answer(session_id, ann, held.id, held.items[0])
+    with pytest.raises(StaleQueryError, match="not assigned to you"):
+        labeling.answer(session_id, ann, labeling.progress_for(session_id, ben).query.id, 0)
+
+
+def test_a_lapsed_answer_is_taken_with_redundancy_while_labels_are_missing(sqlite_database: str) -> None:
+    labeling, clock, session_id, (ann, ben, cat) = crowd(
+        Store(sqlite_database), 3, pool_size=1, redundancy=2, timeout=60
+    )
+    a = labeling.progress_for(session_id, ann).query
+    labeling.progress_for(session_id, ben)
+    clock.advance(120)  # both lapse; cat takes one of the two places
+    c = labeling.progress_for(session_id, cat).query
+    assert c.items == a.items
+    labeling.answer(session_id, ann, a.id, a.items[0])  # lapsed, but a label is still missing
+    labeling.answer(session_id, cat, c.id, c.items[1])
+    answers = labeling.store.crowd_state(session_id).answers
+    assert [(x.annotator_id, x.query.items) for x in answers] == [(ann, a.items), (cat, a.items)]
+
+
+def test_one_at_a_time_settings_give_todays_queries(sqlite_database: str) -> None:
+    store = Store(sqlite_database)
+    labeling, _, session_id, (ann, ben) = crowd(store, 2, pool_size=1, redundancy=1)
+    assert not store.session(session_id).is_crowd
+    reference = reference_learner()
+    for turn in range(4):
+        person = (ann, ben)[turn % 2]
+        progress = labeling.progress_for(session_id, person)
+        assert progress.query == labeling.progress_for(session_id, (ann, ben)[1 - turn % 2]).query  # everyone's
+        asked = reference.ask()
+        assert assigned(progress) == tuple(asked)
+        labeling.answer(session_id, person, progress.query.id, choice(progress.query.items))
+        reference.tell(asked, choice(progress.query.items))
+    assert store.crowd_state(session_id).pool_queries == ()  # no pool: the shown-query rows as before
+
+
+def run_campaign(labeling: Labeling, clock: Clock, session_id: int, people: list[int], reference: Learner) -> None:
+    """Annotators come and go in a fixed order; the reference learner is told the same events as they happen."""
+    seen: set[int] = set()
+
+    def visit(person: int) -> Progress:
+        progress = labeling.progress_for(session_id, person)
+        pool = labeling.store.crowd_state(session_id).pool_queries
+        for added in pool:
+            if added.id not in seen:  # a top-up: the reference asks one more given its pending ones
+                seen.add(added.id)
+                assert tuple(reference.ask(len(reference.pending_) + 1)[-1]) == added.items
+        return progress
+
+    def give(person: int) -> None:
+        progress = visit(person)
+        query = progress.query
+        labeling.answer(session_id, person, query.id, choice(query.items))
+        reference.tell(np.array(query.items), choice(query.items))
+
+    a, b, c = people
+    visit(a)
+    visit(b)
+    give(b)
+    visit(c)
+    clock.advance(120)  # a's assignment lapses
+    give(c)
+    give(a)
+    give(b)
+    visit(c)
+
+
+def test_replay_after_a_restart_gives_the_same_pool_and_posterior(database: str) -> None:
+    labeling, clock, session_id, people = crowd(Store(database), 3, pool_size=3, budget=20)
+    reference = reference_learner()
+    run_campaign(labeling, clock, session_id, people, reference)
+    live = labeling.crowd_learner(session_id)
+    np.testing.assert_array_equal(live.pending_, reference.pending_)
+    np.testing.assert_array_equal(live.belief().samples, reference.belief().samples)
+    np.testing.assert_array_equal(live.belief().weights, reference.belief().weights)
+    for keep_snapshots in (True, False):
+        store = Store(database)
+        if not keep_snapshots:
+            with store.engine.begin() as connection:
+                connection.execute(delete(snapshots))
+        resumed = Labeling(store, clock=clock).crowd_learner(session_id)
+        np.testing.assert_array_equal(resumed.pending_, reference.pending_)
+        np.testing.assert_array_equal(resumed.belief().samples, reference.belief().samples)
+        np.testing.assert_array_equal(resumed.belief().weights, reference.belief().weights)
+    # The resumed session goes on with the top-up the uninterrupted learner would add.
+    resumed_labeling = Labeling(Store(database), clock=clock)
+    state = resumed_labeling.store.crowd_state(session_id)
+    assert state.pool_queries[-1].items == tuple(reference.pending_[-1])
+
+
+def test_undo_withdraws_the_last_answer_and_the_top_ups_after_it(database: str) -> None:
+    labeling, _, session_id, (ann, ben) = crowd(Store(database), 2, pool_size=3)
+    a = labeling.progress_for(session_id, ann).query
+    after = labeling.answer(session_id, ann, a.id, a.items[0])  # ann's next query is a top-up after the answer
+    assert after.query.items != a.items
+    b = labeling.progress_for(session_id, ben).query  # a third pool query, also after the answer
+    undone = labeling.undo(session_id, ann, after.last_answer.id)
+    assert undone.query.items == a.items
+    assert undone.n_answers == 0
+    state = labeling.store.crowd_state(session_id)
+    assert [q.items for q in state.pool_queries] == [a.items]  # the two top-ups after the answer are withdrawn
+    with pytest.raises(StaleQueryError, match="withdrawn by an undo"):
+        labeling.answer(session_id, ben, b.id, b.items[0])
+    # The learner is the one before the answer: its pool is the first query alone.
+    reference = reference_learner()
+    reference.ask(1)
+    np.testing.assert_array_equal(labeling.crowd_learner(session_id).pending_, reference.pending_)
+    # ben's new query is the top-up the reference adds now.
+    assert labeling.progress_for(session_id, ben).query.items == tuple(reference.ask(2)[-1])
+
+
+def test_undo_is_refused_once_someone_answered_after(sqlite_database: str) -> None:
+    labeling, _, session_id, (ann, ben) = crowd(Store(sqlite_database), 2)
+    a = labeling.progress_for(session_id, ann).query
+    b = labeling.progress_for(session_id, ben).query
+    mine = labeling.answer(session_id, ann, a.id, a.items[0]).last_answer
+    labeling.answer(session_id, ben, b.id, b.items[0])
+    with pytest.raises(StaleUndoError, match="not the session's last answer"):
+        labeling.undo(session_id, ann, mine.id)
+    with pytest.raises(StateError, match="another annotator"):
+        labeling.undo(session_id, ann, labeling.store.crowd_state(session_id).answers[-1].id)
+
+
+def test_a_pool_of_weak_comparisons_is_labelled_and_replayed(database: str) -> None:
+    labeling, _, session_id, people = crowd(Store(database), 3, feedback={"model": "weak", "delta": 0.2})
+    queries = [labeling.progress_for(session_id, person).query for person in people]
+    reference = reference_learner({"model": "weak", "delta": 0.2})
+    np.testing.assert_array_equal(reference.ask(3), np.array([q.items for q in queries]))
+    given = [ABOUT_EQUAL, queries[1].items[1], ABOUT_EQUAL]
+    for person, query, answer in zip(people, queries, given, strict=True):
+        labeling.answer(session_id, person, query.id, answer)
+        reference.tell(np.array(query.items), answer)
+    assert isinstance(labeling.store.session(session_id).response_model, WeakComparison)
+    resumed = Labeling(Store(database)).crowd_learner(session_id)
+    np.testing.assert_array_equal(resumed.belief().samples, reference.belief().samples)
+    np.testing.assert_array_equal(resumed.belief().weights, reference.belief().weights)
+
+
+def test_the_budget_counts_labels_and_ends_the_session(sqlite_database: str) -> None:
+    labeling, _, session_id, (ann, ben) = crowd(Store(sqlite_database), 2, pool_size=2, redundancy=2, budget=3)
+    for _ in range(2):
+        for person in (ann, ben):
+            progress = labeling.progress_for(session_id, person)
+            if progress.query is not None:
+                labeling.answer(session_id, person, progress.query.id, progress.query.items[0])
+    final = labeling.progress_for(session_id, ann)
+    assert final.complete
+    assert final.query is None
+    assert not final.waiting
+    assert final.n_answers == 3
+    assert len(labeling.store.crowd_state(session_id).pool_queries) == 2  # ceil(3 / 2) queries were asked
+
+
+@pytest.mark.parametrize(
+    ("setting", "value", "message"),
+    [
+        ("pool_size", 0, "pool_size: must be >= 1, got 0"),
+        ("pool_size", 101, "pool_size: must be at most 100"),
+        ("pool_size", 67, "pool_size: must be at most the 66 candidate queries"),
+        ("redundancy", 0, "redundancy: must be >= 1, got 0"),
+        ("redundancy", 21, "redundancy: must be at most 20"),
+        ("assignment_timeout", 9, "assignment_timeout: must be >= 10, got 9"),
+        ("assignment_timeout", 10**7, "assignment_timeout: must be at most 604800"),
+    ],
+)
+def test_crowd_settings_are_checked(sqlite_database: str, setting: str, value: int, message: str) -> None:
+    labeling = Labeling(Store(sqlite_database))
+    with pytest.raises(InvalidInputError, match=message):
+        labeling.create_session("s", DOMAIN, "random", 5, **{setting: value})
