@@ -52,10 +52,15 @@ def alignpref_executable() -> str:
 
 @contextmanager
 def running_server(
-    database: Path, *options: str, operator_token: str = "server-test-operator-token"
+    database: Path | str, *options: str, operator_token: str = "server-test-operator-token", log_dir: Path | None = None
 ) -> Iterator[tuple[subprocess.Popen[str], str]]:
-    """``alignpref serve`` on a free port: the process and its base URL (its errors go to a log beside the database)."""
-    with (database.parent / "server.log").open("a") as log:
+    """``alignpref serve`` on a free port: the process and its base URL.
+
+    ``database``: an SQLite file or a database URL. The server's errors go to ``server.log`` in ``log_dir``
+    (default: beside the SQLite file).
+    """
+    folder = log_dir if log_dir is not None else Path(database).parent
+    with (folder / "server.log").open("a") as log:
         process = subprocess.Popen(
             [alignpref_executable(), "serve", "--port", "0", "--db", str(database), *options],
             env=subprocess_env(ALIGNPREF_OPERATOR_TOKEN=operator_token),
@@ -67,7 +72,7 @@ def running_server(
         assert process.stdout is not None
         line = process.stdout.readline()
         found = re.search(r"on (http://127\.0\.0\.1:\d+) from", line)
-        assert found, f"server did not start: {line!r}; see {database.parent / 'server.log'}"
+        assert found, f"server did not start: {line!r}; see {folder / 'server.log'}"
         yield process, found.group(1)
     finally:
         if process.poll() is None:

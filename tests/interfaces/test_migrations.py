@@ -114,13 +114,13 @@ def as_upgraded(expected: dict[str, Any]) -> dict[str, Any]:
     """What the old store read, with the schema version the upgrade records and each exported answer's type.
 
     Every answer of an old database is a choice (schema version 3 added the other types): its exported
-    ``answer`` is the chosen item.
+    ``answer`` is the chosen item; none labels a crowd pool query (schema version 4 added them).
     """
     upgraded = json.loads(json.dumps(expected))
     upgraded["settings"]["schema_version"] = SCHEMA_VERSION
     for session in upgraded["sessions"].values():
         for row in session["log"]:
-            row.update(answer_type="choice", answer=row["choice"])
+            row.update(answer_type="choice", answer=row["choice"], pool_query_id=None)
     return upgraded
 
 

@@ -345,33 +345,37 @@ class Labeling:
     def progress_for(self, session_id: int, annotator_id: int) -> Progress:
         """The session's progress as ``annotator_id`` sees it: in a crowd session, with their assignment.
 
-        A one-at-a-time session shows everyone the same query (:meth:`progress`).
+        A one-at-a-time session shows everyone the same query (:meth:`progress`). In a crowd session the
+        pool is topped up under the session's write lock (:meth:`Store.assign`), so every top-up follows
+        exactly the log it was asked from, however many annotators answer meanwhile.
         """
         if not self._session(session_id).is_crowd:
             return self.progress(session_id)
-        for _ in range(_MAX_ATTEMPTS):
-            outcome = self.store.assign(session_id, annotator_id, self.clock())
-            if outcome.status == "top-up":
-                with self._session_lock(session_id):
-                    learner = self._crowd_learner(outcome.state)
-                    items = top_up_query(learner)  # the learner now holds it as pending
-                    try:
-                        outcome = self.store.top_up(
-                            session_id, outcome.state.event_keys, items, annotator_id, self.clock()
-                        )
-                    except ConflictError:
-                        del self._crowd_learners[session_id]  # its pending query was not stored
-                        continue  # another annotator changed the log: read it again
-                    self._crowd_learners[session_id] = _CachedCrowdLearner(outcome.state.event_keys, learner)
-            state = outcome.state
-            return Progress(
-                state.session,
-                outcome.query,
-                len(state.answers),
-                state.answers[-1] if state.answers else None,
-                waiting=outcome.status == "wait",
-            )
-        raise StateError(f"session {session_id} kept changing while its pool was topped up")
+        asked: list[tuple[CrowdState, Learner]] = []
+        snapshots: list[tuple[int, bytes]] = []
+
+        def top_up(state: CrowdState) -> tuple[int, ...]:
+            with self._session_lock(session_id):
+                learner, new_snapshots = self._crowd_learner(state)
+                items = top_up_query(learner)  # the learner holds it as pending now...
+                del self._crowd_learners[session_id]  # ...so it is cached again only once it is stored
+            asked.append((state, learner))
+            snapshots.extend(new_snapshots)
+            return items
+
+        outcome = self.store.assign(session_id, annotator_id, self.clock(), top_up)
+        self.store.save_snapshots(snapshots)  # after the lock: a snapshot is a write of its own
+        if asked:
+            with self._session_lock(session_id):
+                self._crowd_learners.setdefault(session_id, _CachedCrowdLearner(outcome.state.event_keys, asked[0][1]))
+        state = outcome.state
+        return Progress(
+            state.session,
+            outcome.query,
+            len(state.answers),
+            state.answers[-1] if state.answers else None,
+            waiting=outcome.status == "wait",
+        )
 
     def answer(self, session_id: int, annotator_id: int, query_id: int, answer: Answer) -> Progress:
         """Record an answer (committed before the next query is computed) and return the new progress.
@@ -399,7 +403,9 @@ class Labeling:
         if self._session(session_id).is_crowd:
             crowd = self.store.crowd_state(session_id)
             with self._session_lock(session_id):
-                belief = self._crowd_learner(crowd).belief()
+                learner, new_snapshots = self._crowd_learner(crowd)
+                belief = learner.belief()
+            self.store.save_snapshots(new_snapshots)
             session, n_answers = crowd.session, len(crowd.answers)
         else:
             state = self.store.state(session_id)
@@ -413,9 +419,10 @@ class Labeling:
         """A copy of a crowd session's learner, rebuilt from its log: its posterior and its pending pool."""
         crowd = self.store.crowd_state(session_id)
         with self._session_lock(session_id):
-            learner = self._crowd_learner(crowd)
+            learner, new_snapshots = self._crowd_learner(crowd)
             copy = self.fresh_learner(crowd.session)
             copy.from_bytes(learner.to_bytes())
+        self.store.save_snapshots(new_snapshots)
         return copy
 
     # ------------------------------------------------------------------ replay
@@ -458,10 +465,12 @@ class Labeling:
         self._learners[state.session.id] = _CachedLearner(answer_ids, learner)
         return learner
 
-    def _crowd_learner(self, state: CrowdState) -> Learner:
-        """A learner given exactly the log in force of a crowd session (call with the session's lock held).
+    def _crowd_learner(self, state: CrowdState) -> tuple[Learner, list[tuple[int, bytes]]]:
+        """A learner given exactly the log in force of a crowd session, and the snapshots it made on the way.
 
-        Each top-up is asked again and checked against the stored query; each answer is told.
+        Each top-up is asked again and checked against the stored query; each answer is told. Call it with
+        the session's lock held, and store the snapshots after releasing it (a thread holding the lock
+        never waits for the database, whose write lock a top-up holds while it waits for this lock).
         """
         events = state.events
         keys = state.event_keys
@@ -488,6 +497,5 @@ class Labeling:
             else:
                 learner.tell(np.array(event.query.items), event.answer)
                 new_snapshots.append((event.id, learner.to_bytes()))
-        self.store.save_snapshots(new_snapshots)
         self._crowd_learners[state.session.id] = _CachedCrowdLearner(keys, learner)
-        return learner
+        return learner, new_snapshots

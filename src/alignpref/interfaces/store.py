@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -456,9 +456,9 @@ class Assignment:
     Attributes:
         state: the session as read under its write lock, before the assignment.
         query: the shown query assigned (new or the annotator's live one); ``None`` otherwise.
-        status: ``"assigned"``, ``"complete"`` (budget used up), ``"top-up"`` (the pool has room: the
-            learner should add a query, :meth:`Store.top_up`) or ``"wait"`` (every pooled query is held or
-            labelled by this annotator, and the pool is full).
+        status: ``"assigned"``, ``"complete"`` (budget used up), ``"top-up"`` (the pool has room for a
+            query of the learner's, :meth:`Store.assign` was given no ``top_up``) or ``"wait"`` (every
+            pooled query is held or labelled by this annotator, and the pool is full).
     """
 
     state: CrowdState
@@ -492,6 +492,7 @@ class AnswerLogRow:
     shown_at: datetime
     answered_at: datetime
     undone_at: datetime | None
+    pool_query_id: int | None = None
 
     @property
     def choice(self) -> int | None:
@@ -524,6 +525,7 @@ class AnswerLogRow:
             "answered_at": self.answered_at.isoformat(),
             "undone": self.undone_at is not None,
             "undone_at": None if self.undone_at is None else self.undone_at.isoformat(),
+            "pool_query_id": self.pool_query_id,
         }
 
 
@@ -1027,52 +1029,44 @@ class Store:
             return Assignment(state, shown, "assigned")
         return Assignment(state, None, "top-up" if state.has_room(now) else "wait")
 
-    def assign(self, session_id: int, annotator_id: int, now: datetime | None = None) -> Assignment:
+    def assign(
+        self,
+        session_id: int,
+        annotator_id: int,
+        now: datetime | None = None,
+        top_up: Callable[[CrowdState], Sequence[int]] | None = None,
+    ) -> Assignment:
         """The query a crowd session gives ``annotator_id`` now, decided under the session's write lock.
 
         In this order: the annotator's live assignment; else a new assignment of the oldest pool query
         that still needs labels, that the annotator has not labelled, and that fewer annotators hold
-        live than the labels it still needs; else ``"top-up"`` when the pool has room (the caller asks
-        the learner and calls :meth:`top_up`), ``"wait"`` when it has none, ``"complete"`` at the budget.
-        """
-        now = now or _now()
-        with self._sessions.begin() as session:
-            _, state = self._lock_crowd(session, session_id)
-            return self._assign(session, state, annotator_id, now)
+        live than the labels it still needs; else, when the pool has room and ``top_up`` is given, a
+        new pool query, ``top_up(state)`` (the learner's choice given the log of ``state``), assigned;
+        else ``"top-up"`` (the pool has room), ``"wait"`` (it has none) or ``"complete"`` (the budget).
 
-    def top_up(
-        self,
-        session_id: int,
-        expected_events: tuple[tuple[str, int], ...],
-        items: Sequence[int],
-        annotator_id: int,
-        now: datetime | None = None,
-    ) -> Assignment:
-        """Add a query the learner asked to the pool, if the session's log is still ``expected_events``; assign.
-
-        The learner asked it given that log, so it is stored only if no top-up, answer or undo came since
-        (assignments may have). Then :meth:`assign` runs for ``annotator_id`` in the same transaction.
-
-        Raises:
-            ConflictError: the log changed, or the pool has no room any more.
+        ``top_up`` runs with the write lock held, so that the log it sees is the log the new pool query
+        follows in; it must not write to the database (the lock is held: on SQLite, the whole file's).
+        Other writes to the session wait for it; the learner's top-up of a small problem takes milliseconds.
         """
         now = now or _now()
         with self._sessions.begin() as session:
             revision, state = self._lock_crowd(session, session_id)
-            if state.event_keys != expected_events or not state.has_room(now):
-                raise ConflictError(f"session {session_id} changed while its pool was topped up")
+            outcome = self._assign(session, state, annotator_id, now)
+            if outcome.status != "top-up" or top_up is None:
+                return outcome
             position = session.scalar(
                 select(func.count(PoolQueryRecord.id)).where(PoolQueryRecord.session_id == session_id)
             )
-            added = PoolQueryRecord(
-                session_id=session_id,
-                position=int(position or 0),
-                revision=revision,
-                step=len(state.answers),
-                items=tuple(int(i) for i in items),
-                added_at=now,
+            session.add(
+                PoolQueryRecord(
+                    session_id=session_id,
+                    position=int(position or 0),
+                    revision=revision,
+                    step=len(state.answers),
+                    items=tuple(int(i) for i in top_up(state)),
+                    added_at=now,
+                )
             )
-            session.add(added)
             session.flush()
             return self._assign(session, self._read_crowd(session, session_id), annotator_id, now)
 
@@ -1201,15 +1195,19 @@ class Store:
 
     # ------------------------------------------------------------------ export
     def answer_log(self, session_id: int) -> list[AnswerLogRow]:
-        """Every answer of the session, undone ones included, in the order given."""
+        """Every answer of the session, undone ones included, in the order given (by its revision in crowd sessions).
+
+        In a crowd session each row names the pool query it labels (``pool_query_id``), which its other labels share.
+        """
         statement = (
-            select(AnswerRecord, SessionRecord.name, AnnotatorRecord.name)
+            select(AnswerRecord, SessionRecord.name, AnnotatorRecord.name, AssignmentRecord.pool_query_id)
             .join(QueryRecord, AnswerRecord.query_id == QueryRecord.id)
             .join(SessionRecord, SessionRecord.id == QueryRecord.session_id)
             .join(AnnotatorRecord, AnnotatorRecord.id == AnswerRecord.annotator_id)
+            .outerjoin(AssignmentRecord, AssignmentRecord.query_id == QueryRecord.id)
             .options(contains_eager(AnswerRecord.query))
             .where(QueryRecord.session_id == session_id)
-            .order_by(QueryRecord.position)
+            .order_by(AnswerRecord.revision, QueryRecord.position)
         )
         with self._sessions() as session:
             rows = session.execute(statement).all()
@@ -1227,8 +1225,9 @@ class Store:
                 shown_at=answer.query.shown_at,
                 answered_at=answer.answered_at,
                 undone_at=answer.undone_at,
+                pool_query_id=pool_query_id,
             )
-            for answer, session_name, annotator in rows
+            for answer, session_name, annotator, pool_query_id in rows
         ]
 
 

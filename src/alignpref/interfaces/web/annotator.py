@@ -21,6 +21,13 @@ request first; it starts when the page is shown): until the file is ready the ro
 202 and the page asks again a second later, and no request thread waits, so answers are
 never held up by drawing. Where nothing can render the route answers 503 and the page keeps
 the static views with a one-line notice.
+
+In a crowd session (:mod:`~alignpref.interfaces.session`) the page shows the annotator's own
+assignment; when there is none for them (every pooled query is held by others or labelled by
+them, and the pool is full) it says so and reloads itself every
+:data:`WAITING_REFRESH_SECONDS`. An answer that is not taken (the assignment lapsed and the
+query got its labels from others, or an undo withdrew it) is a 409 whose page says why and
+shows the annotator's current query.
 """
 
 from __future__ import annotations
@@ -58,6 +65,8 @@ from alignpref.interfaces.web.shared import app_state, form_number, keep_state
 from alignpref.interfaces.web.tokens import token_hash
 from alignpref.response import ABOUT_EQUAL, Answer, Choice, Ranking
 
+WAITING_REFRESH_SECONDS = 5
+"""How often the waiting page of a crowd session asks again for a query."""
 _IMAGE_CACHE_SIZE = 64
 _ANIMATION_WORKERS = 2
 
@@ -172,7 +181,7 @@ def _annotator_for(token: str) -> AnnotatorRecord:
 
 
 def _page(token: str, annotator: AnnotatorRecord, notice: str | None = None, status: int = 200) -> tuple[str, int]:
-    progress = app_state(_Annotating).labeling.progress(annotator.session_id)
+    progress = app_state(_Annotating).labeling.progress_for(annotator.session_id, annotator.id)
     return render_template("annotator.html", **_query_context(token, annotator, progress), notice=notice), status
 
 
@@ -185,6 +194,7 @@ def _query_context(token: str, annotator: AnnotatorRecord, progress: Progress) -
         "can_undo": progress.last_answer is not None and progress.last_answer.annotator_id == annotator.id,
         "kind": None,
         "feedback": progress.session.response_model.name,
+        "refresh_seconds": WAITING_REFRESH_SECONDS,
     }
     if progress.query is None:
         return context
@@ -257,7 +267,10 @@ def answer(token: str) -> BaseResponse | tuple[str, int]:
         abort(403)
     try:
         labeling.answer(annotator.session_id, annotator.id, query_id, given)
-    except StaleQueryError:
+    except StaleQueryError as error:
+        session = labeling.store.session(annotator.session_id)
+        if session is not None and session.is_crowd:
+            return _page(token, annotator, f"That answer was not recorded: {error}. Here is your current query.", 409)
         return _page(token, annotator, "That query was already answered; here is the current one.", 409)
     except InvalidInputError as error:
         session = labeling.store.session(annotator.session_id)

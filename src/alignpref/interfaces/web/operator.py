@@ -9,7 +9,13 @@ the WSGI server must be told so, e.g. waitress' ``url_scheme``). Every page but 
 logout needs that login (else the bare 403 page).
 
 The pages: the sessions, a form to create one with annotator links, each session's answers
-and current estimate, CSV and JSON-lines exports. A session's feedback (choice, weak comparison
+and current estimate, CSV and JSON-lines exports. The form's crowd settings (pool size,
+labels per query, assignment timeout in seconds) default to one query at a time; a crowd
+session's page adds its pool (each pending query, its labels so far, who holds it since when
+and until when), the labels of each query with the queries whose labels differ and their
+share among the queries with two labels or more, and the annotators holding an assignment
+now. Every exported answer names its annotator and, in a crowd session, its
+``pool_query_id``, shared by the labels of one query. A session's feedback (choice, weak comparison
 with its ``delta``, ranking) is chosen when it is created; each exported answer carries its
 ``answer_type``, the ``answer`` in the response model's encoding (an item, ``-1`` for "about
 equal", a ranking as a JSON list, best first) and ``choice``, the preferred item (the one ranked
@@ -26,7 +32,7 @@ import io
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import timedelta
+from datetime import datetime, timedelta
 from typing import ParamSpec, TypeVar
 
 from flask import Blueprint, Flask, Response, abort, make_response, redirect, render_template, request, url_for
@@ -34,11 +40,27 @@ from werkzeug.wrappers.response import Response as BaseResponse
 
 from alignpref.acquisition import POLICY_NAMES
 from alignpref.errors import AlignprefError, InvalidInputError
-from alignpref.interfaces.limits import MAX_BUDGET, MAX_NEW_ANNOTATORS, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.limits import (
+    MAX_ASSIGNMENT_TIMEOUT,
+    MAX_BUDGET,
+    MAX_NEW_ANNOTATORS,
+    MAX_POOL_SIZE,
+    MAX_REDUNDANCY,
+    MAX_SAMPLES,
+    MAX_SEED,
+    MIN_ASSIGNMENT_TIMEOUT,
+)
 from alignpref.interfaces.parsing import parse_decimal, parse_whole_number, shown_value
 from alignpref.interfaces.render import parameter_ranges
 from alignpref.interfaces.session import Estimate, Labeling, check_name
-from alignpref.interfaces.store import AnnotatorRecord, SessionRecord, items_json
+from alignpref.interfaces.store import (
+    DEFAULT_ASSIGNMENT_TIMEOUT,
+    AnnotatorRecord,
+    AnswerRecord,
+    CrowdState,
+    SessionRecord,
+    items_json,
+)
 from alignpref.interfaces.web.shared import app_state, keep_state
 from alignpref.interfaces.web.tokens import (
     OPERATOR_COOKIE,
@@ -48,7 +70,7 @@ from alignpref.interfaces.web.tokens import (
     start_operator_session,
     token_hash,
 )
-from alignpref.response import RESPONSE_MODELS, FeedbackSpec, WeakComparison
+from alignpref.response import ABOUT_EQUAL, RESPONSE_MODELS, FeedbackSpec, WeakComparison
 
 Params = ParamSpec("Params")
 Result = TypeVar("Result")
@@ -144,6 +166,91 @@ def spreadsheet_safe(value: object) -> object:
     if isinstance(value, str) and value.startswith(_FORMULA_STARTS):
         return "'" + value
     return value
+
+
+@dataclass(frozen=True)
+class PoolRow:
+    """A query of a crowd session's pool: its labels so far and who holds it now, since when, until when."""
+
+    position: int
+    items: tuple[int, ...]
+    n_labels: int
+    holders: list[tuple[str, datetime, datetime]]
+
+
+@dataclass(frozen=True)
+class LabelledQuery:
+    """A query of a crowd session with its labels in force: ``answers`` as ``(annotator, answer text)``."""
+
+    position: int
+    items: tuple[int, ...]
+    answers: list[tuple[str, str]]
+
+    @property
+    def disagreement(self) -> bool:
+        """Whether two of its labels differ."""
+        return len({text for _, text in self.answers}) > 1
+
+
+@dataclass(frozen=True)
+class CrowdOverview:
+    """What the operator sees of a crowd session: the pool, labels per query, disagreement, who is active."""
+
+    pool: list[PoolRow]
+    labelled: list[LabelledQuery]
+    active: list[str]
+
+    @property
+    def with_several_labels(self) -> list[LabelledQuery]:
+        """The queries with two labels or more, the ones that can disagree."""
+        return [query for query in self.labelled if len(query.answers) >= 2]
+
+    @property
+    def disagreements(self) -> list[LabelledQuery]:
+        """The queries whose labels differ."""
+        return [query for query in self.with_several_labels if query.disagreement]
+
+    @property
+    def disagreement_rate(self) -> float | None:
+        """The share of queries with two labels or more whose labels differ (``None``: no such query)."""
+        several = self.with_several_labels
+        return len(self.disagreements) / len(several) if several else None
+
+
+def _answer_text(answer: AnswerRecord) -> str:
+    given = answer.answer
+    if isinstance(given, tuple):
+        return " > ".join(map(str, given))
+    return "about equal" if answer.answer_type == WeakComparison.name and given == ABOUT_EQUAL else str(given)
+
+
+def crowd_overview(state: CrowdState, names: dict[int, str], now: datetime) -> CrowdOverview:
+    """The operator's view of a crowd session's ``state`` at ``now``; ``names``: annotator names by id."""
+    pool = [
+        PoolRow(
+            entry.query.position + 1,
+            entry.query.items,
+            len(entry.labels),
+            [
+                (names.get(holder.annotator_id, "?"), shown.shown_at, holder.expires_at)
+                for holder in entry.holders
+                for assignment, shown, _ in state.assignments
+                if assignment is holder
+            ],
+        )
+        for entry in state.pool(now)
+    ]
+    pool_of = {assignment.query_id: assignment.pool_query_id for assignment, _, _ in state.assignments}
+    labels: dict[int, list[tuple[str, str]]] = {query.id: [] for query in state.pool_queries}
+    for answer in state.answers:
+        labels[pool_of[answer.query.id]].append((names.get(answer.annotator_id, "?"), _answer_text(answer)))
+    labelled = [
+        LabelledQuery(query.position + 1, query.items, labels[query.id])
+        for query in state.pool_queries
+        if labels[query.id]
+    ]
+    active = sorted({holder for row in pool for holder, _, _ in row.holders})
+    return CrowdOverview(pool, labelled, active)
 
 
 DEFAULT_DELTA = 0.1
@@ -265,7 +372,20 @@ def create_session() -> tuple[str, int]:
     """Create a session with its annotators; show their links."""
     form = {
         key: request.form.get(key, "")
-        for key in ("name", "domain", "policy", "feedback", "delta", "budget", "seed", "samples", "annotators")
+        for key in (
+            "name",
+            "domain",
+            "policy",
+            "feedback",
+            "delta",
+            "budget",
+            "seed",
+            "samples",
+            "annotators",
+            "pool_size",
+            "redundancy",
+            "assignment_timeout",
+        )
     }
     try:
         names = annotator_names(form["annotators"])
@@ -277,6 +397,14 @@ def create_session() -> tuple[str, int]:
             seed=parse_whole_number(form["seed"] or "0", "seed", maximum=MAX_SEED),
             n_samples=parse_whole_number(form["samples"] or "500", "samples", minimum=2, maximum=MAX_SAMPLES),
             feedback=form_feedback(form["feedback"] or "choice", form["delta"]),
+            pool_size=parse_whole_number(form["pool_size"] or "1", "pool_size", minimum=1, maximum=MAX_POOL_SIZE),
+            redundancy=parse_whole_number(form["redundancy"] or "1", "redundancy", minimum=1, maximum=MAX_REDUNDANCY),
+            assignment_timeout=parse_whole_number(
+                form["assignment_timeout"] or str(DEFAULT_ASSIGNMENT_TIMEOUT),
+                "assignment_timeout",
+                minimum=MIN_ASSIGNMENT_TIMEOUT,
+                maximum=MAX_ASSIGNMENT_TIMEOUT,
+            ),
         )
     except AlignprefError as error:
         return _sessions_page(str(error), 400, form)
@@ -295,11 +423,17 @@ def session_page(session_id: int) -> tuple[str, int]:
         estimate_error = None
     except AlignprefError as error:
         estimate, rows, estimate_error = None, [], str(error)
+    annotators = labeling.store.annotators_of(session_id)
+    overview = None
+    if session.is_crowd:
+        names = {annotator.id: annotator.name for annotator in annotators}
+        overview = crowd_overview(labeling.store.crowd_state(session_id), names, labeling.clock())
     page = render_template(
         "operator_session.html",
         session=session,
         state=labeling.store.state(session_id),
-        annotators=labeling.store.annotators_of(session_id),
+        annotators=annotators,
+        crowd=overview,
         log=labeling.store.answer_log(session_id),
         estimate=estimate,
         chart=rows,
@@ -335,6 +469,7 @@ _CSV_FIELDS = (
     "answered_at",
     "undone",
     "undone_at",
+    "pool_query_id",
 )
 
 
