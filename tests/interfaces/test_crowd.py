@@ -338,3 +338,25 @@ def test_crowd_settings_are_checked(sqlite_database: str, setting: str, value: i
     labeling = Labeling(Store(sqlite_database))
     with pytest.raises(InvalidInputError, match=message):
         labeling.create_session("s", DOMAIN, "random", 5, **{setting: value})
+
+
+def test_the_label_command_creates_a_crowd_session_and_refuses_other_settings_on_resume(tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from alignpref.cli import main
+
+    database = tmp_path / "labels.sqlite"
+    common = ["label", DOMAIN, "--session", "c", "--db", str(database), "--samples", "50", "--budget", "4"]
+    runner = CliRunner()
+    first = runner.invoke(
+        main, [*common, "--pool-size", "3", "--redundancy", "2", "--assignment-timeout", "30"], input="1q"
+    )
+    assert first.exit_code in (0, 130), first.output
+    session = Store(database).session_by_name("c")
+    assert (session.pool_size, session.redundancy, session.assignment_timeout) == (3, 2, 30)
+    refused = runner.invoke(main, [*common, "--pool-size", "4"], input="q")
+    assert refused.exit_code == 2
+    assert "was created with --pool-size 3, not 4" in refused.output
+    bad = runner.invoke(main, [*common, "--session", "d", "--redundancy", "0"])
+    assert bad.exit_code == 2
+    assert "--redundancy" in bad.output

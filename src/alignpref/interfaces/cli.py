@@ -14,7 +14,16 @@ from alignpref.acquisition import POLICY_NAMES, canonical_policy_name
 from alignpref.cache import cache_dir
 from alignpref.domains.registry import DOMAINS, problem_builder
 from alignpref.errors import AlignprefError
-from alignpref.interfaces.limits import MAX_BUDGET, MAX_REQUEST_BYTES, MAX_SAMPLES, MAX_SEED
+from alignpref.interfaces.limits import (
+    MAX_ASSIGNMENT_TIMEOUT,
+    MAX_BUDGET,
+    MAX_POOL_SIZE,
+    MAX_REDUNDANCY,
+    MAX_REQUEST_BYTES,
+    MAX_SAMPLES,
+    MAX_SEED,
+    MIN_ASSIGNMENT_TIMEOUT,
+)
 
 if TYPE_CHECKING:
     from alignpref.interfaces.store import SessionRecord, Store
@@ -119,6 +128,27 @@ def _resume_command(domain: str, session: SessionRecord, database: str) -> str:
     show_default=True,
     help="The 'about equal' threshold of --feedback weak.",
 )
+@click.option(
+    "--pool-size",
+    type=click.IntRange(1, MAX_POOL_SIZE),
+    default=1,
+    show_default=True,
+    help="Crowd session: most queries out at once to different annotators (1: one query at a time).",
+)
+@click.option(
+    "--redundancy",
+    type=click.IntRange(1, MAX_REDUNDANCY),
+    default=1,
+    show_default=True,
+    help="Crowd session: labels wanted per query, from distinct annotators.",
+)
+@click.option(
+    "--assignment-timeout",
+    type=click.IntRange(MIN_ASSIGNMENT_TIMEOUT, MAX_ASSIGNMENT_TIMEOUT),
+    default=600,
+    show_default=True,
+    help="Crowd session: seconds before an unanswered query may go to someone else.",
+)
 @click.option("--annotator", default="terminal", show_default=True, help="Your name in the session's records.")
 @click.option("--image-dir", type=click.Path(file_okay=False, path_type=Path), help="Where trajectory plots are saved.")
 @_database_option
@@ -134,6 +164,9 @@ def label(
     samples: int,
     feedback: str,
     delta: float,
+    pool_size: int,
+    redundancy: int,
+    assignment_timeout: int,
     annotator: str,
     image_dir: Path | None,
     database: str,
@@ -143,7 +176,8 @@ def label(
     Built-in domains: synthetic, feeding, shp (configured by $ALIGNPREF_SHP_CONFIG). Keys: the option's number
     chooses it, u undoes the last answer, q quits; with --feedback weak, e answers "about equal"; with --feedback
     ranking, the options' numbers are pressed best first. Every answer is saved at once; run the same command again
-    to resume.
+    to resume. --pool-size or --redundancy above 1 make a crowd session (serve it for the other annotators): you
+    answer your own assignments, and the command stops when none is free for you.
     """
     _require_web_extra()
     from alignpref.interfaces.session import Labeling, check_name
@@ -167,6 +201,9 @@ def label(
                 learner_seed=learner_seed,
                 n_samples=samples,
                 feedback=spec,
+                pool_size=pool_size,
+                redundancy=redundancy,
+                assignment_timeout=assignment_timeout,
             )
             click.echo(
                 f"New session {session.name!r} ({session.policy}, {session.budget} answers) in {store.display_url}"
@@ -179,6 +216,9 @@ def label(
                 "seed": session.problem_seed,
                 "learner_seed": session.learner_seed,
                 "samples": session.n_samples,
+                "pool_size": session.pool_size,
+                "redundancy": session.redundancy,
+                "assignment_timeout": session.assignment_timeout,
             }
             _check_resume(context, session, domain, policy, stored)
             click.echo(f"Resuming session {session.name!r} from {store.display_url}")
@@ -188,7 +228,7 @@ def label(
             progress = run_terminal(labeling, session, person, image_dir or cache_dir("label-images"), sys.stdin)
         except KeyboardInterrupt:
             click.echo("\nInterrupted.")
-            progress = labeling.progress(session.id)
+            progress = labeling.progress_for(session.id, person.id)
             click.echo(
                 f"{progress.n_answers} of {session.budget} answers are saved. Resume with: "
                 f"{_resume_command(domain, session, database)}"

@@ -63,6 +63,9 @@ def _show(progress: Progress, problem: Problem, image_dir: Path, width: int, not
     session = progress.session
     query = progress.query
     click.echo("")
+    if query is None and progress.waiting:
+        click.echo(f"Session {session.name!r}: every query out now is with other annotators; run again later.")
+        return
     if query is None:
         click.echo(click.style(f"Session {session.name!r}: all {session.budget} answers are in. Thank you!", bold=True))
         return
@@ -177,7 +180,7 @@ def run_terminal(
     problem = labeling.problem(session)
     width = min(shutil.get_terminal_size((100, 24)).columns, 140)
     image_dir.mkdir(parents=True, exist_ok=True)
-    progress = labeling.progress(session.id)
+    progress = labeling.progress_for(session.id, annotator.id)
     notices: set[str] = set()  # why animations cannot be drawn, once known
     model = session.response_model
     _discard_typed_ahead(stdin)
@@ -217,7 +220,7 @@ def run_terminal(
             try:
                 progress = labeling.answer(session.id, annotator.id, query.id, answer)
             except StaleQueryError:
-                progress = labeling.progress(session.id)
+                progress = labeling.progress_for(session.id, annotator.id)
                 click.echo("Someone else answered this query meanwhile; here is the current one:")
         keys = _Keys(model, progress.query.items if progress.query is not None else ())
         _discard_typed_ahead(stdin)
