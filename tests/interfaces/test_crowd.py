@@ -6,6 +6,7 @@ The clock is injected (:class:`Clock`): no test sleeps or reads the time. The re
 
 from __future__ import annotations
 
+import dataclasses
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -19,7 +20,7 @@ from alignpref.interfaces.session import Labeling, Progress
 from alignpref.interfaces.store import StaleQueryError, StaleUndoError, Store, snapshots
 from alignpref.learner import Learner
 from alignpref.problems import learner_for
-from alignpref.response import ABOUT_EQUAL, FeedbackSpec, WeakComparison
+from alignpref.response import ABOUT_EQUAL, FeedbackSpec, WeakComparison, response_model
 
 DOMAIN = "tiny_problems:feature_problem"
 WEIGHTS = np.array([0.6, 0.5, -0.4, 0.5])
@@ -48,13 +49,14 @@ def crowd(
     budget: int = 12,
     feedback: FeedbackSpec = "choice",
     timeout: int = 60,
+    policy: str = "mutual_information",
 ) -> tuple[Labeling, Clock, int, list[int]]:
     clock = Clock()
     labeling = Labeling(store, clock=clock)
     session = labeling.create_session(
         "crowd",
         DOMAIN,
-        "mutual_information",
+        policy,
         budget,
         learner_seed=7,
         n_samples=SAMPLES,
@@ -67,13 +69,9 @@ def crowd(
     return labeling, clock, session.id, annotators
 
 
-def reference_learner(feedback: FeedbackSpec = "choice") -> Learner:
-    import dataclasses
-
-    from alignpref.response import response_model
-
+def reference_learner(feedback: FeedbackSpec = "choice", policy: str = "mutual_information") -> Learner:
     problem = dataclasses.replace(tiny_problems.feature_problem(0), feedback=response_model(feedback))
-    return learner_for(problem, "mutual_information", n_samples=SAMPLES, random_state=7)
+    return learner_for(problem, policy, n_samples=SAMPLES, random_state=7)
 
 
 def choice(query: tuple[int, ...]) -> int:
@@ -360,3 +358,31 @@ def test_the_label_command_creates_a_crowd_session_and_refuses_other_settings_on
     bad = runner.invoke(main, [*common, "--session", "d", "--redundancy", "0"])
     assert bad.exit_code == 2
     assert "--redundancy" in bad.output
+
+
+def test_a_top_up_asked_before_an_answer_arrived_is_asked_again_under_the_lock(
+    sqlite_database: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    store = Store(sqlite_database)
+    labeling, clock, session_id, (ann, ben) = crowd(store, 2, policy="loglikelihood")
+    held = labeling.progress_for(session_id, ann).query
+    given = 6  # an answer after which the learner asks another second query than before it
+    assert given in held.items
+    assign = store.assign
+
+    def answer_in_between(session_id: int, annotator_id: int, now=None, top_up=None):  # noqa: ANN001, ANN202
+        if top_up is not None and not store.crowd_state(session_id).answers:  # ben's top-up was asked: ann answers
+            store.record_label(session_id, ann, held.id, given, clock())
+        return assign(session_id, annotator_id, now, top_up)
+
+    monkeypatch.setattr(store, "assign", answer_in_between)
+    ben_query = labeling.progress_for(session_id, ben).query
+    reference = reference_learner(policy="loglikelihood")
+    unanswered = tuple(reference_learner(policy="loglikelihood").ask(2)[-1])
+    reference.tell(reference.ask(), given)
+    expected = tuple(reference.ask(len(reference.pending_) + 1)[-1])
+    assert expected != unanswered
+    assert ben_query.items == expected  # asked given ann's answer, which came before it in the log
+    resumed = Labeling(Store(sqlite_database), clock=clock).crowd_learner(session_id)
+    np.testing.assert_array_equal(resumed.pending_, reference.pending_)
+    np.testing.assert_array_equal(resumed.belief().samples, reference.belief().samples)

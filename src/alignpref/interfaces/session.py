@@ -345,29 +345,42 @@ class Labeling:
     def progress_for(self, session_id: int, annotator_id: int) -> Progress:
         """The session's progress as ``annotator_id`` sees it: in a crowd session, with their assignment.
 
-        A one-at-a-time session shows everyone the same query (:meth:`progress`). In a crowd session the
-        pool is topped up under the session's write lock (:meth:`Store.assign`), so every top-up follows
-        exactly the log it was asked from, however many annotators answer meanwhile.
+        A one-at-a-time session shows everyone the same query (:meth:`progress`). In a crowd session a
+        top-up is stored under the session's write lock (:meth:`Store.assign`) only as the query asked
+        from the log in force under that lock, so it follows exactly that log however many annotators
+        answer meanwhile. It is asked first outside the lock, from the log read when the pool was found
+        to have room; if that log changed by the time the lock is taken again, it is asked again under it.
         """
         if not self._session(session_id).is_crowd:
             return self.progress(session_id)
-        asked: list[tuple[CrowdState, Learner]] = []
-        snapshots: list[tuple[int, bytes]] = []
+        outcome = self.store.assign(session_id, annotator_id, self.clock())
+        if outcome.status == "top-up":
+            read = outcome.state
+            asked: list[Learner] = []
+            snapshots: list[tuple[int, bytes]] = []
 
-        def top_up(state: CrowdState) -> tuple[int, ...]:
-            with self._session_lock(session_id):
-                learner, new_snapshots = self._crowd_learner(state)
-                items = top_up_query(learner)  # the learner holds it as pending now...
-                del self._crowd_learners[session_id]  # ...so it is cached again only once it is stored
-            asked.append((state, learner))
-            snapshots.extend(new_snapshots)
-            return items
+            def ask(state: CrowdState) -> tuple[int, ...]:
+                with self._session_lock(session_id):
+                    learner, new_snapshots = self._crowd_learner(state)
+                    items = top_up_query(learner)  # the learner holds it as pending now...
+                    del self._crowd_learners[session_id]  # ...so it is cached again only once it is stored
+                asked.append(learner)
+                snapshots.extend(new_snapshots)
+                return items
 
-        outcome = self.store.assign(session_id, annotator_id, self.clock(), top_up)
-        self.store.save_snapshots(snapshots)  # after the lock: a snapshot is a write of its own
-        if asked:
-            with self._session_lock(session_id):
-                self._crowd_learners.setdefault(session_id, _CachedCrowdLearner(outcome.state.event_keys, asked[0][1]))
+            early = ask(read)
+            stored_by: list[Learner] = []
+
+            def top_up(state: CrowdState) -> tuple[int, ...]:
+                items = early if state.event_keys == read.event_keys else ask(state)
+                stored_by.append(asked[-1])
+                return items
+
+            outcome = self.store.assign(session_id, annotator_id, self.clock(), top_up)
+            self.store.save_snapshots(snapshots)  # after the lock: a snapshot is a write of its own
+            if stored_by:  # the learner whose pending queries are the stored pool
+                with self._session_lock(session_id):
+                    self._crowd_learners[session_id] = _CachedCrowdLearner(outcome.state.event_keys, stored_by[-1])
         state = outcome.state
         return Progress(
             state.session,
