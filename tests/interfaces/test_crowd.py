@@ -370,7 +370,7 @@ def test_a_top_up_asked_before_an_answer_arrived_is_asked_again_under_the_lock(
     assert given in held.items
     assign = store.assign
 
-    def answer_in_between(session_id: int, annotator_id: int, now=None, top_up=None):  # noqa: ANN001, ANN202
+    def answer_in_between(session_id: int, annotator_id: int, now=None, top_up=None):
         if top_up is not None and not store.crowd_state(session_id).answers:  # ben's top-up was asked: ann answers
             store.record_label(session_id, ann, held.id, given, clock())
         return assign(session_id, annotator_id, now, top_up)

@@ -45,6 +45,7 @@ existed included, runs exactly as described above. In a crowd session:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import secrets
 import threading
@@ -362,11 +363,10 @@ class Labeling:
             def ask(state: CrowdState) -> tuple[int, ...]:
                 with self._session_lock(session_id):
                     learner, new_snapshots = self._crowd_learner(state)
-                    items = top_up_query(learner)  # the learner holds it as pending now...
-                    del self._crowd_learners[session_id]  # ...so it is cached again only once it is stored
-                asked.append(learner)
+                    trial = copy.deepcopy(learner)  # the cached learner stays the log's, for the other threads
+                asked.append(trial)
                 snapshots.extend(new_snapshots)
-                return items
+                return top_up_query(trial)  # the trial holds it as pending, cached once it is stored
 
             early = ask(read)
             stored_by: list[Learner] = []

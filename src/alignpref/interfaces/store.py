@@ -18,7 +18,14 @@ Consistency, across threads and processes:
   still the one it was computed from (:class:`ConflictError` otherwise);
 - ``UNIQUE(answers.query_id)`` makes a second answer to one shown query
   impossible, and ``UNIQUE(undos.answer_id)`` a second undo of one answer;
-- a session's state is read with a single SELECT, a consistent snapshot.
+- a session's state is read with a single SELECT, a consistent snapshot;
+- a crowd session (``pool_size`` or ``redundancy`` above 1) adds its pool (``pool_queries``: each
+  top-up, with the revision that stored it) and its assignments (``assignments``: a shown query's
+  pool query, holder and expiry); its answers carry their revision too, and the top-ups and answers
+  in force, in revision order, are the log replay follows. Every decision about the pool (assign,
+  top up, take a label, undo) is taken under the write lock, from the state read under it; a crowd
+  session's state is read in one ``REPEATABLE READ`` transaction on PostgreSQL (one SQLite read
+  transaction is a snapshot already).
 
 Schema and upgrades: the schema is managed by the Alembic revisions of
 :mod:`alignpref.interfaces.migrations`. Opening a database with :class:`Store` (which
