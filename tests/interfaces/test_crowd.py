@@ -386,3 +386,30 @@ def test_a_top_up_asked_before_an_answer_arrived_is_asked_again_under_the_lock(
     resumed = Labeling(Store(sqlite_database), clock=clock).crowd_learner(session_id)
     np.testing.assert_array_equal(resumed.pending_, reference.pending_)
     np.testing.assert_array_equal(resumed.belief().samples, reference.belief().samples)
+
+
+def test_a_pool_of_rankings_with_two_labels_each_is_replayed(sqlite_database: str) -> None:
+    labeling, _, session_id, (ann, ben) = crowd(
+        Store(sqlite_database), 2, pool_size=2, redundancy=2, feedback="ranking"
+    )
+    reference = reference_learner("ranking")
+    seen: set[int] = set()
+
+    def mirror_top_ups() -> None:
+        for added in labeling.store.crowd_state(session_id).pool_queries:
+            if added.id not in seen:
+                seen.add(added.id)
+                assert added.items == tuple(reference.ask(len(reference.pending_) + 1)[-1])
+
+    for person, flip in ((ann, False), (ben, True), (ann, False), (ben, False)):
+        query = labeling.progress_for(session_id, person).query
+        mirror_top_ups()
+        ranking = tuple(reversed(query.items)) if flip else query.items
+        labeling.answer(session_id, person, query.id, ranking)  # told, then the annotator's next query
+        reference.tell(np.array(query.items), ranking)
+        mirror_top_ups()
+    answers = labeling.store.crowd_state(session_id).answers
+    assert [a.ranking for a in answers][:2] == [answers[0].query.items, tuple(reversed(answers[0].query.items))]
+    resumed = Labeling(Store(sqlite_database)).crowd_learner(session_id)
+    np.testing.assert_array_equal(resumed.pending_, reference.pending_)
+    np.testing.assert_array_equal(resumed.belief().weights, reference.belief().weights)
