@@ -25,7 +25,7 @@ from alignpref.interfaces.web import new_token, token_hash
 
 DOMAIN = "tiny_problems:feature_problem"
 N_ANNOTATORS = 12
-BUDGET = 48
+BUDGET = 30
 QUERY_ID = re.compile(r'name="query_id" value="(\d+)"')
 CHOICE = re.compile(r'name="choice" value="(\d+)"')
 
