@@ -11,8 +11,9 @@ eigenvalue is *certified*: ``y^T E y <= sigma |y|^2`` for every ``y``. So
 and one ``(N, M) @ (M, r + 2)`` product gives an upper bound of every candidate's score (with the
 float32 rounding of the pass and of the margins bounded as in :mod:`~alignpref.acquisition.precision`).
 The best candidates by that bound are scored in float64; their best score ``L`` is a lower bound
-of the best; every candidate whose upper bound reaches ``L`` (the *survivors*) is scored by the
-full mixed-precision pass, and its contenders in float64. The chosen query and its ties are
+of the best; every candidate whose upper bound reaches ``L`` (the *survivors*) is scored in
+float64 (up to :attr:`ScreeningPlan.max_direct` of them; more take the full mixed-precision pass
+first, and its contenders float64). The chosen query and its ties are
 therefore exactly those of the float64 scores; a screened-out candidate's score is its upper
 bound, which is below the best.
 
@@ -31,6 +32,13 @@ f^rho or f^EPIC), at least :attr:`ScreeningPlan.min_samples` samples and
 :attr:`ScreeningPlan.min_queries_per_sample` candidates per sample, where the certification
 (about ``M^3 / 3`` float64 flops) and the rank-``r`` pass cost a fraction of the full
 ``2 N M^2`` product. ``ExpectedAlignment(metric, screening="off")`` turns it off.
+
+**The rank** ``r = M / 64`` within [32, 128] is a measured compromise, not a tightness
+requirement (any ``r`` gives a valid bound): the rank-``r`` pass costs ``N M (c + 2r)`` flops
+(``c``, its elementwise work, is about as large as ``2r`` at ``r = 64``) and every survivor
+``2 M^2`` float64 flops. On f^rho of the synthetic problem (79,800 pairs, M = 4000, 1 BLAS
+thread, CPU time on a 2-core Intel Xeon, family 6 model 167) ranks 250, 128, 64 and 32 took
+5.1, 3.4, 2.5 and 2.6 s per selection with 1, 2, 19 and 304 survivors.
 """
 
 from __future__ import annotations
@@ -49,6 +57,7 @@ from alignpref.acquisition.precision import (
     PairwiseForm32,
     float32_gamma,
     rescore_contenders,
+    weights_toward_zero,
 )
 
 FloatArray = NDArray[np.float64]
@@ -72,6 +81,8 @@ class ScreeningPlan:
         oversampling: extra columns of the range finder (their Ritz values estimate ``sigma``).
         power_iterations: products with ``G`` after the first.
         n_top: candidates of highest upper bound scored in float64 for the lower bound ``L``.
+        max_direct: up to this many survivors are scored in float64 directly; more take the full
+            float32 pass first (whose form costs about ``M^2`` memory passes to build).
         seed: seed of the range finder's random matrix (the bound holds for any).
     """
 
@@ -79,6 +90,7 @@ class ScreeningPlan:
     oversampling: int = 32
     power_iterations: int = 2
     n_top: int = 32
+    max_direct: int = 256
     seed: int = 0
 
     #: Fewest samples for screening: below, the full product is cheap.
@@ -91,7 +103,7 @@ class ScreeningPlan:
         """The plan for ``N`` pairwise candidates and ``M`` samples, or ``None`` where screening does not pay."""
         if n_samples < cls.min_samples or n_queries < cls.min_queries_per_sample * n_samples:
             return None
-        return cls(rank=int(min(256, max(64, n_samples // 16))))
+        return cls(rank=int(min(128, max(32, n_samples // 64))), max_direct=max(32, n_samples // 16))
 
 
 @dataclass(frozen=True)
@@ -271,7 +283,7 @@ def screen_pairs(
     weights: FloatArray,
     queries: IndexArray,
     rewards: Float32Rewards,
-    form: PairwiseForm32,
+    full_form: Callable[[], PairwiseForm32 | None],
     plan: ScreeningPlan,
     rescore: Callable[[IndexArray], FloatArray],
     float32_pass: Float32Pass,
@@ -283,18 +295,22 @@ def screen_pairs(
         weights: ``(M,)`` sample weights.
         queries: ``(N, 2)`` candidates.
         rewards: their float32 rewards.
-        form: the full float32 form of ``F`` (for the survivors).
+        full_form: builds the full float32 form of ``F`` (for more than ``plan.max_direct`` survivors).
         plan: the screening plan.
         rescore: ``rows -> `` float64 scores of those candidates.
         float32_pass: ``(queries, form) -> (k, n)`` per-row results of a float32 pass with ``form``.
     """
-    approximation = LowRankForm.certify(F, weights, form.weights32, plan)
+    approximation = LowRankForm.certify(F, weights, weights_toward_zero(weights), plan)
     probability_error = rewards.probability_error(weights)
     reference = float(weights @ rewards.half_ranges)
     upper = approximation.upper_bounds(float32_pass(queries, approximation), probability_error, reference)
     top = np.argsort(-upper, kind="stable")[: plan.n_top]
     lower = float(np.max(rescore(top)))
     survivors = np.flatnonzero(upper >= lower)
+    form = full_form() if survivors.shape[0] > plan.max_direct else None
+    if form is None:
+        upper[survivors] = rescore(survivors)
+        return upper
     q, s, c = float32_pass(queries[survivors], form)
     upper[survivors] = rescore_contenders(
         form.scores(q, s, c),
