@@ -204,3 +204,31 @@ def test_two_processes_writing_settings_at_once_never_fail_nor_tear_the_file(tmp
     outcomes = [writer.communicate(timeout=180) for writer in writers]
     assert [writer.returncode for writer in writers] == [0, 0], [stderr[-2000:] for _, stderr in outcomes]
     assert not temporary_files(tmp_path)
+
+
+_MASK_PROBE = """
+import multiprocessing, signal
+from concurrent.futures import ProcessPoolExecutor
+from alignpref.experiments.sweep import _sigint_blocked
+
+def blocked_in_worker():
+    return signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+
+if __name__ == "__main__":
+    with _sigint_blocked():
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+        worker = pool.submit(blocked_in_worker)
+        driver = signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    print(driver, worker.result())
+    pool.shutdown()
+"""
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="no signal masks on this platform")
+def test_workers_start_with_sigint_blocked_in_a_fresh_interpreter(tmp_path):
+    # Starting the first spawned process also starts multiprocessing's resource tracker, which unblocks SIGINT
+    # in the starting thread: a worker then imports with SIGINT live and a Ctrl-C prints its traceback.
+    probe = tmp_path / "probe.py"
+    probe.write_text(_MASK_PROBE)
+    result = subprocess.run([sys.executable, str(probe)], capture_output=True, text=True, check=True, timeout=120)
+    assert result.stdout.split() == ["True", "True"], result.stdout + result.stderr

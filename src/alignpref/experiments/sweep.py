@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence, Sized
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import Any
 
@@ -626,11 +627,14 @@ def _sigint_blocked() -> Iterator[None]:
     """Block SIGINT in this thread while it starts worker processes and threads, which inherit the mask.
 
     A Ctrl-C that comes before a worker's initializer has ignored SIGINT then waits (pending) instead of raising
-    inside the starting worker; the driver receives it when the block ends.
+    inside the starting worker; the driver receives it when the block ends. multiprocessing's resource tracker is
+    started first: starting it unblocks SIGINT in the calling thread, which would undo the block for every worker
+    started after it.
     """
     if not hasattr(signal, "pthread_sigmask"):  # Windows has no signal masks (nor process-group SIGINT)
         yield
         return
+    resource_tracker.ensure_running()
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
