@@ -24,6 +24,7 @@ exclude_docs: |
   *.py
 not_in_nav: |
   results/*/summary.md
+  results/study/*/summary.md
 
 markdown_extensions:
   - admonition
@@ -71,6 +72,7 @@ nav:
       - Synthetic domain shift: results/synthetic.md
       - Assistive feeding: results/feeding.md
       - NLP (SHP): results/shp.md
+      - "Study: where π^f beats π^MI": results/study.md
   - Performance: performance.md
   - Architecture: architecture.md
   - Design and numerics: design.md
