@@ -20,14 +20,14 @@ Nothing here is a test.
 from __future__ import annotations
 
 import argparse
-import platform
-import subprocess
+import os
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
+from machine import cpu_model
 from threadpoolctl import threadpool_limits
 
 from alignpref.acquisition import ExpectedAlignment, MutualInformation, QueryContext, policy_label
@@ -45,15 +45,6 @@ from alignpref.rewards import LinearReward
 SETTINGS = {"n_source": 40, "n_target_items": 50, "n_target_queries": 50}
 STRATEGIES = ("greedy", "top", "medoids", "dpp")
 METRICS = ("rho", "loglikelihood")
-
-
-def _cpu() -> str:
-    try:
-        lines = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout.splitlines()
-    except (OSError, subprocess.CalledProcessError):
-        return platform.processor() or "unknown CPU"
-    fields = dict(line.split(":", 1) for line in lines if ":" in line)
-    return f"{fields.get('Model name', '?').strip()}, {fields.get('CPU(s)', '?').strip()} CPUs"
 
 
 def accuracy(n_problems: int) -> str:
@@ -181,7 +172,7 @@ def main() -> None:
     checkpoints = [k for k in (10, 20, 30) if k <= n_queries]
     spec = build_spec("synthetic", seeds=n_seeds, n_queries=n_queries, n_samples=200, settings=SETTINGS)
     configurations = [(1, "greedy")] + [(size, strategy) for size in (5, 10) for strategy in STRATEGIES]
-    print(f"CPU: {_cpu()}; one process, one BLAS thread")
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} CPUs; one process, one BLAS thread")
     print(
         f"Synthetic domain {SETTINGS}, M = {spec.n_samples} samples, K = {n_queries} answers, "
         f"seeds 0-{n_seeds - 1}, strategies with their defaults"

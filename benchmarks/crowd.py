@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import http.client
 import os
-import platform
 import re
 import shutil
 import subprocess
@@ -30,6 +29,7 @@ import urllib.parse
 from pathlib import Path
 
 import numpy as np
+from machine import cpu_model
 from sqlalchemy import create_engine, text
 
 from alignpref.interfaces.session import Labeling
@@ -41,15 +41,6 @@ BUDGET = 60
 DOMAIN = "synthetic"
 QUERY_ID = re.compile(r'name="query_id" value="(\d+)"')
 CHOICE = re.compile(r'name="choice" value="(\d+)"')
-
-
-def _cpu() -> str:
-    try:
-        lines = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout.splitlines()
-    except (OSError, subprocess.CalledProcessError):
-        return platform.processor() or "unknown CPU"
-    fields = dict(line.split(":", 1) for line in lines if ":" in line)
-    return f"{fields.get('Model name', '?').strip()}, {fields.get('CPU(s)', '?').strip()} CPUs"
 
 
 class Annotator(threading.Thread):
@@ -180,7 +171,10 @@ def main() -> None:
             f"{r['get_p50']:.0f} | {r['get_p95']:.0f} | {r['post_p50']:.0f} | {r['post_p95']:.0f} |"
         )
     print()
-    print(f"CPU: {_cpu()}; load average (1 min) {load_before[0]:.1f} before, {load_after[0]:.1f} after")
+    print(
+        f"CPU: {cpu_model()}, {os.cpu_count()} CPUs; "
+        f"load average (1 min) {load_before[0]:.1f} before, {load_after[0]:.1f} after"
+    )
 
 
 if __name__ == "__main__":

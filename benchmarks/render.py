@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import subprocess
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
+
+from machine import cpu_model
 
 from alignpref.domains.feeding import rendering
 from alignpref.domains.feeding.problem import LABELING_SETTINGS, source_trajectories
@@ -31,16 +32,6 @@ from alignpref.domains.feeding.rendering import RenderSettings, RenderUnavailabl
 from alignpref.interfaces.animation import STEP_SECONDS, encode_animation
 
 T = TypeVar("T")
-
-
-def cpu_model() -> str:
-    try:
-        for line in subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def timed(function: Callable[..., T], *arguments: Any, **keywords: Any) -> tuple[float, T]:

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import scipy
 import threadpoolctl
+from machine import cpu_model
 from numpy.typing import NDArray
 from references import (
     MetropolisReference,
@@ -164,14 +165,7 @@ def emit(text: str = "") -> None:
 
 # ----------------------------------------------------------------------------- the machine
 def machine_info() -> str:
-    cpu = next(
-        (
-            line.split(":", 1)[1].strip()
-            for line in Path("/proc/cpuinfo").read_text().splitlines()
-            if "model name" in line
-        ),
-        platform.processor(),
-    )
+    cpu = cpu_model()
     memory = next(
         (line.split()[1] for line in Path("/proc/meminfo").read_text().splitlines() if line.startswith("MemTotal")), "?"
     )
