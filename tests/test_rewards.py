@@ -35,3 +35,21 @@ def test_goal_distance_rewards_are_finite_and_accurate_for_any_magnitude(goals, 
         scale = max(np.abs(items).max(), np.abs(goal).max())
         allowed = len(distances) * (np.sqrt(16 * exact.EPS) * 2 * scale + 4 * exact.EPS * abs(float(reference)))
         assert abs(reward - float(reference)) <= allowed
+
+
+def test_item_major_rewards_are_the_transposed_rewards_contiguous(rng):
+    """``item_major`` is ``__call__``'s transpose, C-contiguous: the linear family writes it directly (its
+    products may round otherwise), every other family transposes its own rewards (the same bits)."""
+    linear_items, params = rng.standard_normal((40, 6)), rng.standard_normal((9, 6))
+    linear = ap.LinearReward().item_major(params, linear_items)
+    assert linear.shape == (40, 9)
+    assert linear.flags.c_contiguous
+    np.testing.assert_allclose(linear, ap.LinearReward()(params, linear_items).T, rtol=1e-13, atol=1e-14)
+    paths, goals = rng.standard_normal((12, 5, 3)), rng.standard_normal((9, 3))
+    for family, items, family_params in [
+        (ap.GoalDistanceReward(), paths, goals),
+        (ap.FunctionReward(lambda w, x: w @ x.T + 1.0), linear_items, params),
+    ]:
+        major = family.item_major(family_params, items)
+        assert major.flags.c_contiguous
+        np.testing.assert_array_equal(major, family(family_params, items).T)

@@ -364,7 +364,7 @@ class Learner:
         asked = None if features is None else features[np.concatenate([self.queries_.ravel(), self._pending.ravel()])]
         context = QueryContext(
             queries=local,
-            item_rewards=self.reward(belief.samples, items),
+            item_rewards=self.reward.item_major(belief.samples, items).T,  # a view: item-major is what is gathered
             belief=belief,
             beta=self.beta_,
             rng=self.rng_,

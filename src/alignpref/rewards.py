@@ -38,6 +38,10 @@ class RewardFamily(ABC):
     def __call__(self, params: FloatArray, items: Any) -> FloatArray:
         """Rewards ``(M, n_items)`` of every item under every parameter row of ``params (M, p)``."""
 
+    def item_major(self, params: FloatArray, items: Any) -> FloatArray:
+        """Rewards ``(n_items, M)``, contiguous: the transpose of :meth:`__call__`'s, the layout acquisitions gather."""
+        return np.ascontiguousarray(self(params, items).T)
+
     def check_items(self, items: Any, name: str = "items") -> NDArray[Any]:
         """Validate ``items`` once (at construction of a learner or metric) and return them as an array."""
         array = np.asarray(items)
@@ -65,6 +69,10 @@ class LinearReward(RewardFamily):
 
     def __call__(self, params: FloatArray, items: FloatArray) -> FloatArray:
         return params @ items.T
+
+    def item_major(self, params: FloatArray, items: FloatArray) -> FloatArray:
+        rewards: FloatArray = items @ params.T  # written item-major: no transposing copy
+        return rewards
 
     def check_items(self, items: Any, name: str = "items") -> FloatArray:
         return as_float_array(items, name, ndim=2, min_size=1)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from response_reference import reference_probabilities
 
 import alignpref as ap
-from alignpref.metrics import LogLikelihoodAlignment, loglikelihood_matrix, rho_matrix
+from alignpref.metrics import LogLikelihoodAlignment, loglikelihood, loglikelihood_matrix, rho_matrix
 
 
 def loglikelihood_slow(a: np.ndarray, b: np.ndarray, queries: np.ndarray, beta: float) -> np.ndarray:
@@ -145,6 +145,38 @@ def test_loglikelihood_under_another_model_scores_its_most_likely_answers(rng, m
 def test_the_loglikelihood_of_rankings_of_two_is_that_of_choices(rng):
     a = rng.standard_normal((6, 8))
     queries = ap.all_queries(8)
-    np.testing.assert_array_equal(
-        loglikelihood_matrix(a, a, queries, 2.0, "ranking"), loglikelihood_matrix(a, a, queries, 2.0)
+    # Choices of two take the margins' path, rankings the general one: equal to their roundings.
+    np.testing.assert_allclose(
+        loglikelihood_matrix(a, a, queries, 2.0, "ranking"), loglikelihood_matrix(a, a, queries, 2.0), rtol=1e-14
     )
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    scale=st.sampled_from([1e-3, 1.0, 30.0, 1e3]),
+    beta=st.sampled_from([0.1, 2.0, 50.0]),
+    same=st.booleans(),
+)
+def test_the_pairs_path_of_loglikelihood_is_the_general_path(seed, scale, beta, same):
+    """The margins' sum for choices of two (module doc) equals the one-hot product of every answer's log-probability,
+    with ties (repeated items and samples) and agreeing samples, whose small g would show a cancellation."""
+    generator = np.random.default_rng(seed)
+    a = scale * generator.standard_normal((7, 9))
+    a[:, 3] = a[:, 4]  # tied items: the mode is the first of a query
+    a[5] = a[2] + 1e-9 * scale  # a sample nearly agreeing with another on every query
+    b = a if same else scale * generator.standard_normal((4, 9))
+    queries = ap.all_queries(9)
+    general = loglikelihood._g(a, b, queries, beta, ap.Choice())
+    general = general + (general if same else loglikelihood._g(b, a, queries, beta, ap.Choice())).T
+    np.testing.assert_allclose(loglikelihood_matrix(a, b, queries, beta), general, rtol=1e-13, atol=1e-300)
+
+
+def test_an_infinite_margin_takes_the_general_path():
+    # beta * 1e308 is beyond the range: the pair path declines and the general path's -inf handling sums it.
+    rewards = np.array([[1e308, 0.0, -1e308], [0.0, 1.0, 2.0]])
+    matrix = loglikelihood_matrix(rewards, rewards, ap.all_queries(3), 10.0)
+    assert np.isneginf(matrix[0, 1])
+    assert np.isneginf(matrix[1, 0])
+    assert np.isfinite(matrix[1, 1])
+    assert not np.isnan(matrix).any()

@@ -9,6 +9,14 @@ gives is the mode of its answer distribution, ``q = argmax_a P(a | Q, R_{w'})``
 for a weak comparison the preferred item or "about equal". For whole batches, ``g`` is one
 matrix product: the log-probabilities ``(Ma, |Qset| A)`` of every answer under ``a`` times the
 one-hot ``(|Qset| A, Mb)`` of the answers ``b`` gives (``A`` answers per query, ``k`` for choices).
+
+For choices between two items (the common case, :meth:`~alignpref.response.ResponseModel.has_margins`)
+the same sum is taken from the margins ``m = beta (R(q_0) - R(q_1))`` alone: with
+``a = log(1 + exp(-|m|))``, the scorer's preferred item has log-probability ``-a`` and the other
+``-a - |m|``, so ``g = -sum_Q a - L^T O`` with ``L (2|Qset|, Ma)`` the ``|m|`` the scorer loses where the
+chooser picks its second, then its first item, and ``O (2|Qset|, Mb)`` those picks' one-hot. Every term of
+the product is ``>= 0``: no cancellation, the accuracy of the general path, with half its elementwise work
+and item-major gathers (see docs/performance-log.md).
 """
 
 from __future__ import annotations
@@ -21,7 +29,7 @@ from numpy.typing import NDArray
 from alignpref._validation import as_float_array, as_queries, positive_scalar
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
-from alignpref.response import FeedbackSpec, ResponseModel, response_model
+from alignpref.response import FeedbackSpec, ResponseModel, pairwise_margins, response_model
 from alignpref.rewards import RewardFamily
 
 FloatArray = NDArray[np.float64]
@@ -63,12 +71,41 @@ def _loglikelihood_matrix(
     n_queries, k = queries.shape
     chunk = max(1, _BLOCK_ENTRIES // (max(a.shape[0], b.shape[0]) * feedback.n_answers(k)))
     total = np.zeros((a.shape[0], b.shape[0]))
+    pairs = feedback.has_margins(k)
+    a_major = np.ascontiguousarray(a.T) if pairs else a  # (n_items, Ma): the pair path gathers items' rows
+    b_major = a_major if b is a else np.ascontiguousarray(b.T) if pairs else b
     with np.errstate(over="ignore"):  # sums below -1.8e308 round to -inf, their float64 value
         for start in range(0, n_queries, chunk):
             block = queries[start : start + chunk]
-            forward = _g(a, b, block, beta, feedback)
-            total += forward + (forward if b is a else _g(b, a, block, beta, feedback)).T
+            forward = _g_of_pairs(a_major, b_major, block, beta) if pairs else None
+            backward = forward if b is a or forward is None else _g_of_pairs(b_major, a_major, block, beta)
+            if forward is None or backward is None:
+                forward = _g(a, b, block, beta, feedback)
+                backward = forward if b is a else _g(b, a, block, beta, feedback)
+            total += forward + backward.T
     return total
+
+
+def _g_of_pairs(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.intp], beta: float) -> FloatArray | None:
+    """:func:`_g` of choices between two items from item-major rewards ``(n_items, M)`` (the module doc).
+
+    ``None`` where a margin is beyond the float64 range (its log-probability is ``-inf``: :func:`_g` sums it).
+    """
+    margins = pairwise_margins(scorer, queries, beta)  # (Q, Ms)
+    if not np.isfinite(margins).all():
+        return None
+    n_queries = queries.shape[0]
+    lost = np.empty((2 * n_queries, scorer.shape[1]))
+    magnitudes = np.abs(margins, out=lost[n_queries:])
+    np.multiply(magnitudes, margins >= 0.0, out=lost[:n_queries])  # the first preferred: lost where 2nd picked
+    magnitudes -= lost[:n_queries]  # exact: |m| - |m| or |m| - 0
+    normalizers = np.log1p(np.exp(np.negative(np.abs(margins))))
+    second = chooser[queries[:, 1]] > chooser[queries[:, 0]]  # (Q, Mc): the mode, ties to the first item
+    picks = np.empty((2 * n_queries, chooser.shape[1]))
+    picks[:n_queries], picks[n_queries:] = second, ~second
+    g: FloatArray = lost.T @ picks
+    np.subtract(-normalizers.sum(axis=0)[:, None], g, out=g)
+    return g
 
 
 def _g(
