@@ -146,3 +146,30 @@ def test_rescoring_gives_the_exact_best_candidates(seed, n_distinct):
     np.testing.assert_array_equal(np.flatnonzero(scores == scores.max()), best)
     assert len(rescored) == 1
     assert set(best) <= set(rescored[0])
+
+
+@pytest.mark.parametrize(
+    ("function", "low", "high"),
+    [
+        (np.exp, -87.0, 88.0),  # normal results: exp(-|m|), exp of the float32 rewards (|value| <= 40)
+        (np.log, 1.0, 2.0),  # log(1 + t), t = exp(-|m|) in [0, 1] (pi^MI's answer entropies)
+        (np.log, 1e-30, 1e30),
+        (np.tanh, -20.0, 20.0),  # tanh of the halved margins (pi^MI's mean answer); beyond, +-1 exactly
+    ],
+)
+def test_float32_functions_are_as_accurate_as_the_bounds_assume(function, low, high):
+    """The rigorous float32 bounds take numpy's float32 ``exp``, ``log`` and ``tanh`` to within
+    ``FLOAT32_FUNCTION_ULPS`` units in the last place (the precision module doc): on this CPU's dispatch,
+    every one of 2 million inputs spread over their range (and the float32 numbers next to 0 and 1)."""
+    from alignpref.acquisition.precision import FLOAT32_FUNCTION_ULPS
+
+    grid = np.geomspace(low, high, 2_000_000) if low > 0 else np.linspace(low, high, 2_000_000)
+    inputs = np.concatenate([grid, np.nextafter(np.float32(1.0), np.float32(2.0)) + np.arange(1000) * 2.0**-23])
+    inputs = np.unique(inputs.astype(np.float32))
+    computed = function(inputs).astype(np.float64)
+    reference = function(inputs.astype(np.float64))  # float64: within 2^-29 of a float32 ulp of the exact value
+    normal = np.abs(reference) >= np.finfo(np.float32).tiny
+    ulps = np.abs(computed - reference)[normal] / np.spacing(np.abs(reference[normal]).astype(np.float32)).astype(
+        np.float64
+    )
+    assert ulps.max() <= FLOAT32_FUNCTION_ULPS, f"{function.__name__}: {ulps.max():.2f} ulps"

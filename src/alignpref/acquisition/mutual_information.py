@@ -5,7 +5,7 @@ sample means weighted by the posterior weights.
 
 Pairwise candidates of the Boltzmann choice are scored from their margins; with
 ``precision="mixed"`` and at least ``mixed_min_samples`` samples in one float32 pass
-(``tanh`` of the halved margins for the mean answer, one ``exp`` and one ``log1p`` per entry for
+(``tanh`` of the halved margins for the mean answer, one ``exp`` and one ``log`` per entry for
 the answer entropies, no matrix product) with a rigorous bound on each score's error, then
 every candidate whose bound reaches the best again in float64
 (:class:`~alignpref.acquisition.precision.MutualInformationBound`): the argmax and its ties are
@@ -154,9 +154,12 @@ class MutualInformation(AnswerAcquisition):
                 mean_answer[chunk] = 0.5 + 0.5 * (np.tanh(m, out=t) @ weights32).astype(np.float64)
                 np.abs(m, out=m)  # |m| / 2
                 np.exp(np.multiply(m, np.float32(-2.0), out=t), out=t)  # t = exp(-|m|)
-                conditional = (np.log1p(t, out=log_term) @ weights32).astype(np.float64)
+                np.add(t, np.float32(1.0), out=log_term)  # 1 + t
                 np.multiply(m, t, out=m)
-                m /= np.add(t, np.float32(1.0), out=t)  # (|m| / 2) t / (1 + t)
+                m /= log_term  # (|m| / 2) t / (1 + t)
+                # log(1 + t), not log1p: numpy's float32 log is vectorized (log1p is not, 5 times slower), and
+                # the rounding of 1 + t costs u absolute, which the bound counts (precision module doc).
+                conditional = (np.log(log_term, out=log_term) @ weights32).astype(np.float64)
                 conditional_entropy[chunk] = conditional + 2.0 * (m @ weights32).astype(np.float64)
 
         run_workers(work, min(n_threads, len(chunks)))

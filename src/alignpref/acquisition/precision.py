@@ -11,7 +11,7 @@ Notation: ``u = 2^-24`` is float32's unit roundoff, ``eps = 2^-52`` float64's ma
 and ``gamma_n = n u / (1 - n u)`` bounds the relative error of ``n`` float32 roundings in a
 product or in a sum of terms of one sign, in any order, with or without fused multiply-adds
 (Higham, *Accuracy and Stability of Numerical Algorithms*, ch. 3). numpy's float32 ``exp``,
-``log1p`` and ``tanh`` are taken to be accurate to :data:`FLOAT32_FUNCTION_ULPS` = 8 units in
+``log`` and ``tanh`` are taken to be accurate to :data:`FLOAT32_FUNCTION_ULPS` = 8 units in
 the last place, a relative error of ``e_f = 16 u`` (their documented maxima are 2.52 to 4 ulps;
 ``tests/acquisition/test_precision.py`` checks the ones in use). Every bound below is the sum of
 first-order terms, each a rigorous upper bound when the ``gamma``'s are below ``2^-10``
@@ -92,8 +92,9 @@ max ||A_i||_inf max ||B_j||_1)``.
 log1p(t) + |m| t / (1 + t)``, ``t = exp(-|m|)``, both terms nonnegative; the float32 pass takes
 the margins halved (``s = 1/2``). ``|h'(m)| = |m| sigmoid(m) sigmoid(-m) <= 0.2241`` and
 ``tanh`` is 1-Lipschitz, so the margins move ``sum v h`` by ``0.2241 sum_i v_i 2 Delta_i`` and
-``pbar`` by ``sum_i v_i Delta_i / 2``; evaluating ``h`` costs ``1.64 e_f + 0.87 u`` (``log1p``
-of a ``t`` off by ``e_f``: ``1.2 e_f``; ``|m| t / (1 + t) <= 0.2785`` with four roundings) and
+``pbar`` by ``sum_i v_i Delta_i / 2``; evaluating ``h`` costs ``1.64 e_f + 1.88 u`` (``log(1 + t)``
+of a ``t`` off by ``e_f``: ``1.2 e_f``, and ``u`` for the rounding of ``1 + t``, taken because the
+float32 ``log`` is vectorized and ``log1p`` is not; ``|m| t / (1 + t) <= 0.2785`` with four roundings) and
 ``tanh`` ``e_f / 2``; the float32 sums ``gamma_{M+2}`` relative (their terms have one sign, or
 ``|tanh| <= 1``). The binary entropy moves by at most ``dp max |logit|`` over ``[pbar~ - dp,
 pbar~ + dp]``, and never by more than ``H(dp)`` (concave, ``H(0) = 0``: subadditive). The float64
@@ -137,7 +138,7 @@ FLOAT32_CHUNK_ENTRIES = 65_536
 MIXED_MIN_SAMPLES = 128
 FLOAT32_ROUNDOFF = 2.0**-24
 FLOAT64_EPS = float(np.finfo(np.float64).eps)
-#: Assumed accuracy of numpy's float32 ``exp``, ``log1p`` and ``tanh``, in units in the last place.
+#: Assumed accuracy of numpy's float32 ``exp``, ``log`` and ``tanh``, in units in the last place.
 FLOAT32_FUNCTION_ULPS = 8
 #: Relative error of those functions: ``FLOAT32_FUNCTION_ULPS`` ulps of at most ``2^-23`` each.
 FUNCTION_ERROR = FLOAT32_FUNCTION_ULPS * 2.0 * FLOAT32_ROUNDOFF
@@ -508,7 +509,7 @@ class MutualInformationBound:
         """Bounds ``(n,)`` on ``|I~ - I|`` from the float32 pass's ``pbar~`` and ``sum v h~``."""
         gamma = float32_gamma(self.n_samples + 2)
         spread = self.mean_error
-        evaluation = ENTROPY_SLOPE * self.margin_error + 1.64 * FUNCTION_ERROR + 0.87 * FLOAT32_ROUNDOFF + 1e-31
+        evaluation = ENTROPY_SLOPE * self.margin_error + 1.64 * FUNCTION_ERROR + 1.88 * FLOAT32_ROUNDOFF + 1e-31
         conditional = evaluation + 1.01 * gamma * conditional_entropy
         marginal = np.full_like(mean_answer, _binary_entropy(min(spread, 0.5)))
         low, high = mean_answer - spread, mean_answer + spread
