@@ -373,7 +373,8 @@ MAX_KEPT_ANSWER_ENTRIES = 8_000_000
 
 
 class _CandidateAnswers:
-    """The candidates' answer probabilities ``(N, k, M)`` and entropies ``(N, M)`` under one sample set, kept.
+    """The candidates' answer probabilities ``(N, A', M)`` and entropies ``(N, M)`` under one sample set, kept
+    (:func:`_answer_terms`: ``A' = 1`` for pairwise choices).
 
     They depend on the samples' item rewards, beta, the candidates and the response model, not on the
     weights: a labeling session's successive top-ups (``ask(P + 1)``) and the steps of one greedy batch
@@ -400,12 +401,12 @@ class _CandidateAnswers:
         with self._lock:
             if key == self._key and self._terms is not None:
                 return self._terms
-        probabilities, entropies = [], []
+        n_samples = context.item_rewards.shape[0]
+        probabilities = np.empty((n_candidates, 1 if context.has_margins else context.n_answers, n_samples))
+        entropies = np.empty((n_candidates, n_samples))
         for rows in row_slices(slice(0, n_candidates), chunk):
-            chunk_probabilities, chunk_entropies = _answer_terms(context, rows)
-            probabilities.append(chunk_probabilities)
-            entropies.append(chunk_entropies)
-        terms = (np.concatenate(probabilities), np.concatenate(entropies))
+            probabilities[rows], entropies[rows] = _answer_terms(context, rows)
+        terms = (probabilities, entropies)
         with self._lock:
             self._key, self._terms = key, terms
         return terms
@@ -415,7 +416,25 @@ _CANDIDATE_ANSWERS = _CandidateAnswers()
 
 
 def _answer_terms(context: QueryContext, rows: slice) -> tuple[FloatArray, FloatArray]:
-    """The answer probabilities ``(n, k, M)`` and their entropies ``(n, M)`` of the candidates ``rows``."""
+    """The answer probabilities ``(n, A', M)`` and their entropies ``(n, M)`` of the candidates ``rows``.
+
+    For pairwise Boltzmann choices (:attr:`QueryContext.has_margins`) only the first answer's, ``A' = 1``
+    (the second's is its complement), from the margins ``m`` as pi^MI's own float64 kernel takes them
+    (:class:`~alignpref.acquisition.MutualInformation`): ``sigmoid(m)``, and the entropy
+    ``|m| sigmoid(-|m|) - log sigmoid(|m|)``, two nonnegative terms; else every answer's, ``A' = A``.
+    """
+    if context.has_margins:
+        margins = context.margins(rows, np.empty((rows.stop - rows.start, context.item_rewards.shape[0])))
+        first_favoured = margins >= 0.0
+        size = np.abs(margins, out=margins)
+        unfavoured = np.exp(-size)  # exp(-|m|) <= 1
+        favoured = 1.0 / (1.0 + unfavoured)  # sigmoid(|m|) in [1/2, 1]
+        unfavoured *= favoured  # sigmoid(-|m|)
+        first = np.where(first_favoured, favoured, unfavoured)  # sigmoid(m)
+        with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range): inf * 0, an answer certain: entropy 0
+            size *= unfavoured
+        entropies = np.where(np.isnan(size), 0.0, size) - np.log(favoured)
+        return first[:, None, :], entropies
     logs = context.answer_log_probabilities(rows)  # (n, k, M)
     probabilities = np.exp(logs)
     # P log P -> 0 as P -> 0: a log-probability of -inf must not give 0 * -inf.
@@ -439,9 +458,15 @@ def _mixed_information(context: QueryContext, posteriors: FloatArray, mixture: F
     kept = _CANDIDATE_ANSWERS.get(context, chunk)
     for rows in row_slices(slice(0, n_candidates), chunk):
         probabilities, entropies = (kept[0][rows], kept[1][rows]) if kept is not None else _answer_terms(context, rows)
-        means = np.clip(probabilities @ posteriors.T, 0.0, 1.0)  # (n, k, C) mean answers per conditional posterior
-        marginal = -xlogy(means, means).sum(axis=1) @ mixture  # (n,)
-        scores[rows] = np.maximum(marginal - entropies @ mean_weights, 0.0)
+        n_rows, width = probabilities.shape[:2]
+        # The mean answers per conditional posterior, (n, A', C): one product of the rows of every answer.
+        means = np.clip(probabilities.reshape(n_rows * width, n_samples) @ posteriors.T, 0.0, 1.0)
+        means = means.reshape(n_rows, width, -1)
+        uncertainty = -xlogy(means, means).sum(axis=1)  # (n, C)
+        if width == 1:  # pairs: the second answer's mean is the complement (the posteriors' weights sum to 1)
+            second = 1.0 - means[:, 0]
+            uncertainty -= xlogy(second, second)
+        scores[rows] = np.maximum(uncertainty @ mixture - entropies @ mean_weights, 0.0)
     return scores
 
 
