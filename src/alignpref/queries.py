@@ -138,11 +138,20 @@ def _random_distinct_subsets(n_items: int, k: int, count: int, rng: np.random.Ge
     with repeated items or repeated rows are rare and simply drawn again.
     """
     found = np.empty((0, k), dtype=np.intp)
-    # Rows as base-n codes, whose order is the rows' lexicographic order: a 1-D unique, not a row-wise one.
-    radix = n_items ** np.arange(k - 1, -1, -1, dtype=np.int64) if n_items**k < 2**62 else None
     while found.shape[0] < count:
         draws = np.sort(rng.integers(0, n_items, size=(2 * count, k)), axis=1)
         draws = draws[(np.diff(draws, axis=1) > 0).all(axis=1)]
         rows = np.concatenate([found, draws])
-        found = np.unique(rows, axis=0) if radix is None else rows[np.unique(rows @ radix, return_index=True)[1]]
+        codes = query_codes(rows, n_items)
+        found = np.unique(rows, axis=0) if codes is None else rows[np.unique(codes, return_index=True)[1]]
     return found[np.sort(rng.choice(found.shape[0], size=count, replace=False))]
+
+
+def query_codes(rows: IndexArray, n_items: int) -> NDArray[np.int64] | None:
+    """``(N,)`` each row of item indices below ``n_items`` as one base-``n_items`` number, whose order is the rows'
+    lexicographic order: 1-D uniques and lookups instead of row-wise ones. ``None`` beyond 62 bits."""
+    k = rows.shape[1]
+    if n_items**k >= 2**62:
+        return None
+    codes: NDArray[np.int64] = rows.astype(np.int64) @ (n_items ** np.arange(k - 1, -1, -1, dtype=np.int64))
+    return codes

@@ -39,6 +39,7 @@ from alignpref.errors import InvalidInputError
 from alignpref.metrics import RhoAlignment
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.posterior import Belief
+from alignpref.queries import query_codes
 
 
 class SquaredDistance(AlignmentMetric):
@@ -309,6 +310,17 @@ def test_available_candidates_are_the_distinct_ones_not_pending_in_any_order(dra
     out = np.array(pending, dtype=np.intp).reshape(len(pending), k)
     context = replace(random_context(np.random.default_rng(0), n_items=6, k=k)[0], queries=candidates)
     np.testing.assert_array_equal(_available(context, out), _available_by_loop(candidates, out))
+
+
+def test_available_candidates_of_item_indices_beyond_one_code_are_found_row_by_row() -> None:
+    """Rows whose base-n codes would pass 62 bits (3 items of indices near 2^21) take the row-wise path."""
+    big = 3_000_000
+    candidates = np.array([[big, 1, 2], [2, big, 1], [5, 6, big], [7, 8, 9], [9, 8, 7]], dtype=np.intp)
+    pending = np.array([[9, 7, 8]], dtype=np.intp)
+    context = replace(random_context(np.random.default_rng(0), n_items=6, k=3)[0], queries=candidates)
+    assert query_codes(np.sort(candidates, axis=1), big + 1) is None
+    np.testing.assert_array_equal(_available(context, pending), _available_by_loop(candidates, pending))
+    np.testing.assert_array_equal(_available(context, pending), [True, False, True, False, False])
 
 
 def test_kept_candidate_answers_give_the_scores_of_the_uncached_path_to_the_last_bit(monkeypatch) -> None:

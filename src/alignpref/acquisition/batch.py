@@ -95,6 +95,7 @@ from alignpref.acquisition.mutual_information import MutualInformation
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.posterior import Belief
+from alignpref.queries import query_codes
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
@@ -206,12 +207,18 @@ def _available(context: QueryContext, pending: IndexArray) -> NDArray[np.bool_]:
     A query's identity is its sorted items (a pair and its reverse are the same question). Vectorized:
     every top-up of a labeling session runs it over all the candidates.
     """
-    candidates = np.sort(context.queries, axis=1)
-    keys, first, inverse = np.unique(candidates, axis=0, return_index=True, return_inverse=True)
+    candidates, taken = np.sort(context.queries, axis=1), np.sort(pending, axis=1)
+    n_items = int(max(candidates.max(initial=0), taken.max(initial=0))) + 1
+    codes = query_codes(candidates, n_items)
     available = np.zeros(candidates.shape[0], dtype=bool)
-    available[first] = True  # np.unique's index is each distinct row's first occurrence
+    if codes is not None:  # one number per query: a 1-D unique and lookup
+        available[np.unique(codes, return_index=True)[1]] = True  # each distinct query's first occurrence
+        pending_codes = query_codes(taken, n_items)
+        assert pending_codes is not None  # the same radix as the candidates'
+        return available & ~np.isin(codes, pending_codes)
+    keys, first, inverse = np.unique(candidates, axis=0, return_index=True, return_inverse=True)
+    available[first] = True
     if pending.shape[0]:
-        taken = np.sort(pending, axis=1)
         matches = (keys[:, None, :] == taken[None, :, :]).all(axis=2).any(axis=1)  # (distinct,) pending
         available &= ~matches[inverse.reshape(-1)]
     return available
