@@ -15,7 +15,7 @@ the same sum is taken from the margins ``m = beta (R(q_0) - R(q_1))`` alone: wit
 ``a = log(1 + exp(-|m|))``, the scorer's preferred item has log-probability ``-a`` and the other
 ``-a - |m|``, so ``g = -sum_Q a - L^T O`` with ``L (2|Qset|, Ma)`` the ``|m|`` the scorer loses where the
 chooser picks its second, then its first item, and ``O (2|Qset|, Mb)`` those picks' one-hot. Every term of
-the product is ``>= 0``: no cancellation, the accuracy of the general path, with half its elementwise work
+the product is ``>= 0``: no cancellation, the accuracy of the general path, with less elementwise work
 and item-major gathers (see docs/performance-log.md).
 """
 
@@ -97,9 +97,9 @@ def _g_of_pairs(scorer: FloatArray, chooser: FloatArray, queries: NDArray[np.int
     n_queries = queries.shape[0]
     lost = np.empty((2 * n_queries, scorer.shape[1]))
     magnitudes = np.abs(margins, out=lost[n_queries:])
+    normalizers = np.log1p(np.exp(-magnitudes))  # (Q, Ms) a = log(1 + exp(-|m|))
     np.multiply(magnitudes, margins >= 0.0, out=lost[:n_queries])  # the first preferred: lost where 2nd picked
     magnitudes -= lost[:n_queries]  # exact: |m| - |m| or |m| - 0
-    normalizers = np.log1p(np.exp(np.negative(np.abs(margins))))
     second = chooser[queries[:, 1]] > chooser[queries[:, 0]]  # (Q, Mc): the mode, ties to the first item
     picks = np.empty((2 * n_queries, chooser.shape[1]))
     picks[:n_queries], picks[n_queries:] = second, ~second
