@@ -91,7 +91,7 @@ from alignpref.acquisition.base import (
     scores_of,
 )
 from alignpref.acquisition.expected_alignment import ExpectedAlignment
-from alignpref.acquisition.mutual_information import MutualInformation
+from alignpref.acquisition.mutual_information import MutualInformation, pair_answer_entropies
 from alignpref.errors import InvalidInputError
 from alignpref.metrics.base import AlignmentMetric
 from alignpref.posterior import Belief
@@ -433,15 +433,10 @@ def _answer_terms(context: QueryContext, rows: slice) -> tuple[FloatArray, Float
     if context.has_margins:
         margins = context.margins(rows, np.empty((rows.stop - rows.start, context.item_rewards.shape[0])))
         first_favoured = margins >= 0.0
-        size = np.abs(margins, out=margins)
-        unfavoured = np.exp(-size)  # exp(-|m|) <= 1
-        favoured = 1.0 / (1.0 + unfavoured)  # sigmoid(|m|) in [1/2, 1]
-        unfavoured *= favoured  # sigmoid(-|m|)
+        unfavoured, favoured = np.empty_like(margins), np.empty_like(margins)
+        entropies = pair_answer_entropies(margins, unfavoured, favoured)
         first = np.where(first_favoured, favoured, unfavoured)  # sigmoid(m)
-        with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range): inf * 0, an answer certain: entropy 0
-            size *= unfavoured
-        entropies = np.where(np.isnan(size), 0.0, size) - np.log(favoured)
-        return first[:, None, :], entropies
+        return first[:, None, :], np.where(np.isnan(entropies), 0.0, entropies)
     logs = context.answer_log_probabilities(rows)  # (n, k, M)
     probabilities = np.exp(logs)
     # P log P -> 0 as P -> 0: a log-probability of -inf must not give 0 * -inf.

@@ -63,6 +63,23 @@ def _mutual_information(P: FloatArray, p_log_p: FloatArray, weights: FloatArray)
     return information
 
 
+def pair_answer_entropies(margins: FloatArray, low: FloatArray, high: FloatArray) -> FloatArray:
+    """Each sample's answer entropy of a pair from its margin ``m``, written over ``margins (n, M)``:
+    ``h = |m| sigmoid(-|m|) - log sigmoid(|m|)``, two nonnegative terms (no cancellation).
+
+    ``low`` and ``high``, buffers of that shape, are left holding ``sigmoid(-|m|)`` and ``sigmoid(|m|)``.
+    ``h`` is NaN where ``|m| = inf`` (an answer certain beyond the float64 range: its entropy is 0).
+    """
+    size = np.abs(margins, out=margins)
+    np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
+    np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
+    np.multiply(low, high, out=low)  # sigmoid(-|m|)
+    with np.errstate(invalid="ignore"):  # |m| = inf gives inf * 0 = NaN
+        size *= low  # |m| sigmoid(-|m|)
+    size -= np.log(high)
+    return size
+
+
 def _binary_entropy(p: FloatArray) -> FloatArray:
     """``H(p)`` in nats of answer probabilities ``p``, elementwise."""
     return cast(FloatArray, -(xlogy(p, p) + xlogy(1.0 - p, 1.0 - p)))
@@ -100,12 +117,7 @@ class MutualInformation(AnswerAcquisition):
         low, high = scratch
         # Rounding can put the weighted mean a few ulps outside [0, 1] (weights summing to 1 + 1e-16).
         first = np.clip(sigmoid(margins, out=low) @ weights, 0.0, 1.0)
-        size = np.abs(margins, out=margins)
-        np.exp(np.negative(size, out=low), out=low)  # exp(-|m|) <= 1
-        np.divide(1.0, np.add(low, 1.0, out=high), out=high)  # sigmoid(|m|) in [1/2, 1]
-        with np.errstate(invalid="ignore"):  # |m| = inf (beyond the range) gives inf * 0 = NaN, mended below
-            size *= np.multiply(low, high, out=low)  # |m| sigmoid(-|m|)
-        size -= np.log(high, out=high)
+        size = pair_answer_entropies(margins, low, high)
         conditional_entropy = size @ weights
         if np.isnan(conditional_entropy).any():  # an answer certain beyond the float64 range: entropy 0
             conditional_entropy = np.where(np.isnan(size), 0.0, size) @ weights
