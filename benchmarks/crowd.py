@@ -16,7 +16,9 @@ and 95th percentile latency (the GETs that found a query ready, and the waiting 
 one), and a check that every acknowledged answer is stored exactly once. Then, with ``--rho``, pi^rho on
 the feeding domain (the heaviest learner), without HTTP: the time from an answer to its effect on the
 pool (the top-up chosen given it), by the number of queries pending. The machine and the load average
-(``uptime``'s 1-minute figure) before and after each part are printed beside it. Nothing here is a test.
+(``uptime``'s 1-minute figure) before and after each part are printed beside it. With ``--learner``, only
+the crowd's learner in this process: per answer, the answer with its catch-up, the learner's readings of the
+log and the top-ups' writes. Nothing here is a test.
 
     python benchmarks/crowd.py --postgres postgresql+psycopg://alignpref:alignpref@127.0.0.1:5432/DBNAME --rho
 """
@@ -38,6 +40,7 @@ import urllib.parse
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from sqlalchemy import create_engine, text
@@ -269,7 +272,7 @@ def rho_latency(n_answers: int, pool_size: int) -> list[tuple[int, float]]:
                 if any(q.given_revision >= (revision or 0) for q in state.pool_queries):
                     timings.append((pending, time.perf_counter() - start))
                     break
-                if state.complete or not state.has_room(labeling.clock()):
+                if state.complete or not state.has_room():
                     n_answers = len(timings)  # no top-up can follow this answer: the end
                     break
                 time.sleep(0.005)
@@ -278,6 +281,42 @@ def rho_latency(n_answers: int, pool_size: int) -> list[tuple[int, float]]:
         return timings
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def learner_cycle(url: str, n_answers: int = 190) -> dict[str, list[float]]:
+    """The crowd's learner in this process, without HTTP: 20 annotators answer in turn (pi^MI, 500 samples, pool
+    20), each answer followed by its catch-up. Returns the seconds of each answer with its catch-up, of each of
+    the learner's readings of the log, and of each top-up's write (which holds the session's lock)."""
+    store = Store(url)
+    labeling = Labeling(store)
+    session = labeling.create_session("learner", DOMAIN, "mutual_information", n_answers + 10, learner_seed=0,
+                                      n_samples=500, pool_size=20)  # fmt: skip
+    people = [labeling.add_annotator(session.id, f"p{n}", link=False)[0] for n in range(20)]
+    labeling.catch_up(session.id)
+    spent: dict[str, list[float]] = {"answer and catch-up": [], "reading the log": [], "top-up write": []}
+
+    def timed(name: str, method: Any) -> Any:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            began = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[name].append(time.perf_counter() - began)
+
+        return call
+
+    store.log.learner_log = timed("reading the log", store.log.learner_log)  # type: ignore[method-assign]
+    store.log.add_top_ups = timed("top-up write", store.log.add_top_ups)  # type: ignore[method-assign]
+    rng = np.random.default_rng(0)
+    for n in range(n_answers):
+        query = labeling.progress_for(session.id, people[n % 20].id).query
+        assert query is not None, "the learner left the pool empty"
+        began = time.perf_counter()
+        labeling.answer(session.id, people[n % 20].id, query.id, query.items[int(rng.integers(2))])
+        spent["answer and catch-up"].append(time.perf_counter() - began)
+    labeling.close()
+    store.close()
+    return spent
 
 
 def main() -> None:
@@ -291,7 +330,13 @@ def main() -> None:
     parser.add_argument("--rho-answers", type=int, default=24, help="answers of the pi^rho part [24]")
     parser.add_argument("--only", choices=["sqlite", "postgres"], help="run one campaign only")
     parser.add_argument("--budget", type=int, help="answers per campaign [120 on SQLite, 200 on PostgreSQL]")
+    parser.add_argument(
+        "--learner", action="store_true", help="only time the learner in this process, on --postgres or SQLite"
+    )
     args = parser.parse_args()
+    if args.learner:
+        print_learner_cycle(args.postgres)
+        return
     folder = Path(tempfile.mkdtemp(prefix="alignpref-crowd-"))
     campaigns = []
     if args.only in (None, "sqlite"):
@@ -348,6 +393,27 @@ def main() -> None:
             )
         print()
         print(f"load average (1 min) {before:.1f} before, {after:.1f} after")
+    print()
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} CPUs")
+
+
+def print_learner_cycle(postgres: str | None) -> None:
+    """:func:`learner_cycle` on ``postgres`` (emptied first) or a temporary SQLite file, as a table of medians."""
+    folder = Path(tempfile.mkdtemp(prefix="alignpref-learner-"))
+    try:
+        if postgres:
+            _empty_postgres(postgres)
+        spent = learner_cycle(postgres or f"sqlite:///{folder / 'learner.sqlite'}")
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    print(f"the crowd's learner in one process on {'PostgreSQL' if postgres else 'SQLite'}: 20 annotators in turn, "
+          "pi^MI, 500 samples, pool 20")  # fmt: skip
+    print()
+    print("| step | calls | median (ms) | mean (ms) | mean of the last 50 (ms) |")
+    print("|---|---:|---:|---:|---:|")
+    for name, seconds in spent.items():
+        values = 1e3 * np.array(seconds)
+        print(f"| {name} | {len(values)} | {np.median(values):.1f} | {values.mean():.1f} | {values[-50:].mean():.1f} |")
     print()
     print(f"CPU: {cpu_model()}, {os.cpu_count()} CPUs")
 

@@ -148,7 +148,7 @@ def preferred(problem: object, query: np.ndarray, weights: np.ndarray) -> int:
 def given_query(store: object, session_id: int, annotator_id: int, items: list[int]) -> object:
     """Put the query ``items`` in the session's pool, as the learner's top-up, and give it to ``annotator_id``."""
     log = store.log  # type: ignore[attr-defined]
-    added = log.add_top_ups(session_id, log.state(session_id).revision, [items])
+    added = log.add_top_ups(log.learner_log(session_id), [items])
     assert added is not None, "the pool has no room"
     assignment = log.assign(session_id, annotator_id)
     assert assignment.query is not None, assignment

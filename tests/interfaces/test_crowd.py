@@ -406,10 +406,10 @@ def test_a_top_up_chosen_while_an_answer_arrived_replays_at_its_place_in_the_log
     add_top_ups = store.log.add_top_ups
     arrived = []
 
-    def answer_meanwhile(session_id: int, given_revision: int, batch, when=None):
+    def answer_meanwhile(log, batch, when=None):
         if not arrived:  # ann answers while the learner chooses the top-up after ben's answer
             arrived.append(store.log.record_answer(session_id, ann, held.id, given, clock()).answer)
-        return add_top_ups(session_id, given_revision, batch, when)
+        return add_top_ups(log, batch, when)
 
     b = labeling.progress_for(session_id, ben).query
     monkeypatch.setattr(store.log, "add_top_ups", answer_meanwhile)

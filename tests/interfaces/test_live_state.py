@@ -1,10 +1,13 @@
-"""The narrowed read of a session (:meth:`LogRepository.live`) decides as the whole log did.
+"""The narrowed reads of a session (:meth:`LogRepository.live`, :meth:`LogRepository.learner_log`) decide as the
+whole log did.
 
 Assigning and answering used to read a session's whole log (every assignment, answer and pool query)
 per request; they now read its live pool and its answers in force (:class:`LiveState`). The reference
 here is the former computation, kept verbatim over the whole log (:class:`LogState`): on random
 histories of top-ups, visits, answers (lapsed ones too), undos and a clock that moves, both agree on
-every decision, for every annotator, at every step.
+every decision, for every annotator, at every step. The learner's log, read as what came since the
+reading before, is the whole reading's at every step too, and a top-up stored late (chosen given an
+older log) never takes the pool beyond its size or the budget.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from labeling_helpers import fresh_postgres, postgres_url
 from alignpref.interfaces.store import (
     AnswerRecord,
     AssignmentRecord,
+    LearnerLog,
     LiveState,
     LogState,
     PoolEntry,
@@ -125,7 +129,7 @@ def assert_same_decisions(live: LiveState, whole: LogState, people: list[int], n
     assert _id(live.last_answer) == _id(whole.answers[-1] if whole.answers else None)
     assert _entries(live.pool(now)) == _entries(whole_pool(whole, now))
     assert live.complete == whole_complete(whole)
-    assert live.has_room(now) == whole_has_room(whole, now)
+    assert live.has_room() == whole_has_room(whole, now)
     for person in people:
         assert _id(live.held_by(person, now)) == _id(whole_held_by(whole, person, now))
         assert _id(live.free_entry(person, now)) == _id(whole_free_entry(whole, person, now))
@@ -134,9 +138,26 @@ def assert_same_decisions(live: LiveState, whole: LogState, people: list[int], n
     assert whole.complete == whole_complete(whole)
 
 
+def assert_same_learner_log(read: LearnerLog, whole: LogState) -> None:
+    reference = whole.learner_log
+    assert read.revision == reference.revision == whole.revision
+    assert [q.id for q in read.pool_queries] == [q.id for q in reference.pool_queries]
+    assert [a.id for a in read.answers] == [a.id for a in reference.answers]
+    assert read.answer_pool_queries == reference.answer_pool_queries
+    assert read.event_keys == reference.event_keys
+    assert (read.complete, read.room()) == (whole.live().complete, whole.live().room())
+
+
+def assert_within_pool_and_budget(live: LiveState) -> None:
+    session = live.session
+    outstanding = sum(session.redundancy - len(live.labels[query.id]) for query in live.wanting)
+    assert len(live.wanting) <= session.pool_size
+    assert live.n_answers + outstanding <= session.budget
+
+
 steps = st.lists(
     st.tuples(
-        st.sampled_from(["top-up", "visit", "answer", "answer lapsed", "undo", "wait"]),
+        st.sampled_from(["top-up", "late top-up", "visit", "answer", "answer lapsed", "undo", "wait"]),
         st.integers(0, PEOPLE - 1),
         st.integers(0, 9),
     ),
@@ -171,13 +192,23 @@ def test_the_narrowed_read_decides_as_the_whole_log(
     people = [store.sessions.add_annotator(session.id, f"p{n}", None).id for n in range(PEOPLE)]
     log = store.log
     now = datetime(2026, 12, 22, 9, 0, tzinfo=UTC)
+    earlier = log.learner_log(session.id)  # the log a slow learner chose given
+    last_change = 0  # the revision of the last top-up or undo
     for action, who, value in history:
         person = people[who]
         whole = log.state(session.id)
-        if action == "top-up":
-            batch = [(value, (value + 1 + who) % 10), ((value + 2) % 10, (value + 5) % 10)][: 1 + value % 2]
-            stored = log.add_top_ups(session.id, whole.revision, batch, now)
-            assert (stored is not None) == (whole.room(now) >= len(batch))  # all or none
+        batch = [(value, (value + 1 + who) % 10), ((value + 2) % 10, (value + 5) % 10)][: 1 + value % 2]
+        if action in ("top-up", "late top-up"):
+            basis = whole.learner_log if action == "top-up" else earlier
+            stored = log.add_top_ups(basis, batch, now)
+            expected = basis.room() >= len(batch) and last_change <= basis.revision
+            assert (stored is not None) == expected  # all or none
+            if action == "top-up":
+                assert expected == (whole.room() >= len(batch))
+            if stored is not None:
+                last_change = stored[0].revision
+                assert {q.given_revision for q in stored} == {basis.revision}
+                assert {q.step for q in stored} == {len(basis.answers)}
         elif action == "visit":
             log.assign(session.id, person, now)
         elif action in ("answer", "answer lapsed"):
@@ -188,11 +219,18 @@ def test_the_narrowed_read_decides_as_the_whole_log(
                     log.record_answer(session.id, person, query.id, query.items[value % 2], now)
         elif action == "undo":
             if whole.answers:
+                last = whole.answers[-1]
+                undoer = last.annotator_id if value % 2 else person  # its own annotator, or anyone
                 with contextlib.suppress(StaleUndoError):  # not this person's answer
-                    log.record_undo(session.id, person, whole.answers[-1].id, now)
+                    log.record_undo(session.id, undoer, last.id, now)
+                    last_change = log.live(session.id).revision
         else:
             now += timedelta(seconds=10 * value)  # up to 90 s: assignments of 60 s lapse
-        assert_same_decisions(log.live(session.id), log.state(session.id), people, now)
+            earlier = log.learner_log(session.id)
+        whole = log.state(session.id)
+        assert_same_decisions(log.live(session.id), whole, people, now)
+        assert_same_learner_log(log.learner_log(session.id), whole)
+        assert_within_pool_and_budget(log.live(session.id))
 
 
 def test_a_server_reads_again_once_another_wrote(store: Store) -> None:
@@ -212,7 +250,7 @@ def test_a_server_reads_again_once_another_wrote(store: Store) -> None:
     ann, ben = (store.sessions.add_annotator(session.id, name, None).id for name in ("ann", "ben"))
     other = Store(store.url)  # a second server on the same database
     try:
-        store.log.add_top_ups(session.id, store.log.live(session.id).revision, [(0, 1)])
+        store.log.add_top_ups(store.log.learner_log(session.id), [(0, 1)])
         held = store.log.assign(session.id, ann).query
         assert held is not None
         assert other.log.assign(session.id, ben).status == "wait"  # the one query is ann's
@@ -222,7 +260,7 @@ def test_a_server_reads_again_once_another_wrote(store: Store) -> None:
         assert (before.n_answers, after.n_answers) == (0, 1)
         assert after.revision > before.revision
         assert store.log.assign(session.id, ben).status == "wait"  # no query wants a label: the learner's turn
-        other.log.add_top_ups(session.id, other.log.live(session.id).revision, [(2, 3)])
+        other.log.add_top_ups(other.log.learner_log(session.id), [(2, 3)])
         given = store.log.assign(session.id, ben)  # decided on the state with the other server's top-up
         assert given.query is not None
         assert given.query.items == (2, 3)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -34,7 +35,7 @@ def store_now() -> datetime:
     return datetime.now(UTC)
 
 
-def new_session(store: Store, name: str = "s") -> int:
+def new_session(store: Store, name: str = "s", pool_size: int = 1) -> int:
     record = store.sessions.create(
         name=name,
         domain="tiny",
@@ -44,6 +45,7 @@ def new_session(store: Store, name: str = "s") -> int:
         learner_seed=1,
         n_samples=10,
         learner_fingerprint="f" * 64,
+        pool_size=pool_size,
     )
     return record.id
 
@@ -151,22 +153,57 @@ def test_database_itself_refuses_a_second_answer_or_undo(store: Store) -> None:
 
 
 def test_a_top_up_is_stored_only_given_the_log_it_was_chosen_from(store: Store) -> None:
-    session_id = new_session(store)
+    session_id = new_session(store, pool_size=2)
     alice = store.sessions.add_annotator(session_id, "alice", None)
-    start = store.log.state(session_id).revision
-    first = store.log.add_top_ups(session_id, start, [[0, 1]])
+    start = store.log.learner_log(session_id)
+    first = store.log.add_top_ups(start, [[0, 1]])
     assert first is not None
-    assert first[0].given_revision == start
-    assert store.log.add_top_ups(session_id, start, [[0, 2]]) is None  # a top-up came since: choose again
+    assert first[0].given_revision == start.revision
+    assert first[0].step == 0
+    assert store.log.add_top_ups(start, [[0, 2]]) is None  # a top-up came since: choose again
     query = store.log.assign(session_id, alice.id).query
     assert query is not None
+    before_answer = store.log.learner_log(session_id)
     answered = store.log.record_answer(session_id, alice.id, query.id, 1).answer
-    after = store.log.state(session_id).revision
-    second = store.log.add_top_ups(session_id, after - 1, [[2, 3]])  # an answer since is fine: it comes after
+    second = store.log.add_top_ups(before_answer, [[2, 3]])  # an answer since is fine: it comes after
     assert second is not None
+    assert (second[0].given_revision, second[0].step) == (before_answer.revision, 0)  # chosen before the answer
+    after = store.log.learner_log(session_id)
     store.log.record_undo(session_id, alice.id, answered.id)
-    assert store.log.add_top_ups(session_id, after, [[4, 5]]) is None  # an undo since: the log it read is not in force
-    assert store.log.add_top_ups(session_id, store.log.state(session_id).revision + 5, [[4, 5]]) is None  # no such log
+    assert store.log.add_top_ups(after, [[4, 5]]) is None  # an undo since: the log it read is not in force
+    now_log = store.log.learner_log(session_id)
+    assert store.log.add_top_ups(dataclasses.replace(now_log, revision=now_log.revision + 5), [[4, 5]]) is None  # none
+
+
+def test_the_learner_log_read_since_the_last_reading_is_the_whole_log(store: Store) -> None:
+    """Read as what came since the reading before, until an undo: then whole (the undone answer and the top-ups
+    chosen given it leave the log)."""
+    session_id = new_session(store, pool_size=2)
+    alice = store.sessions.add_annotator(session_id, "alice", None)
+
+    def assert_as_whole() -> None:
+        fresh = Store(store.url)  # its first reading of the session: whole
+        try:
+            whole = fresh.log.learner_log(session_id)
+        finally:
+            fresh.close()
+        read = store.log.learner_log(session_id)
+        assert read.event_keys == whole.event_keys == store.log.state(session_id).learner_log.event_keys
+        assert (read.answer_pool_queries, read.revision) == (whole.answer_pool_queries, whole.revision)
+
+    assert_as_whole()
+    first = given_query(store, session_id, alice.id, [0, 1])
+    assert_as_whole()
+    answered = store.log.record_answer(session_id, alice.id, first.id, 1).answer
+    assert_as_whole()
+    assert store.log.add_top_ups(store.log.learner_log(session_id), [[2, 3]]) is not None  # given the answer
+    assert_as_whole()
+    assert len(store.log.learner_log(session_id).events) == 3
+    store.log.record_undo(session_id, alice.id, answered.id)  # withdraws the answer and the top-up given it
+    assert_as_whole()
+    assert [event.id for event in store.log.learner_log(session_id).events] == [
+        store.log.state(session_id).pool_queries[0].id
+    ]
 
 
 def test_undo_is_an_event_and_gives_the_query_again(store: Store) -> None:
@@ -177,7 +214,7 @@ def test_undo_is_an_event_and_gives_the_query_again(store: Store) -> None:
         store.log.record_undo(session_id, alice.id, 1)
     first = given_query(store, session_id, alice.id, [0, 1])
     given = store.log.record_answer(session_id, alice.id, first.id, 1).answer
-    added = store.log.add_top_ups(session_id, store.log.state(session_id).revision, [[2, 3]])  # chosen given the answer
+    added = store.log.add_top_ups(store.log.learner_log(session_id), [[2, 3]])  # chosen given the answer
     assert added is not None
     with pytest.raises(StaleUndoError, match="yours is no longer the latest"):
         store.log.record_undo(session_id, bob.id, given.id)
@@ -274,7 +311,7 @@ def test_processes_racing_for_a_query_never_share_it_beyond_its_redundancy(
     ).id
     people = [store.sessions.add_annotator(session_id, f"p{i}", None) for i in range(6)]
     for items in ([0, 1], [2, 3]):
-        assert store.log.add_top_ups(session_id, store.log.state(session_id).revision, [items]) is not None
+        assert store.log.add_top_ups(store.log.learner_log(session_id), [items]) is not None
     context = multiprocessing.get_context("fork")
     barrier, results = context.Barrier(len(people)), context.Queue()
     workers = [

@@ -79,6 +79,7 @@ from alignpref.interfaces.store import (
     AnswerLogRow,
     AnswerRecord,
     Assignment,
+    LearnerLog,
     LogState,
     PoolQueryRecord,
     QueryRecord,
@@ -554,21 +555,21 @@ class Labeling:
                 if not held:
                     return False
                 for _ in range(_MAX_TOP_UPS_PER_CATCH_UP):
-                    state = self.store.log.state(session_id)
-                    learner = self._learner_as_of(state, save_snapshots=True)  # the answers told: the posterior
-                    places = 0 if state.complete else min(state.room(self.clock()), MAX_TOP_UP_BATCH)
+                    log = self.store.log.learner_log(session_id)
+                    learner = self._learner_as_of(log, save_snapshots=True)  # the answers told: the posterior
+                    places = 0 if log.complete else min(log.room(), MAX_TOP_UP_BATCH)
                     if not places:
                         return True
                     batch = top_up_queries(learner, places)  # one posterior, one context: every free place
-                    stored = self.store.log.add_top_ups(session_id, state.revision, batch, self.clock())
+                    stored = self.store.log.add_top_ups(log, batch, self.clock())
                     if stored is None:  # the log changed under it: ask again from the new one
                         self._learned.pop(session_id, None)
                         continue
                     added = tuple(("top-up", record.id) for record in stored)
-                    self._learned[session_id] = _Learned((*state.event_keys, *added), learner)
+                    self._learned[session_id] = _Learned((*log.event_keys, *added), learner)
                     if self.on_new_query is not None:
                         for record in stored:
-                            self._tell_new_query(state.session, record.items)
+                            self._tell_new_query(log.session, record.items)
                 raise StateError(f"session {session_id} kept changing while its pool was topped up")
         finally:
             lock.release()
@@ -607,16 +608,16 @@ class Labeling:
 
     def estimate(self, session_id: int) -> Estimate:
         """Posterior mean and standard deviation of each reward parameter, after the answers in force."""
-        learner, state = self._learner_now(session_id)
+        learner, log = self._learner_now(session_id)
         belief = learner.belief()
         std = np.sqrt(np.clip(np.diag(belief.covariance()), 0.0, None))
-        return Estimate(parameter_names(self.problem(state.session)), belief.mean(), std, len(state.answers))
+        return Estimate(parameter_names(self.problem(log.session)), belief.mean(), std, len(log.answers))
 
-    def _learner_now(self, session_id: int) -> tuple[Learner, LogState]:
+    def _learner_now(self, session_id: int) -> tuple[Learner, LearnerLog]:
         """The learner as of the session's log now, and that log; it stores its snapshots if no other process works."""
         with self._session_lock(session_id), self.store.learner_lock(session_id) as held:
-            state = self.store.log.state(session_id)
-            return self._learner_as_of(state, save_snapshots=held), state
+            log = self.store.log.learner_log(session_id)
+            return self._learner_as_of(log, save_snapshots=held), log
 
     def notices(self, session_id: int) -> list[str]:
         """What this process noticed about the session's stored state (snapshots it skipped), for the operator."""
@@ -648,65 +649,65 @@ class Labeling:
             )
         return learner
 
-    def _learner_as_of(self, state: LogState, *, save_snapshots: bool) -> Learner:
-        """The learner told and asked exactly the log in force of ``state`` (call with the session's lock held).
+    def _learner_as_of(self, log: LearnerLog, *, save_snapshots: bool) -> Learner:
+        """The learner told and asked exactly ``log`` (call with the session's lock held).
 
         It goes on from the cached learner when that one's log is the beginning of this one, else from the
         latest sound snapshot of an answer in force, else from the start. Each top-up is asked again and
         checked against the stored query; each answer is told. With ``save_snapshots`` (the caller holds
         the learner lock) a snapshot is stored after each answer told.
         """
-        keys = state.event_keys
-        events = state.events
-        cached = self._learned.get(state.session.id)
+        keys = log.event_keys
+        events = log.events
+        cached = self._learned.get(log.session.id)
         if cached is not None and keys[: len(cached.event_keys)] == cached.event_keys:
             learner, start = cached.learner, len(cached.event_keys)
         else:
-            learner, start = self._from_snapshot(state)
+            learner, start = self._from_snapshot(log)
         new_snapshots = []
         for event in replay_steps(events[start:]):
             if isinstance(event, tuple):  # a batch of top-ups: asked again together
                 for asked, stored in zip(top_up_queries(learner, len(event)), event, strict=True):
                     if asked != stored.items:
                         raise StateError(
-                            f"replay of session {state.session.name!r} diverged at pool query {stored.position + 1}: "
+                            f"replay of session {log.session.name!r} diverged at pool query {stored.position + 1}: "
                             f"the learner asks {list(asked)}, the stored query is {list(stored.items)}"
                         )
             else:
                 learner.tell(np.array(event.query.items), event.answer)
                 new_snapshots.append((event.id, learner.to_bytes()))
-        self._learned[state.session.id] = _Learned(keys, learner)
+        self._learned[log.session.id] = _Learned(keys, learner)
         if save_snapshots:
             self.store.snapshots.save(new_snapshots)
         return learner
 
-    def _from_snapshot(self, state: LogState) -> tuple[Learner, int]:
+    def _from_snapshot(self, log: LearnerLog) -> tuple[Learner, int]:
         """A learner from the latest sound snapshot of an answer in force, and the index of the next event to replay.
 
         A snapshot that cannot be read, or whose answers and pending queries are not the log's up to its
         answer, is skipped (and removed, so that a sound one replaces it): the learner is replayed from the
         answers, and :meth:`notices` says so.
         """
-        events = state.events
+        events = log.events
         answer_positions = [n for n, event in enumerate(events) if isinstance(event, AnswerRecord)]
         answer_ids = [events[n].id for n in answer_positions]
         for index, blob in self.store.snapshots.newest_first(answer_ids):
             position = answer_positions[index]
-            learner = self.fresh_learner(state.session)
+            learner = self.fresh_learner(log.session)
             try:
                 learner.from_bytes(blob)
-                _check_snapshot(learner, events[: position + 1], warm_answers(self.problem(state.session)))
+                _check_snapshot(learner, events[: position + 1], warm_answers(self.problem(log.session)))
             except AlignprefError as error:
                 why = "it cannot be read" if isinstance(error, InvalidInputError) else "it disagrees with the answers"
                 self._notice(
-                    state.session.id,
+                    log.session.id,
                     f"The stored learner state after answer {index + 1} was skipped ({why}); "
                     "the learner was rebuilt from the answers, which are all kept.",
                 )
                 self.store.snapshots.delete(answer_ids[index])
                 continue
             return learner, position + 1
-        return self.fresh_learner(state.session), 0
+        return self.fresh_learner(log.session), 0
 
 
 def session_context(problem: Problem, feedback: ResponseModel) -> dict[str, Any]:

@@ -47,6 +47,7 @@ from alignpref.interfaces.store.learner_snapshots import SnapshotRepository
 from alignpref.interfaces.store.log import (
     AnswerLogRow,
     Assignment,
+    LearnerLog,
     LiveState,
     LogRepository,
     LogState,
@@ -94,6 +95,7 @@ __all__ = [
     "Assignment",
     "AssignmentRecord",
     "Base",
+    "LearnerLog",
     "LiveState",
     "LogState",
     "PoolEntry",

@@ -127,16 +127,22 @@ class LogState:
     answers: tuple[AnswerRecord, ...]
     assignments: tuple[tuple[AssignmentRecord, QueryRecord, AnswerRecord | None], ...]
 
-    @property
-    def events(self) -> list[LogEvent]:
-        """The log replay follows: top-ups and answers in force, in log order (:func:`event_key`)."""
-        merged: list[LogEvent] = [*self.pool_queries, *self.answers]
-        return sorted(merged, key=event_key)
+    @cached_property
+    def learner_log(self) -> LearnerLog:
+        """The part of this log the learner follows (:class:`LearnerLog`)."""
+        pool_of = {assignment.query_id: assignment.pool_query_id for assignment, _, _ in self.assignments}
+        return LearnerLog(
+            self.session,
+            self.revision,
+            self.pool_queries,
+            self.answers,
+            tuple(pool_of[answer.query.id] for answer in self.answers),
+        )
 
     @property
-    def event_keys(self) -> tuple[tuple[str, int], ...]:
-        """The log as ``("top-up", id)`` and ``("answer", id)`` pairs: equal keys, equal learners."""
-        return tuple(("top-up" if isinstance(event, PoolQueryRecord) else "answer", event.id) for event in self.events)
+    def events(self) -> list[LogEvent]:
+        """The log replay follows (:attr:`LearnerLog.events`)."""
+        return self.learner_log.events
 
     def live(self) -> LiveState:
         """What assigning and answering decide on, computed from this whole log (:meth:`LogRepository.live`
@@ -174,17 +180,89 @@ class LogState:
         """The top-ups in force that still want labels, oldest first, with their labels and live holders."""
         return self.live().pool(now)
 
-    def has_room(self, now: datetime) -> bool:
+    def has_room(self) -> bool:
         """Whether a top-up may join the pool (:meth:`LiveState.has_room`)."""
-        return self.live().has_room(now)
+        return self.live().has_room()
 
-    def room(self, now: datetime) -> int:
-        """How many top-ups may join the pool now (:meth:`LiveState.room`)."""
-        return self.live().room(now)
+    def room(self) -> int:
+        """How many top-ups may join the pool (:meth:`LiveState.room`)."""
+        return self.live().room()
 
     def held_by(self, annotator_id: int, now: datetime) -> QueryRecord | None:
         """The annotator's live assignment (:meth:`LiveState.held_by`)."""
         return self.live().held_by(annotator_id, now)
+
+
+@dataclass(frozen=True)
+class LearnerLog:
+    """What the learner follows of a session: its top-ups and answers in force, each answer with its pool query.
+
+    Read whole, or as what came since the reading before (:meth:`LogRepository.learner_log`): either way
+    equal to the :attr:`LogState.learner_log` of a whole reading at the same revision.
+
+    Attributes:
+        session: the settings.
+        revision: the session's revision at the time of reading.
+        pool_queries: its top-ups in force, oldest first.
+        answers: its answers in force, in the order given.
+        answer_pool_queries: the pool query id of each answer, aligned with ``answers``.
+    """
+
+    session: SessionRecord
+    revision: int
+    pool_queries: tuple[PoolQueryRecord, ...]
+    answers: tuple[AnswerRecord, ...]
+    answer_pool_queries: tuple[int, ...]
+
+    @cached_property
+    def events(self) -> list[LogEvent]:
+        """The log replay follows: top-ups and answers in force, in log order (:func:`event_key`)."""
+        merged: list[LogEvent] = [*self.pool_queries, *self.answers]
+        return sorted(merged, key=event_key)
+
+    @cached_property
+    def event_keys(self) -> tuple[tuple[str, int], ...]:
+        """The log as ``("top-up", id)`` and ``("answer", id)`` pairs: equal keys, equal learners."""
+        return tuple(("top-up" if isinstance(event, PoolQueryRecord) else "answer", event.id) for event in self.events)
+
+    @cached_property
+    def _wanting_labels(self) -> list[int]:
+        """The labels in force of each top-up in force that still wants labels."""
+        labels = dict.fromkeys((query.id for query in self.pool_queries), 0)
+        for pool_query_id in self.answer_pool_queries:
+            if pool_query_id in labels:
+                labels[pool_query_id] += 1
+        return [n for n in labels.values() if n < self.session.redundancy]
+
+    @property
+    def complete(self) -> bool:
+        """Whether the budget is used up (:func:`budget_used_up`)."""
+        return budget_used_up(self.session, len(self.answers), len(self._wanting_labels))
+
+    def room(self) -> int:
+        """How many top-ups may join the pool (:func:`pool_room`; the assignments do not count)."""
+        return pool_room(self.session, len(self.answers), self._wanting_labels)
+
+
+def budget_used_up(session: SessionRecord, n_answers: int, n_wanting: int) -> bool:
+    """Whether a session with ``n_answers`` labels in force and ``n_wanting`` pool queries still wanting labels is
+    complete: every label its budget allows is in, or no further query fits and none waits."""
+    if n_answers >= session.budget:
+        return True
+    return not n_wanting and n_answers + session.redundancy > session.budget
+
+
+def pool_room(session: SessionRecord, n_answers: int, wanting_labels: Sequence[int]) -> int:
+    """How many top-ups may join a session's pool, given its labels in force and the labels in force of each pool
+    query still wanting some: the pool stays within ``pool_size`` such queries, and labels in force, plus those
+    the pool still wants, plus ``redundancy`` per new query, within the budget.
+
+    Neither an answer nor an assignment ever lowers it (an answer moves one label from wanted to in force,
+    and may complete a query); only a top-up does, and an undo can.
+    """
+    outstanding = sum(session.redundancy - labels for labels in wanting_labels)
+    labels_left = session.budget - n_answers - outstanding
+    return max(0, min(session.pool_size - len(wanting_labels), labels_left // session.redundancy))
 
 
 @dataclass(frozen=True)
@@ -221,28 +299,18 @@ class LiveState:
                 holders[assignment.pool_query_id].append(assignment)
         return [PoolEntry(query, self.labels[query.id], tuple(holders[query.id])) for query in self.wanting]
 
-    def outstanding(self, now: datetime) -> int:
-        """Labels the pool still wants."""
-        return sum(self.session.redundancy - len(entry.labels) for entry in self.pool(now))
-
     @property
     def complete(self) -> bool:
-        """Whether the budget is used up: every label it allows is in, or no further query fits and none waits."""
-        session = self.session
-        if self.n_answers >= session.budget:
-            return True
-        return not self.wanting and self.n_answers + session.redundancy > session.budget
+        """Whether the budget is used up (:func:`budget_used_up`)."""
+        return budget_used_up(self.session, self.n_answers, len(self.wanting))
 
-    def has_room(self, now: datetime) -> bool:
+    def has_room(self) -> bool:
         """Whether a top-up may join the pool (:meth:`room` is at least 1)."""
-        return self.room(now) >= 1
+        return self.room() >= 1
 
-    def room(self, now: datetime) -> int:
-        """How many top-ups may join the pool now: the pool stays within ``pool_size`` queries wanting labels,
-        and labels in force, plus those the pool still wants, plus ``redundancy`` per new query, within the budget."""
-        session = self.session
-        labels_left = session.budget - self.n_answers - self.outstanding(now)
-        return max(0, min(session.pool_size - len(self.wanting), labels_left // session.redundancy))
+    def room(self) -> int:
+        """How many top-ups may join the pool (:func:`pool_room`)."""
+        return pool_room(self.session, self.n_answers, [len(self.labels[query.id]) for query in self.wanting])
 
     def held_by(self, annotator_id: int, now: datetime) -> QueryRecord | None:
         """The annotator's live assignment: unanswered, not expired, of a pool query still wanting their label."""
@@ -372,6 +440,7 @@ class LogRepository:
         self._engine = engine
         self._sessions = sessions_factory
         self._read: dict[int, LiveState] = {}  # session id -> its LiveState last read in a committed snapshot
+        self._learner_logs: dict[int, LearnerLog] = {}  # session id -> its LearnerLog last read
         self._read_guard = threading.Lock()
 
     # ------------------------------------------------------------------ reads
@@ -379,6 +448,31 @@ class LogRepository:
         """The session's whole log and assignments, read in one snapshot (``REPEATABLE READ`` on PostgreSQL)."""
         with self._snapshot() as session:
             return _read(session, session_id)
+
+    def learner_log(self, session_id: int) -> LearnerLog:
+        """The session's :class:`LearnerLog`, read in one snapshot: what came since this repository's last reading.
+
+        The log in force only grows until an undo: while none came since the last reading, only the top-ups
+        and answers with a later revision are read and appended (a few rows however long the log, where a
+        whole reading takes every answer); after an undo, or at the first reading, the log is read whole.
+        """
+        with self._read_guard:
+            previous = self._learner_logs.get(session_id)
+        with self._snapshot() as session:
+            revision = session.scalar(select(sessions.c.revision).where(sessions.c.id == session_id))
+            if revision is None:
+                raise InvalidInputError("session", f"no session with id {session_id}")
+            if previous is not None and previous.revision == revision:
+                return previous
+            grows = (
+                previous is not None
+                and previous.revision < revision
+                and _last_undo(session, session_id) <= previous.revision
+            )
+            log = _read_learner_log(session, session_id, previous if grows else None)
+        with self._read_guard:
+            self._learner_logs[session_id] = log
+        return log
 
     def live(self, session_id: int) -> LiveState:
         """The session's live pool and answers in force (:class:`LiveState`), read in one snapshot.
@@ -408,20 +502,12 @@ class LogRepository:
         return known if known is not None and known.revision == revision else None
 
     def _lock(self, session: Session, session_id: int) -> tuple[int, LiveState]:
-        """Take the session's write lock by bumping its revision (first statement of every write); the state under it.
+        """Take the session's write lock (:func:`_bump`); the state under it.
 
         The state is the one last read in a committed snapshot when that was the revision just before
         (nothing was written since: it is the state under the lock), else it is read under the lock.
         """
-        statement = (
-            update(sessions)
-            .where(sessions.c.id == session_id)
-            .values(revision=sessions.c.revision + 1)
-            .returning(sessions.c.revision)
-        )
-        revision = session.connection().execute(statement).scalar()
-        if revision is None:
-            raise InvalidInputError("session", f"no session with id {session_id}")
+        revision = _bump(session, session_id)
         known = self._known(session_id, int(revision) - 1)
         if known is not None:
             return int(revision), dataclasses.replace(known, revision=int(revision))
@@ -503,39 +589,39 @@ class LogRepository:
             return _assign(session, state, annotator_id, when)
 
     def add_top_ups(
-        self, session_id: int, given_revision: int, batch: Sequence[Sequence[int]], when: datetime | None = None
+        self, log: LearnerLog, batch: Sequence[Sequence[int]], when: datetime | None = None
     ) -> list[PoolQueryRecord] | None:
-        """Store the learner's queries ``batch``, chosen together given the log at ``given_revision``, in one write.
+        """Store the learner's queries ``batch``, chosen together given ``log``, in one write.
 
         They share one ``revision``, which is how replay knows them for one batch (asked together, the
-        last ``len(batch)`` of ``ask(P + len(batch))``). All or none: ``None`` (nothing stored) when a
-        top-up or an undo came after ``given_revision`` (the learner chose given another log: it must ask
-        again) or when the pool has no room for all of them (:meth:`LiveState.room`).
+        last ``len(batch)`` of ``ask(P + len(batch))``). All or none: ``None`` (nothing stored) when the pool
+        of ``log`` has no room for all of them (:meth:`LearnerLog.room`), or when a top-up or an undo came
+        after it (the learner chose given another log: it must ask again). Answers and assignments since
+        ``log`` never take room (:func:`pool_room`), so its room holds under the lock, which is then held
+        for the revision and three small reads only.
         """
         when = when or now()
         if not batch:
             raise InvalidInputError("batch", "expected at least one query")
+        if log.room() < len(batch):
+            return None
+        session_id = log.session.id
         with self._sessions.begin() as session:
-            revision, state = self._lock(session, session_id)
-            if (
-                given_revision >= revision
-                or state.room(when) < len(batch)
-                or _last_change(session, session_id) > given_revision
-            ):
+            revision = _bump(session, session_id)
+            if log.revision >= revision or _last_change(session, session_id) > log.revision:
                 session.rollback()
                 return None
             position = int(
                 session.scalar(select(func.count(PoolQueryRecord.id)).where(PoolQueryRecord.session_id == session_id))
                 or 0
             )
-            step = _answers_in_force(session, session_id, given_revision)
             records = [
                 PoolQueryRecord(
                     session_id=session_id,
                     position=position + n,
                     revision=revision,
-                    given_revision=given_revision,
-                    step=step,
+                    given_revision=log.revision,
+                    step=len(log.answers),  # the answers in force up to the log's revision: no undo came since
                     items=tuple(int(i) for i in items),
                     added_at=when,
                 )
@@ -741,24 +827,65 @@ def _read_live(session: Session, session_id: int) -> LiveState:
     )
 
 
-def _last_change(session: Session, session_id: int) -> int:
-    """The revision of the session's last top-up or undo (0: none)."""
-    last_top_up = session.scalar(
-        select(func.max(PoolQueryRecord.revision)).where(PoolQueryRecord.session_id == session_id)
+def _bump(session: Session, session_id: int) -> int:
+    """Take the session's write lock by bumping its revision (first statement of every write); the new revision."""
+    statement = (
+        update(sessions)
+        .where(sessions.c.id == session_id)
+        .values(revision=sessions.c.revision + 1)
+        .returning(sessions.c.revision)
     )
-    last_undo = session.scalar(
+    revision = session.connection().execute(statement).scalar()
+    if revision is None:
+        raise InvalidInputError("session", f"no session with id {session_id}")
+    return int(revision)
+
+
+def _read_learner_log(session: Session, session_id: int, previous: LearnerLog | None) -> LearnerLog:
+    """The session's :class:`LearnerLog`, read in ``session`` (one snapshot): whole, or ``previous`` and what came
+    after its revision (when no undo came since: then the log in force only grew)."""
+    record = session.get(SessionRecord, session_id, populate_existing=True)
+    if record is None:
+        raise InvalidInputError("session", f"no session with id {session_id}")
+    pool = select(PoolQueryRecord).where(
+        PoolQueryRecord.session_id == session_id, PoolQueryRecord.withdrawn_at.is_(None)
+    )
+    answers = _in_force(session_id).options(contains_eager(AnswerRecord.query))
+    if previous is not None:
+        pool = pool.where(PoolQueryRecord.revision > previous.revision)
+        answers = answers.where(AnswerRecord.revision > previous.revision)
+    fresh = {"populate_existing": True}
+    new_pool = session.scalars(pool.order_by(PoolQueryRecord.position).execution_options(**fresh)).all()
+    new_answers = session.execute(
+        answers.order_by(func.coalesce(AnswerRecord.revision, 0), QueryRecord.position).execution_options(**fresh)
+    ).all()
+    before = previous or LearnerLog(record, 0, (), (), ())
+    return LearnerLog(
+        record,
+        record.revision,
+        (*before.pool_queries, *new_pool),
+        (*before.answers, *(answer for answer, _ in new_answers)),
+        (*before.answer_pool_queries, *(int(pool_query_id) for _, pool_query_id in new_answers)),
+    )
+
+
+def _last_undo(session: Session, session_id: int) -> int:
+    """The revision of the session's last undo (0: none)."""
+    last = session.scalar(
         select(func.max(UndoRecord.revision))
         .join(AnswerRecord, AnswerRecord.id == UndoRecord.answer_id)
         .join(QueryRecord, QueryRecord.id == AnswerRecord.query_id)
         .where(QueryRecord.session_id == session_id)
     )
-    return max(int(last_top_up or 0), int(last_undo or 0))
+    return int(last or 0)
 
 
-def _answers_in_force(session: Session, session_id: int, up_to_revision: int) -> int:
-    """How many of the session's answers in force have a revision up to ``up_to_revision``."""
-    in_force = _in_force(session_id).where(func.coalesce(AnswerRecord.revision, 0) <= up_to_revision).subquery()
-    return int(session.scalar(select(func.count()).select_from(in_force)) or 0)
+def _last_change(session: Session, session_id: int) -> int:
+    """The revision of the session's last top-up or undo (0: none)."""
+    last_top_up = session.scalar(
+        select(func.max(PoolQueryRecord.revision)).where(PoolQueryRecord.session_id == session_id)
+    )
+    return max(int(last_top_up or 0), _last_undo(session, session_id))
 
 
 def _assignment_of(
