@@ -19,7 +19,7 @@ from labeling_helpers import HERE, process_alive
 
 from alignpref.interfaces.session import Labeling
 from alignpref.interfaces.store import Store
-from alignpref.interfaces.worker import LearnerProcess
+from alignpref.interfaces.worker import LEARNER_BLAS_THREAD_TIMEOUT, LearnerProcess
 
 DOMAIN = "tiny_problems:feature_problem"
 PATIENCE = 180.0  # seconds: a bound on waiting (a loaded machine), never a claim about speed
@@ -110,3 +110,60 @@ def test_a_learner_process_that_died_is_started_again_and_goes_on_from_the_datab
         assert worker.pid not in (None, first)
     finally:
         labeling.close()
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="reads the child's environment in /proc")
+@pytest.mark.parametrize("set_by_user", [None, "12"])
+def test_the_learner_process_sleeps_its_openblas_threads_soon_unless_told_otherwise(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, set_by_user: str | None
+) -> None:
+    if set_by_user is None:
+        monkeypatch.delenv("OPENBLAS_THREAD_TIMEOUT", raising=False)
+    else:
+        monkeypatch.setenv("OPENBLAS_THREAD_TIMEOUT", set_by_user)
+    database = tmp_path / "labels.sqlite"
+    Store(database).close()
+    worker = LearnerProcess(f"sqlite:///{database}", lambda session_id, items: None)
+    worker.start()
+    try:
+        assert worker.pid is not None
+        environment = dict(
+            entry.split("=", 1) for entry in Path(f"/proc/{worker.pid}/environ").read_text().split("\0") if "=" in entry
+        )
+    finally:
+        worker.stop()
+    assert environment["OPENBLAS_THREAD_TIMEOUT"] == (set_by_user or LEARNER_BLAS_THREAD_TIMEOUT)
+
+
+_LEARNER_BITS = """
+import hashlib
+import numpy as np
+import alignpref as ap
+rng = np.random.default_rng(0)
+items = rng.standard_normal((40, 15))
+truth = ap.UnitSpherePrior(15).sample(1, rng)[0]
+learner = ap.Learner(ap.LinearReward(), items, prior=ap.UnitSpherePrior(15), beta=5.0, n_samples=500, random_state=3)
+person = ap.SimulatedHuman(items @ truth, 5.0, random_state=1)
+digest = hashlib.sha256()
+for _ in range(6):
+    batch = learner.ask(3)
+    learner.tell(batch[0], person.answer(batch[0]))
+    digest.update(batch.tobytes())
+for shape in (((500, 15), (15, 81)), ((1000, 500), (500, 32))):
+    digest.update((rng.random(shape[0]) @ rng.random(shape[1])).tobytes())
+digest.update(learner.belief().samples.tobytes())
+print(digest.hexdigest())
+"""
+
+
+def test_the_sleeping_openblas_threads_leave_the_learners_bits_alone() -> None:
+    """The timeout changes how OpenBLAS's threads wait, not how many there are: the same products, to the bit."""
+
+    def bits(environment: dict[str, str]) -> str:
+        done = subprocess.run(
+            [sys.executable, "-c", _LEARNER_BITS], env=environment, capture_output=True, text=True, check=True
+        )
+        return done.stdout.strip()
+
+    base = {key: value for key, value in os.environ.items() if not key.startswith(("OPENBLAS_", "OMP_"))}
+    assert bits(base) == bits(base | {"OPENBLAS_THREAD_TIMEOUT": LEARNER_BLAS_THREAD_TIMEOUT})

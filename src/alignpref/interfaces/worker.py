@@ -20,7 +20,8 @@ the server back (``docs/labeling.md`` gives the measurements). The requests only
 write an answer; the child reads its database URL from the first line of its standard input, then one
 session id per line (a notification); it writes ``SESSION_ID ITEMS_JSON`` per query it adds to a pool,
 so the server draws its animations ahead. It runs at a lower priority than the server
-(:data:`LEARNER_NICENESS`), so that on a busy machine the requests get the CPU first. It ends when
+(:data:`LEARNER_NICENESS`), so that on a busy machine the requests get the CPU first, and its OpenBLAS
+threads sleep soon between products instead of spinning (:data:`LEARNER_BLAS_THREAD_TIMEOUT`). It ends when
 its standard input ends: when the server stops it, and when the server dies however it died (the pipe
 closes), so it never outlives the server.
 A child that died is started again at the next notification; its work is in the database, so a new
@@ -157,6 +158,13 @@ _STOP_SECONDS = 2.0  # how long a stopping child lets its current step go on bef
 LEARNER_NICENESS = 10
 """How much lower than its server the learner process runs (``nice``): requests take the CPU first."""
 
+LEARNER_BLAS_THREAD_TIMEOUT = "4"
+"""``OPENBLAS_THREAD_TIMEOUT`` of the learner process (unless set already): its OpenBLAS threads busy-wait
+``2^4`` cycles for the next product before they sleep, not OpenBLAS's default ``2^28`` (a tenth of a second).
+Between a learner's small products the second thread otherwise spins on a core the requests need: on 2
+loaded cores the crowd's learner took 155 ms a step with the default, 61 ms with this (docs/labeling.md).
+The thread count is OpenBLAS's own, so the products, and the learner's bits, are the same."""
+
 NewQueryCallback = Callable[[int, tuple[int, ...]], None]
 """Called in the server with a session id and the items of each query the child added to its pool."""
 
@@ -196,7 +204,7 @@ class LearnerProcess:
                 stdout=subprocess.PIPE,
                 text=True,
                 bufsize=1,
-                env=os.environ | {"PYTHONUNBUFFERED": "1"},
+                env={"OPENBLAS_THREAD_TIMEOUT": LEARNER_BLAS_THREAD_TIMEOUT} | os.environ | {"PYTHONUNBUFFERED": "1"},
             )
             assert child.stdin is not None
             child.stdin.write(self.url + "\n")
