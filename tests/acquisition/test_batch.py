@@ -323,10 +323,17 @@ def test_available_candidates_of_item_indices_beyond_one_code_are_found_row_by_r
     np.testing.assert_array_equal(_available(context, pending), [True, False, True, False, False])
 
 
-def test_kept_candidate_answers_give_the_scores_of_the_uncached_path_to_the_last_bit(monkeypatch) -> None:
-    """pi^MI's greedy steps reuse the candidates' answer terms while the samples stay: same scores, same batches."""
+@pytest.mark.parametrize("chunk_entries", [None, 4 * 60])
+def test_kept_candidate_answers_give_the_scores_of_the_uncached_path_to_the_last_bit(
+    monkeypatch, chunk_entries
+) -> None:
+    """pi^MI's greedy steps reuse the candidates' answer terms while the samples stay: same scores, same batches
+    (the kept terms computed in chunks of 4 candidates on two worker threads too)."""
     import alignpref.acquisition.batch as batch
 
+    if chunk_entries is not None:
+        monkeypatch.setattr(batch, "DEFAULT_CHUNK_ENTRIES", chunk_entries)
+        monkeypatch.setattr(batch, "default_threads", lambda requested: 2)
     rng = np.random.default_rng(5)
     contexts = [random_context(rng, n_items=9, n_samples=60)[0] for _ in range(2)]  # two sample sets, alternating
     pending = np.array([[0, 1], [2, 3], [4, 5], [6, 7], [1, 8], [0, 2]], dtype=np.intp)  # 2^6 > 32: drawn answers

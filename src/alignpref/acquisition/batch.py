@@ -82,6 +82,7 @@ from scipy.special import logsumexp, xlogy
 
 from alignpref._registry import Registry
 from alignpref._validation import as_float_array, positive_int, positive_scalar
+from alignpref.acquisition._threads import default_threads, run_workers
 from alignpref.acquisition.base import (
     DEFAULT_CHUNK_ENTRIES,
     AcquisitionFunction,
@@ -411,8 +412,14 @@ class _CandidateAnswers:
         n_samples = context.item_rewards.shape[0]
         probabilities = np.empty((n_candidates, 1 if context.has_margins else context.n_answers, n_samples))
         entropies = np.empty((n_candidates, n_samples))
-        for rows in row_slices(slice(0, n_candidates), chunk):
-            probabilities[rows], entropies[rows] = _answer_terms(context, rows)
+        chunks = list(row_slices(slice(0, n_candidates), chunk))
+        context.halved_item_rewards  # noqa: B018 (computed once, before the workers read it)
+
+        def work(worker: int, n_workers: int) -> None:  # elementwise only: the same bits on any number of workers
+            for rows in chunks[worker::n_workers]:
+                probabilities[rows], entropies[rows] = _answer_terms(context, rows)
+
+        run_workers(work, min(default_threads(None), len(chunks)))
         terms = (probabilities, entropies)
         with self._lock:
             self._key, self._terms = key, terms
