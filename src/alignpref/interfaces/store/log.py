@@ -152,9 +152,8 @@ class LogState:
     @cached_property
     def _live(self) -> LiveState:
         labels: dict[int, list[AnswerRecord]] = {query.id: [] for query in self.pool_queries}
-        pool_of = {assignment.query_id: assignment.pool_query_id for assignment, _, _ in self.assignments}
-        for answer in self.answers:
-            labels.setdefault(pool_of[answer.query.id], []).append(answer)
+        for answer, pool_query_id in zip(self.answers, self.learner_log.answer_pool_queries, strict=True):
+            labels.setdefault(pool_query_id, []).append(answer)
         wanting = tuple(query for query in self.pool_queries if len(labels[query.id]) < self.session.redundancy)
         wanted = {query.id for query in wanting}
         return LiveState(
